@@ -1,0 +1,44 @@
+"""Flow diagnostics on the half-staggered grid. All are pure functions of node fields.
+
+Integrals use the grid's cell area as the quadrature weight (the trapezoid rule, exact
+for trigonometric polynomials resolved by the grid).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .fluid import curl, divergence
+from .grid import Grid
+
+
+def vorticity(u, grid: Grid):
+    """Vorticity ``dv/dx - du/dy`` at the cell centres, (nx, ny), 1/time."""
+    return curl(u, grid)
+
+
+def kinetic_energy(u, grid: Grid):
+    """Total kinetic energy ``(1/2) sum |u|^2 hx hy`` (per unit depth, density 1)."""
+    return 0.5 * jnp.sum(u * u, axis=(-3, -2, -1)) * grid.cell_area
+
+
+def momentum(u, grid: Grid):
+    """Total momentum ``sum u hx hy``, shape (2,)."""
+    return jnp.sum(u, axis=(-2, -1)) * grid.cell_area
+
+
+def max_cfl(u, frame_u, dt, grid: Grid):
+    """Maximum advective CFL number ``max(|u - U|_x dt/hx + |u - U|_y dt/hy)``."""
+    a = jnp.abs(u - frame_u[:, None, None])
+    return jnp.max(a[0] * dt / grid.hx + a[1] * dt / grid.hy)
+
+
+def max_divergence(u, grid: Grid):
+    """``max |D u|`` at the centres (1/time)."""
+    return jnp.max(jnp.abs(divergence(u, grid)))
+
+
+def enstrophy(u, grid: Grid):
+    """``(1/2) sum omega^2 hx hy``."""
+    w = curl(u, grid)
+    return 0.5 * jnp.sum(w * w) * grid.cell_area

@@ -1,0 +1,368 @@
+"""Incompressible Navier-Stokes on a doubly periodic box that moves with the swimmer.
+
+Equations (dimensionless, [S] eq. 4-5 in strong form; method.md 1.1). The unknown is the
+*absolute* velocity ``u``; the grid moves with the frame velocity ``U(t)``:
+
+    du/dt + ((u - U) . grad) u = -grad p + (1/Re) lap u + f,      div u = 0.
+
+This is exact for any ``U(t)`` (no fictitious forces), because only the advecting
+velocity changes when the coordinates move.
+
+Discretisation (method.md 1.2, 1.4 step 1), half-staggered layout of :mod:`fishjax.grid`:
+
+- second-order central advection, in conservative (flux) form ``div((u-U) (x) u)``
+  (default: conserves total momentum to round-off) or skew-symmetric form
+  ``(1/2)[(a.grad)u + div(a (x) u)]`` (conserves kinetic energy in the semi-discrete
+  limit);
+- time integration AB2 for advection and forcing (forward Euler on the first step), with
+  viscosity either Crank-Nicolson (``viscous="crank-nicolson"``, unconditionally stable,
+  two FFT pairs per step) or explicit AB2 (``viscous="explicit"``, one FFT pair per step,
+  stable for ``dt <= Re h^2 / 8`` in 2D);
+- exact discrete projection ``P = I - G (D G)^{-1} D`` with ``G = -D^T``, solved by FFT;
+  the null modes of ``D G`` (the mean and the (pi, pi) checkerboard) are zeroed.
+
+Optional terms (a constant body force field, a fringe/sponge region) are Python branches
+on the static :class:`FlowConfig`: a scene that does not use one has none of its code in
+the compiled step.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .grid import Grid, _require
+from .params import check_positive
+
+# --------------------------------------------------------------------------------------
+# Stencils (node <-> centre). u is (2, nx, ny) on nodes; c is (nx, ny) on centres.
+# --------------------------------------------------------------------------------------
+
+
+def _shift(a, s: int, axis: int):
+    """``a[i+s]`` along ``axis`` (periodic)."""
+    return jnp.roll(a, -s, axis=axis)
+
+
+def divergence(u, grid: Grid):
+    """Discrete divergence ``D u``, nodes -> centres (method.md 1.2)::
+
+        (Du)_{i+1/2,j+1/2} = [u_{i+1,j} + u_{i+1,j+1} - u_{i,j} - u_{i,j+1}] / (2 hx)
+                           + [v_{i,j+1} + v_{i+1,j+1} - v_{i,j} - v_{i+1,j}] / (2 hy)
+
+    **Arguments:** `u` (2, nx, ny). **Returns:** (nx, ny) at centres, units 1/time.
+    """
+    ux, uy = u[0], u[1]
+    ax_sum = ux + _shift(ux, 1, -1)                       # u_{i,j} + u_{i,j+1}
+    ay_sum = uy + _shift(uy, 1, -2)                       # v_{i,j} + v_{i+1,j}
+    return ((_shift(ax_sum, 1, -2) - ax_sum) / (2 * grid.hx)
+            + (_shift(ay_sum, 1, -1) - ay_sum) / (2 * grid.hy))
+
+
+def gradient(c, grid: Grid):
+    """Discrete gradient ``G c = -D^T c``, centres -> nodes.
+
+    **Arguments:** `c` (nx, ny) at centres. **Returns:** (2, nx, ny) at nodes.
+    """
+    sy = c + _shift(c, -1, -1)                            # c_{i,j} + c_{i,j-1}
+    sx = c + _shift(c, -1, -2)                            # c_{i,j} + c_{i-1,j}
+    gx = (sy - _shift(sy, -1, -2)) / (2 * grid.hx)
+    gy = (sx - _shift(sx, -1, -1)) / (2 * grid.hy)
+    return jnp.stack([gx, gy])
+
+
+def curl(u, grid: Grid):
+    """Vorticity ``dv/dx - du/dy`` with the compact stencil of ``D``, nodes -> centres."""
+    ux, uy = u[0], u[1]
+    vy_sum = uy + _shift(uy, 1, -1)
+    ux_sum = ux + _shift(ux, 1, -2)
+    return ((_shift(vy_sum, 1, -2) - vy_sum) / (2 * grid.hx)
+            - (_shift(ux_sum, 1, -1) - ux_sum) / (2 * grid.hy))
+
+
+def laplacian(f, grid: Grid):
+    """Five-point Laplacian on nodes; acts on the last two axes."""
+    return ((_shift(f, 1, -2) - 2 * f + _shift(f, -1, -2)) / grid.hx**2
+            + (_shift(f, 1, -1) - 2 * f + _shift(f, -1, -1)) / grid.hy**2)
+
+
+def _ddx(f, grid):
+    return (_shift(f, 1, -2) - _shift(f, -1, -2)) / (2 * grid.hx)
+
+
+def _ddy(f, grid):
+    return (_shift(f, 1, -1) - _shift(f, -1, -1)) / (2 * grid.hy)
+
+
+AdvectionForm = Literal["conservative", "skew"]
+
+
+def advection(u, U, grid: Grid, form: AdvectionForm = "conservative"):
+    """Second-order central advection term ``N = ((u - U).grad) u`` on nodes.
+
+    **Arguments:**
+
+    - `u`: (2, nx, ny) absolute velocity on nodes.
+    - `U`: (2,) frame velocity.
+    - `form`: ``"conservative"`` evaluates ``div(a (x) u)`` with ``a = u - U`` (its grid
+      sum telescopes to zero, so momentum is conserved exactly); ``"skew"`` evaluates
+      ``(1/2)[(a.grad)u + div(a (x) u)]`` (``<u, N> = 0`` exactly).
+
+    **Returns:** (2, nx, ny).
+    """
+    ax = u[0] - U[0]
+    ay = u[1] - U[1]
+    flux = _ddx(ax * u, grid) + _ddy(ay * u, grid)
+    if form == "conservative":
+        return flux
+    return 0.5 * (flux + ax * _ddx(u, grid) + ay * _ddy(u, grid))
+
+
+# --------------------------------------------------------------------------------------
+# FFT symbols and the projection.
+# --------------------------------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=32)
+def _symbols(grid: Grid, real_dtype: str):
+    """Fourier symbols on the rfft2 layout (method.md 1.2), numpy constants.
+
+    Returns ``(Dx, Dy, inv_DG, L)``: the node->centre divergence symbols, the inverse of
+    the symbol of ``D G`` with zeros at its null modes (0, 0) and (pi, pi), and the
+    five-point Laplacian symbol. Shapes ``(nx, ny//2+1)``.
+    """
+    tx, ty = grid.angles()
+    ex, ey = np.exp(1j * tx), np.exp(1j * ty)
+    dx = (ex - 1) * (1 + ey) / (2 * grid.hx)
+    dy = (ey - 1) * (1 + ex) / (2 * grid.hy)
+    dg = -(4 / grid.hx**2) * np.sin(tx / 2) ** 2 * np.cos(ty / 2) ** 2 \
+         - (4 / grid.hy**2) * np.cos(tx / 2) ** 2 * np.sin(ty / 2) ** 2
+    dg = np.broadcast_to(dg, (grid.nx, grid.ny // 2 + 1)).copy()
+    null = np.abs(dg) < 1e-9 * np.abs(dg).max()
+    inv_dg = np.where(null, 0.0, 1.0 / np.where(null, 1.0, dg))
+    lap = -(4 / grid.hx**2) * np.sin(tx / 2) ** 2 - (4 / grid.hy**2) * np.sin(ty / 2) ** 2
+    lap = np.broadcast_to(lap, inv_dg.shape)
+    cdt = np.result_type(real_dtype, np.complex64)
+    return (dx.astype(cdt), dy.astype(cdt), inv_dg.astype(real_dtype), lap.astype(real_dtype))
+
+
+def symbols(grid: Grid, dtype):
+    """The Fourier symbols of :func:`_symbols` for a real dtype (cached per grid, dtype)."""
+    return _symbols(grid, np.dtype(dtype).name)
+
+
+def solve_poisson(rhs, grid: Grid):
+    """Solve ``D G phi = rhs`` for a centre field, null modes set to zero (one FFT pair)."""
+    inv_dg = symbols(grid, rhs.dtype)[2]
+    return jnp.fft.irfft2(jnp.fft.rfft2(rhs) * inv_dg, s=grid.shape)
+
+
+def project(w, grid: Grid):
+    """Exact discrete projection ``P w = w - G (DG)^{-1} D w`` (one FFT pair).
+
+    ``D P w = 0`` to round-off and ``P P = P``. Returns ``(P w, phi)`` where ``phi`` is
+    the centre potential (``p = phi / dt`` when ``w`` is a predictor velocity).
+    """
+    phi = solve_poisson(divergence(w, grid), grid)
+    return w - gradient(phi, grid), phi
+
+
+def project_spectral(w_hat, grid: Grid, dtype):
+    """The same projection on rfft2 coefficients of a node vector field ``(2, nx, ny//2+1)``.
+
+    Returns ``(P w)^`` and the potential ``phi^``; ``G^ = -conj(D^)``.
+    """
+    dx, dy, inv_dg, _ = symbols(grid, dtype)
+    phi = (dx * w_hat[0] + dy * w_hat[1]) * inv_dg
+    return jnp.stack([w_hat[0] + jnp.conj(dx) * phi, w_hat[1] + jnp.conj(dy) * phi]), phi
+
+
+# --------------------------------------------------------------------------------------
+# Scene configuration, parameters and state.
+# --------------------------------------------------------------------------------------
+
+
+class Fringe(eqx.Module):
+    """A sponge band at the box edges that relaxes ``u`` to ``velocity``.
+
+    Profile ``sigma(xi) = strength * S(d / width)`` where ``d`` is the distance into the
+    band from its inner edge and ``S`` is the smooth step ``3s^2 - 2s^3``. Applied as
+    the implicit relaxation ``u <- (u + dt sigma u_target) / (1 + dt sigma)`` before the
+    predictor, so the projected velocity stays divergence-free.
+
+    **Arguments:**
+
+    - `width`: band width on each edge, as a fraction of the box length, in (0, 0.5).
+    - `strength`: relaxation rate (1/time) at the outer edge, > 0.
+    - `velocity`: target absolute velocity (2,), default at rest.
+    - `axes`: which edges carry the band: ``"x"`` (the two x-edges), ``"y"``, or ``"xy"``.
+    """
+
+    width: float = eqx.field(static=True, default=0.1)
+    strength: float = eqx.field(static=True, default=10.0)
+    velocity: tuple[float, float] = eqx.field(static=True, default=(0.0, 0.0))
+    axes: str = eqx.field(static=True, default="xy")
+
+    def __check_init__(self):
+        _require(0 < self.width < 0.5, "fringe.width", "in (0, 0.5)", self.width)
+        _require(self.strength > 0, "fringe.strength", "> 0", self.strength)
+        _require(self.axes in ("x", "y", "xy"), "fringe.axes", "'x', 'y' or 'xy'", self.axes)
+
+    def profile(self, grid: Grid) -> np.ndarray:
+        """``sigma`` on the nodes, (nx, ny), 1/time."""
+        X, Y = grid.nodes()
+        sig = np.zeros(grid.shape)
+        for ax, (coord, length) in zip("xy", ((X, grid.lx), (Y, grid.ly))):
+            if ax in self.axes:
+                w = self.width * length
+                d = np.maximum(w - coord, coord - (length - w)) / w   # > 0 inside the band
+                s = np.clip(d, 0.0, 1.0)
+                sig = np.maximum(sig, 3 * s**2 - 2 * s**3)
+        return self.strength * sig
+
+
+class FlowConfig(eqx.Module):
+    """Static description of a flow scene: which terms exist in the compiled step.
+
+    **Arguments:**
+
+    - `grid`: the :class:`~fishjax.grid.Grid`.
+    - `viscous`: ``"crank-nicolson"`` (default) or ``"explicit"``.
+    - `advection`: ``"conservative"`` (default) or ``"skew"``.
+    - `body_force`: whether :class:`FlowParams` carries a constant force field ``f``.
+    - `fringe`: a :class:`Fringe`, or ``None`` for none.
+    """
+
+    grid: Grid
+    viscous: str = eqx.field(static=True, default="crank-nicolson")
+    advection: str = eqx.field(static=True, default="conservative")
+    body_force: bool = eqx.field(static=True, default=False)
+    fringe: Fringe | None = None
+
+    def __check_init__(self):
+        _require(self.viscous in ("crank-nicolson", "explicit"), "viscous",
+                 "'crank-nicolson' or 'explicit'", self.viscous)
+        _require(self.advection in ("conservative", "skew"), "advection",
+                 "'conservative' or 'skew'", self.advection)
+
+
+class FlowParams(eqx.Module):
+    """Traced flow parameters (vmappable, differentiable).
+
+    - `re`: Reynolds number (> 0), the inverse of the dimensionless viscosity.
+    - `dt`: time step (> 0).
+    - `force`: constant body force density (2, nx, ny) when the config has ``body_force``.
+    """
+
+    re: jax.Array
+    dt: jax.Array
+    force: jax.Array | None = None
+
+    def __check_init__(self):
+        check_positive("re", self.re)
+        check_positive("dt", self.dt)
+
+
+class FlowState(eqx.Module):
+    """State carried by the flow step.
+
+    - `u`: (2, nx, ny) absolute velocity on the nodes.
+    - `n_prev`: (2, nx, ny) previous explicit tendency (AB2 history).
+    - `x0`: (2,) lab position of the grid origin (node (0, 0)).
+    - `frame_u`: (2,) frame velocity ``U^n`` for the next step (set it freely between
+      steps for a time-dependent frame).
+    - `frame_u_prev`: (2,) the frame velocity of the previous step.
+    - `n`: step counter (int32); the time is ``n * dt``.
+
+    The frame origin advances with the same AB2 weights as the advection term,
+    ``x0 += dt (3/2 U^n - 1/2 U^{n-1})``, so a time-dependent frame stays second-order
+    consistent with the fluid it carries.
+    """
+
+    u: jax.Array
+    n_prev: jax.Array
+    x0: jax.Array
+    frame_u: jax.Array
+    frame_u_prev: jax.Array
+    n: jax.Array
+
+
+def _explicit_tendency(config: FlowConfig, u, frame_u, params: FlowParams):
+    """Terms integrated by AB2: ``-N + f`` (+ viscosity when explicit)."""
+    g = -advection(u, frame_u, config.grid, config.advection)
+    if config.body_force:
+        g = g + params.force
+    if config.viscous == "explicit":
+        g = g + laplacian(u, config.grid) / params.re
+    return g
+
+
+def init_flow_state(config: FlowConfig, u0, params: FlowParams, frame_u=(0.0, 0.0),
+                    x0=(0.0, 0.0)) -> FlowState:
+    """Initial state from a node velocity ``u0`` (2, nx, ny), projected to be
+    divergence-free; the AB2 history is the first tendency (forward Euler start)."""
+    u0 = jnp.asarray(u0)
+    _require(u0.shape == (2,) + config.grid.shape, "u0", f"of shape {(2,) + config.grid.shape}",
+             u0.shape)
+    u0, _ = project(u0, config.grid)
+    frame_u = jnp.asarray(frame_u, u0.dtype)
+    return FlowState(u=u0, n_prev=_explicit_tendency(config, u0, frame_u, params),
+                     x0=jnp.asarray(x0, u0.dtype), frame_u=frame_u, frame_u_prev=frame_u,
+                     n=jnp.zeros((), jnp.int32))
+
+
+def apply_fringe(config: FlowConfig, u, dt):
+    """Implicit sponge relaxation of :class:`Fringe` (a no-op branch when absent)."""
+    if config.fringe is None:
+        return u
+    sig = jnp.asarray(config.fringe.profile(config.grid), u.dtype)
+    target = jnp.asarray(config.fringe.velocity, u.dtype)[:, None, None]
+    return (u + dt * sig * target) / (1 + dt * sig)
+
+
+def predictor(config: FlowConfig, u, g_ab, params: FlowParams):
+    """Fluid sub-problem (method.md 1.4, step 1): from ``u^n`` and the AB2-extrapolated
+    explicit tendency ``g_ab`` (2, nx, ny) return the projected ``u*`` and the centre
+    potential ``phi`` (``p = phi/dt``)."""
+    grid, dt = config.grid, params.dt
+    if config.viscous == "explicit":
+        return project(u + dt * g_ab, grid)
+    a = dt / (2 * params.re)
+    r = u + dt * g_ab + a * laplacian(u, grid)
+    w_hat = jnp.fft.rfft2(r) / (1 - a * symbols(grid, u.dtype)[3])
+    u_hat, phi_hat = project_spectral(w_hat, grid, u.dtype)
+    return jnp.fft.irfft2(u_hat, s=grid.shape), jnp.fft.irfft2(phi_hat, s=grid.shape)
+
+
+def make_flow_step(config: FlowConfig):
+    """Build the pure flow step ``step(state, params) -> state`` for a static config.
+
+    One step: fringe relaxation (if any), AB2 tendency, predictor with exact projection,
+    frame advance (see :class:`FlowState`). Jit it, or scan it with :func:`fishjax.rollout.rollout`.
+    """
+
+    def step(state: FlowState, params: FlowParams) -> FlowState:
+        u = apply_fringe(config, state.u, params.dt)
+        g = _explicit_tendency(config, u, state.frame_u, params)
+        u_new, _ = predictor(config, u, 1.5 * g - 0.5 * state.n_prev, params)
+        x0 = state.x0 + params.dt * (1.5 * state.frame_u - 0.5 * state.frame_u_prev)
+        return FlowState(u=u_new, n_prev=g, x0=x0, frame_u=state.frame_u,
+                         frame_u_prev=state.frame_u, n=state.n + 1)
+
+    return step
+
+
+def stable_dt(config: FlowConfig, umax: float, re: float, cfl: float = 0.5) -> float:
+    """A conservative estimate of the largest stable ``dt``: the advective limit
+    ``cfl * h / umax`` and, for explicit viscosity, the AB2 diffusive limit
+    ``Re h^2 / 8`` (2D five-point Laplacian)."""
+    h = min(config.grid.hx, config.grid.hy)
+    dt = cfl * h / max(umax, 1e-12)
+    if config.viscous == "explicit":
+        dt = min(dt, re * h**2 / 8)
+    return dt

@@ -1,0 +1,48 @@
+"""Checks of user input that run before anything is traced or compiled.
+
+Every check names the parameter and its allowed range. Values that are JAX tracers
+(inside ``jit``/``vmap``/``grad``) are skipped: they were checked when first built.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+
+def _concrete(value):
+    """The value as a numpy array, or ``None`` when it is a tracer."""
+    if isinstance(value, jax.core.Tracer):
+        return None
+    try:
+        return np.asarray(value)
+    except Exception:  # abstract values under eqx transforms
+        return None
+
+
+def check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False,
+                allowed: str | None = None) -> None:
+    """Raise ``ValueError`` unless every element of ``value`` is finite and in the range.
+
+    ``lo``/``hi`` are bounds (``None`` = unbounded); ``*_open`` excludes the bound.
+    """
+    v = _concrete(value)
+    if v is None or v.dtype == object:
+        return
+    if allowed is None:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        allowed = f"in {left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+    ok = np.all(np.isfinite(v))
+    if lo is not None:
+        ok &= np.all(v > lo) if lo_open else np.all(v >= lo)
+    if hi is not None:
+        ok &= np.all(v < hi) if hi_open else np.all(v <= hi)
+    if not ok:
+        shown = v.item() if v.size == 1 else v
+        raise ValueError(f"{name} must be {allowed}; got {shown!r}")
+
+
+def check_positive(name: str, value, allowed: str | None = None) -> None:
+    """``value > 0`` (and finite), elementwise."""
+    check_range(name, value, lo=0, lo_open=True, allowed=allowed or "> 0")

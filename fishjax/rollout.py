@@ -1,0 +1,99 @@
+"""Chunked ``lax.scan`` rollouts with in-graph blow-up detection.
+
+A rollout runs ``n_chunks`` chunks of ``every`` steps. After each chunk a ``check``
+function inspects the state; the first chunk whose state fails is recorded in a
+:class:`Status` (reason code and step), and from then on the rollout keeps the last good
+state instead of propagating NaN. This costs one check per chunk, not per step, and works
+unchanged under ``vmap``: one diverged member of a batch never touches the others.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+#: Reason codes stored in :attr:`Status.code`.
+OK, NONFINITE, CFL, INVERTED = 0, 1, 2, 3
+REASONS = {OK: "ok", NONFINITE: "non-finite value", CFL: "CFL number above its bound",
+           INVERTED: "inverted element (J <= 0)"}
+
+
+class Status(eqx.Module):
+    """Health of a rollout: ``code`` (int32, 0 = healthy, see :data:`REASONS`) and
+    ``step``, the step count at the end of the chunk in which the failure was seen."""
+
+    code: jax.Array
+    step: jax.Array
+
+    @staticmethod
+    def healthy() -> "Status":
+        return Status(code=jnp.zeros((), jnp.int32), step=jnp.full((), -1, jnp.int32))
+
+    @property
+    def failed(self):
+        return self.code != OK
+
+
+def describe(status: Status, dt: float | None = None) -> str:
+    """A human-readable line for a concrete (unbatched) :class:`Status`."""
+    code = int(status.code)
+    if code == OK:
+        return "ok"
+    when = f"step {int(status.step)}" + (f" (t = {int(status.step) * dt:.6g})" if dt else "")
+    return f"failed at {when}: {REASONS.get(code, code)}"
+
+
+def first_failure(codes):
+    """Combine candidate reason codes (a sequence of int32 scalars, 0 = fine) into the
+    first non-zero one."""
+    out = jnp.zeros((), jnp.int32)
+    for c in reversed(codes):
+        out = jnp.where(c != OK, c, out)
+    return out
+
+
+def rollout(step: Callable[[Any, Any], Any], state, params, n_chunks: int, every: int,
+            observe: Callable[[Any, Any], Any] | None = None,
+            check: Callable[[Any, Any], jax.Array] | None = None,
+            status: Status | None = None):
+    """Advance ``state`` by ``n_chunks * every`` steps of ``step(state, params)``.
+
+    **Arguments:**
+
+    - `observe(state, params)`: diagnostics recorded after every chunk (stacked along a
+      new leading axis of length ``n_chunks``), or ``None``.
+    - `check(state, params)`: int32 reason code (0 = healthy), or ``None`` for no check.
+    - `status`: a previous :class:`Status` to continue from.
+
+    **Returns:** ``(state, status, observations)``.
+    """
+    status = Status.healthy() if status is None else status
+
+    def advance(s, _):
+        return step(s, params), None
+
+    def chunk(carry, _):
+        s, st = carry
+        new = jax.lax.scan(advance, s, None, length=every)[0]
+        if check is not None:
+            code = check(new, params)
+            newly = (st.code == OK) & (code != OK)
+            st = Status(code=jnp.where(newly, code, st.code),
+                        step=jnp.where(newly, _step_count(new), st.step))
+            keep = st.code == OK
+            new = jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, s)
+        obs = None if observe is None else observe(new, params)
+        return (new, st), obs
+
+    (state, status), obs = jax.lax.scan(chunk, (state, status), None, length=n_chunks)
+    return state, status, obs
+
+
+def _step_count(state):
+    n = getattr(state, "n", None)
+    if n is None:
+        return jnp.full((), -1, jnp.int32)
+    return jnp.asarray(n, jnp.int32)

@@ -1,0 +1,20 @@
+"""Validation cases: exact solutions, convergence orders and invariants.
+
+Each case is a function returning a JSON-ready dict::
+
+    {"case": name, "passed": bool, "metrics": {...}, "bands": {...}, "parameters": {...}}
+
+where every band ``[lo, hi]`` (``None`` = unbounded) applies to the metric of the same
+name and ``passed`` is true when every banded metric lies in its band. The test suite
+calls the same functions; ``fishjax validate <case>`` prints their result.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from .registry import CASES, case, run_case
+
+from . import flow_cases as _flow_cases  # noqa: F401  (registers the cases)
+
+__all__ = ["CASES", "case", "run_case"]

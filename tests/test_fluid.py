@@ -1,0 +1,253 @@
+"""The periodic flow solver: exact solutions, orders, invariants, transforms, bad input."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fishjax import fluid
+from fishjax.cli import main
+from fishjax.diagnostics import kinetic_energy, max_cfl, momentum, vorticity
+from fishjax.grid import Grid
+from fishjax.rollout import CFL, NONFINITE, OK, rollout
+from fishjax.demo import flow_check
+from fishjax.validation import run_case
+from fishjax.validation.flow_cases import random_solenoidal
+
+
+@pytest.mark.parametrize("viscous", ["crank-nicolson", "explicit"])
+def test_taylor_green_orders(viscous):
+    r = run_case("taylor-green", viscous=viscous, re=100.0 if viscous == "explicit" else 10.0)
+    m = r["metrics"]
+    assert r["passed"], m
+    assert abs(m["spatial_order"] - 2) < 0.1
+    assert abs(m["temporal_order"] - 2) < 0.2
+    # the error is the five-point Laplacian's decay-rate error and nothing else
+    assert abs(m["error_over_prediction"] - 1) < 0.02
+
+
+def test_taylor_green_moving_frame():
+    r = run_case("taylor-green-moving")
+    m = r["metrics"]
+    assert r["passed"], m
+    assert m["frame_minus_rest"] < 1e-12          # co-moving = rest + U0, to round-off
+    for k in ("frame", "lab", "varying"):
+        assert abs(m[f"{k}_order"] - 2) < 0.15
+    assert m["lab_rel_error"] > m["frame_rel_error"]  # advection by U0 costs accuracy
+
+
+def test_shear_wave_phase():
+    r = run_case("shear-wave")
+    m = r["metrics"]
+    assert r["passed"], m
+    assert abs(m["lag_over_prediction"] - 1) < 0.02
+    assert m["co_moving_phase_error"] < 1e-12
+    # second-order central: about 10% of a wavelength behind after a 4-wavelength transit at
+    # 16 points per wavelength; 1% needs about 50 points per wavelength
+    assert 0.09 < m["phase_error_16ppw"] < 0.11
+    assert 45 < m["ppw_for_1pct"] < 56
+
+
+@pytest.mark.parametrize("dtype,tol", [("float64", 1e-12), ("float32", 1e-5)])
+def test_projection(dtype, tol):
+    r = run_case("projection", dtype=dtype)
+    assert r["passed"], r["metrics"]
+    assert r["metrics"]["divergence"] < tol
+    assert r["metrics"]["checkerboard_change"] == 0.0
+
+
+def test_momentum_conserved():
+    r = run_case("momentum")
+    assert r["passed"] and r["metrics"]["drift"] < 1e-13, r["metrics"]
+    assert r["metrics"]["kinetic_energy_ratio"] < 0.9   # energy does decay
+
+
+def test_skew_form_is_energy_neutral():
+    grid = Grid(48, 32, 2.0, 1.5)
+    u = random_solenoidal(grid, seed=3)
+    n = fluid.advection(u, jnp.asarray([0.3, -0.1]), grid, "skew")
+    assert abs(float(jnp.sum(u * n))) < 1e-12 * float(jnp.sum(jnp.abs(u * n)))
+    # the conservative form is not energy-neutral, but it is momentum-neutral
+    nc = fluid.advection(u, jnp.asarray([0.3, -0.1]), grid, "conservative")
+    assert float(jnp.max(jnp.abs(jnp.sum(nc, axis=(1, 2))))) < 1e-12
+
+
+def _tgv_state(grid, dtype, re=50.0, dt=0.01, config=None):
+    X, Y = grid.nodes()
+    u0 = jnp.asarray(np.stack([np.sin(X) * np.cos(Y), -np.cos(X) * np.sin(Y)]), dtype)
+    config = config or fluid.FlowConfig(grid)
+    params = fluid.FlowParams(re=jnp.asarray(re, dtype), dt=jnp.asarray(dt, dtype))
+    return config, fluid.init_flow_state(config, u0, params), params
+
+
+def test_diagnostics_on_taylor_green():
+    grid = Grid(32, 32, 2 * np.pi, 2 * np.pi)
+    _, s, p = _tgv_state(grid, "float64")
+    # <|u|^2/2> = 1/4 exactly on the grid; momentum 0
+    assert abs(float(kinetic_energy(s.u, grid)) - 0.25 * (2 * np.pi) ** 2) < 1e-12
+    assert float(jnp.max(jnp.abs(momentum(s.u, grid)))) < 1e-12
+    # compact curl of TGV at the centres: 2 sin x sin y times the stencil factor sin(h)/h
+    Xc, Yc = grid.centres()
+    h = grid.hx
+    exact = 2 * np.sin(Xc) * np.sin(Yc) * (np.sin(h / 2) / (h / 2)) * np.cos(h / 2)
+    assert np.max(np.abs(np.asarray(vorticity(s.u, grid)) - exact)) < 1e-12
+    # max(|sin x cos y| + |cos x sin y|) = max|sin(x + y)| = 1, reached on the nodes
+    assert abs(float(max_cfl(s.u, s.frame_u, p.dt, grid)) - 0.01 / h) < 1e-12
+
+
+def test_float32_runs_and_matches_float64():
+    grid = Grid(32, 32, 2 * np.pi, 2 * np.pi)
+    out = {}
+    for dtype in ("float32", "float64"):
+        config, s, p = _tgv_state(grid, dtype)
+        step = jax.jit(fluid.make_flow_step(config))
+        for _ in range(20):
+            s = step(s, p)
+        assert s.u.dtype == jnp.dtype(dtype) and s.x0.dtype == jnp.dtype(dtype)
+        out[dtype] = np.asarray(s.u, np.float64)
+    assert np.max(np.abs(out["float32"] - out["float64"])) < 1e-5
+
+
+def _run(config, s, p, n):
+    step = fluid.make_flow_step(config)
+    return jax.lax.fori_loop(0, n, lambda i, s: step(s, p), s)
+
+
+def test_vmap_over_re_and_initial_state():
+    grid = Grid(32, 32, 2 * np.pi, 2 * np.pi)
+    config, s, p = _tgv_state(grid, "float64")
+    res = jnp.asarray([20.0, 50.0, 200.0])
+    batched = jax.jit(jax.vmap(lambda re: _run(config, s, fluid.FlowParams(re=re, dt=p.dt), 10).u))(res)
+    for i, re in enumerate(res):
+        one = _run(config, s, fluid.FlowParams(re=re, dt=p.dt), 10).u
+        np.testing.assert_allclose(batched[i], one, rtol=0, atol=1e-13)
+    states = jax.vmap(lambda a: jax.tree.map(lambda x: x * a if x.dtype.kind == "f" else x, s))(
+        jnp.asarray([0.5, 1.0]))
+    out = jax.vmap(lambda st: _run(config, st, p, 10).u)(states)
+    np.testing.assert_allclose(out[1], _run(config, s, p, 10).u, atol=1e-13)
+
+
+def test_grad_matches_finite_differences():
+    """d(kinetic energy after 15 steps)/d(Re) and /d(force amplitude), central FD."""
+    grid = Grid(16, 16, 2 * np.pi, 2 * np.pi)
+    config = fluid.FlowConfig(grid, body_force=True)
+    X, Y = grid.nodes()
+    shape = jnp.asarray(np.stack([np.sin(2 * Y), 0 * Y]))
+    u0 = random_solenoidal(grid, seed=1)
+
+    def energy(re, amp):
+        p = fluid.FlowParams(re=re, dt=jnp.asarray(0.02), force=amp * shape)
+        s = fluid.init_flow_state(config, u0, p)
+        return kinetic_energy(_run(config, s, p, 15).u, grid)
+
+    g = jax.grad(energy, argnums=(0, 1))(30.0, 0.5)
+    for i, eps in ((0, 1e-3), (1, 1e-5)):
+        a = [30.0, 0.5]
+        hi, lo = list(a), list(a)
+        hi[i] += eps
+        lo[i] -= eps
+        fd = (energy(*hi) - energy(*lo)) / (2 * eps)
+        assert abs(float(g[i]) - float(fd)) < 1e-6 * max(1.0, abs(float(fd))), (i, g[i], fd)
+
+
+def _all_eqns(jaxpr):
+    """Every equation of a jaxpr, descending into sub-jaxprs (pjit, scan, ...)."""
+    for e in jaxpr.eqns:
+        yield e
+        for v in e.params.values():
+            for sub in (v if isinstance(v, (tuple, list)) else (v,)):
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    yield from _all_eqns(inner)
+
+
+def test_optional_terms_are_absent_from_the_compiled_step():
+    grid = Grid(16, 16, 1.0, 1.0)
+    u0 = random_solenoidal(grid)
+
+    def jaxpr(config, force):
+        p = fluid.FlowParams(re=jnp.asarray(100.0), dt=jnp.asarray(1e-3), force=force)
+        s = fluid.init_flow_state(config, u0, p)
+        return jax.make_jaxpr(fluid.make_flow_step(config))(s, p)
+
+    plain = jaxpr(fluid.FlowConfig(grid), None)
+    forced = jaxpr(fluid.FlowConfig(grid, body_force=True), jnp.zeros((2, 16, 16)))
+    sponge = jaxpr(fluid.FlowConfig(grid, fringe=fluid.Fringe()), None)
+    n = lambda j: len(j.jaxpr.eqns)
+    # the plain step's inputs carry no force field; the forced one adds exactly the add
+    assert len(plain.jaxpr.invars) + 1 == len(forced.jaxpr.invars)
+    assert n(forced) == n(plain) + 1
+    assert n(sponge) > n(plain)
+    # no constant of the fringe's profile shape is closed over by the plain step
+    assert all(np.shape(c) != (16, 16) for c in plain.consts)
+    assert any(np.shape(c) == (16, 16) for c in sponge.consts)
+    # explicit viscosity: one FFT pair, Crank-Nicolson: two (the rfft2 of a vector field)
+    ffts = lambda j: [e for e in _all_eqns(j.jaxpr) if e.primitive.name == "fft"]
+    expl = jaxpr(fluid.FlowConfig(grid, viscous="explicit"), None)
+    assert len(ffts(expl)) == 2
+    assert ffts(plain)[0].invars[0].aval.shape[0] == 2
+
+
+def test_fringe_relaxes_to_target():
+    grid = Grid(32, 32, 1.0, 1.0)
+    config = fluid.FlowConfig(grid, fringe=fluid.Fringe(width=0.2, strength=50.0,
+                                                        velocity=(0.5, 0.0), axes="x"))
+    u0 = jnp.zeros((2, 32, 32))
+    p = fluid.FlowParams(re=jnp.asarray(100.0), dt=jnp.asarray(5e-3))
+    s = _run(config, fluid.init_flow_state(config, u0, p), p, 400)
+    # a uniform stream is divergence-free and is the fringe's fixed point: it fills the box
+    assert abs(float(jnp.mean(s.u[0])) - 0.5) < 0.05
+
+
+def test_rollout_flags_blow_up_and_keeps_last_good_state():
+    grid = Grid(32, 32, 2 * np.pi, 2 * np.pi)
+    config, s, _ = _tgv_state(grid, "float64")
+    step = fluid.make_flow_step(config)
+    good = fluid.FlowParams(re=jnp.asarray(1e3), dt=jnp.asarray(0.02))
+    bad = fluid.FlowParams(re=jnp.asarray(1e3), dt=jnp.asarray(0.6))   # CFL about 12
+    run = jax.jit(lambda p: rollout(step, s, p, 10, 5, lambda st, p: kinetic_energy(st.u, grid),
+                                    flow_check(grid)))
+    _, st_good, _ = run(good)
+    assert int(st_good.code) == OK
+    final, st, ke = run(bad)
+    assert int(st.code) in (CFL, NONFINITE) and int(st.step) == 5
+    assert np.all(np.isfinite(np.asarray(final.u))) and np.all(np.isfinite(np.asarray(ke)))
+    # a batch with one diverging member: the others are untouched
+    batch = jax.vmap(run)(fluid.FlowParams(re=jnp.asarray([1e3, 1e3]), dt=jnp.asarray([0.02, 0.6])))
+    assert list(np.asarray(batch[1].code)) == [OK, int(st.code)]
+    np.testing.assert_allclose(batch[2][0], run(good)[2], rtol=1e-12)
+
+
+@pytest.mark.parametrize("kwargs,name", [
+    (dict(nx=33, ny=32, lx=1.0, ly=1.0), "nx"), (dict(nx=32, ny=0, lx=1.0, ly=1.0), "ny"),
+    (dict(nx=32, ny=32, lx=-1.0, ly=1.0), "lx"), (dict(nx=32, ny=32, lx=1.0, ly=0.0), "ly")])
+def test_bad_grid(kwargs, name):
+    with pytest.raises(ValueError, match=rf"^{name} must be"):
+        Grid(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs,name", [(dict(re=0.0, dt=1e-3), "re"),
+                                         (dict(re=-5.0, dt=1e-3), "re"),
+                                         (dict(re=100.0, dt=0.0), "dt"),
+                                         (dict(re=100.0, dt=float("nan")), "dt")])
+def test_bad_params(kwargs, name):
+    with pytest.raises(ValueError, match=rf"^{name} must be > 0"):
+        fluid.FlowParams(**{k: jnp.asarray(v) for k, v in kwargs.items()})
+
+
+def test_cli_validate_and_demo(tmp_path, capsys):
+    assert main(["validate", "projection"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["case"] == "projection" and out["passed"] is True
+    assert set(out) == {"case", "passed", "metrics", "bands", "parameters"}
+    assert main(["validate", "--list"]) == 0
+    assert "taylor-green" in capsys.readouterr().out
+    assert main(["demo", "--out", str(tmp_path), "--n", "64", "--t-end", "0.2"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["status"] == "ok" and res["max_divergence"] < 1e-3
+    from fishjax.io import read_series
+    cfg, t, series = read_series(res["h5"])
+    assert cfg["nx"] == 64 and series["vorticity"].shape == (len(t), 64, 64)
+    assert (tmp_path / "demo.png").stat().st_size > 10_000
