@@ -44,9 +44,20 @@ from .params import check_positive
 # --------------------------------------------------------------------------------------
 
 
-def _shift(a, s: int, axis: int):
-    """``a[i+s]`` along ``axis`` (periodic)."""
-    return jnp.roll(a, -s, axis=axis)
+def _pad(f):
+    """Periodic halo of one cell on the last two axes: (..., nx+2, ny+2).
+
+    Every stencil below reads shifted *slices* of one padded array, which XLA fuses into
+    a single loop; ``jnp.roll`` would materialise each shifted copy (measured 1.25x slower
+    on the advection term at 256^2)."""
+    f = jnp.concatenate([f[..., -1:, :], f, f[..., :1, :]], axis=-2)
+    return jnp.concatenate([f[..., -1:], f, f[..., :1]], axis=-1)
+
+
+def _at(fp, i: int, j: int):
+    """``f[x + i, y + j]`` (periodic) from the padded array ``fp = _pad(f)``."""
+    nx, ny = fp.shape[-2] - 2, fp.shape[-1] - 2
+    return fp[..., 1 + i:1 + i + nx, 1 + j:1 + j + ny]
 
 
 def divergence(u, grid: Grid):
@@ -57,49 +68,58 @@ def divergence(u, grid: Grid):
 
     **Arguments:** `u` (2, nx, ny). **Returns:** (nx, ny) at centres, units 1/time.
     """
-    ux, uy = u[0], u[1]
-    ax_sum = ux + _shift(ux, 1, -1)                       # u_{i,j} + u_{i,j+1}
-    ay_sum = uy + _shift(uy, 1, -2)                       # v_{i,j} + v_{i+1,j}
-    return ((_shift(ax_sum, 1, -2) - ax_sum) / (2 * grid.hx)
-            + (_shift(ay_sum, 1, -1) - ay_sum) / (2 * grid.hy))
+    up = _pad(u)
+    ux, uy = up[0], up[1]
+    return ((_at(ux, 1, 0) + _at(ux, 1, 1) - _at(ux, 0, 0) - _at(ux, 0, 1)) / (2 * grid.hx)
+            + (_at(uy, 0, 1) + _at(uy, 1, 1) - _at(uy, 0, 0) - _at(uy, 1, 0)) / (2 * grid.hy))
 
 
 def gradient(c, grid: Grid):
-    """Discrete gradient ``G c = -D^T c``, centres -> nodes.
+    """Discrete gradient ``G c = -D^T c``, centres -> nodes::
+
+        (G_x c)_{i,j} = [c_{i+1/2,j+1/2} + c_{i+1/2,j-1/2} - c_{i-1/2,j+1/2} - c_{i-1/2,j-1/2}] / (2 hx)
 
     **Arguments:** `c` (nx, ny) at centres. **Returns:** (2, nx, ny) at nodes.
     """
-    sy = c + _shift(c, -1, -1)                            # c_{i,j} + c_{i,j-1}
-    sx = c + _shift(c, -1, -2)                            # c_{i,j} + c_{i-1,j}
-    gx = (sy - _shift(sy, -1, -2)) / (2 * grid.hx)
-    gy = (sx - _shift(sx, -1, -1)) / (2 * grid.hy)
-    return jnp.stack([gx, gy])
+    cp = _pad(c)
+    c00, c0m, cm0, cmm = _at(cp, 0, 0), _at(cp, 0, -1), _at(cp, -1, 0), _at(cp, -1, -1)
+    return jnp.stack([(c00 + c0m - cm0 - cmm) / (2 * grid.hx),
+                      (c00 + cm0 - c0m - cmm) / (2 * grid.hy)])
 
 
 def curl(u, grid: Grid):
     """Vorticity ``dv/dx - du/dy`` with the compact stencil of ``D``, nodes -> centres."""
-    ux, uy = u[0], u[1]
-    vy_sum = uy + _shift(uy, 1, -1)
-    ux_sum = ux + _shift(ux, 1, -2)
-    return ((_shift(vy_sum, 1, -2) - vy_sum) / (2 * grid.hx)
-            - (_shift(ux_sum, 1, -1) - ux_sum) / (2 * grid.hy))
+    up = _pad(u)
+    ux, uy = up[0], up[1]
+    return ((_at(uy, 1, 0) + _at(uy, 1, 1) - _at(uy, 0, 0) - _at(uy, 0, 1)) / (2 * grid.hx)
+            - (_at(ux, 0, 1) + _at(ux, 1, 1) - _at(ux, 0, 0) - _at(ux, 1, 0)) / (2 * grid.hy))
+
+
+def _laplacian_padded(fp, grid: Grid):
+    f = _at(fp, 0, 0)
+    return ((_at(fp, 1, 0) - 2 * f + _at(fp, -1, 0)) / grid.hx**2
+            + (_at(fp, 0, 1) - 2 * f + _at(fp, 0, -1)) / grid.hy**2)
 
 
 def laplacian(f, grid: Grid):
     """Five-point Laplacian on nodes; acts on the last two axes."""
-    return ((_shift(f, 1, -2) - 2 * f + _shift(f, -1, -2)) / grid.hx**2
-            + (_shift(f, 1, -1) - 2 * f + _shift(f, -1, -1)) / grid.hy**2)
-
-
-def _ddx(f, grid):
-    return (_shift(f, 1, -2) - _shift(f, -1, -2)) / (2 * grid.hx)
-
-
-def _ddy(f, grid):
-    return (_shift(f, 1, -1) - _shift(f, -1, -1)) / (2 * grid.hy)
+    return _laplacian_padded(_pad(f), grid)
 
 
 AdvectionForm = Literal["conservative", "skew"]
+
+
+def _advection_padded(up, U, grid: Grid, form: AdvectionForm):
+    ax = up[0] - U[0]
+    ay = up[1] - U[1]
+    fx, fy = ax * up, ay * up
+    flux = ((_at(fx, 1, 0) - _at(fx, -1, 0)) / (2 * grid.hx)
+            + (_at(fy, 0, 1) - _at(fy, 0, -1)) / (2 * grid.hy))
+    if form == "conservative":
+        return flux
+    grad_x = (_at(up, 1, 0) - _at(up, -1, 0)) / (2 * grid.hx)
+    grad_y = (_at(up, 0, 1) - _at(up, 0, -1)) / (2 * grid.hy)
+    return 0.5 * (flux + _at(ax, 0, 0) * grad_x + _at(ay, 0, 0) * grad_y)
 
 
 def advection(u, U, grid: Grid, form: AdvectionForm = "conservative"):
@@ -115,12 +135,7 @@ def advection(u, U, grid: Grid, form: AdvectionForm = "conservative"):
 
     **Returns:** (2, nx, ny).
     """
-    ax = u[0] - U[0]
-    ay = u[1] - U[1]
-    flux = _ddx(ax * u, grid) + _ddy(ay * u, grid)
-    if form == "conservative":
-        return flux
-    return 0.5 * (flux + ax * _ddx(u, grid) + ay * _ddy(u, grid))
+    return _advection_padded(_pad(u), U, grid, form)
 
 
 # --------------------------------------------------------------------------------------
@@ -294,11 +309,12 @@ class FlowState(eqx.Module):
 
 def _explicit_tendency(config: FlowConfig, u, frame_u, params: FlowParams):
     """Terms integrated by AB2: ``-N + f`` (+ viscosity when explicit)."""
-    g = -advection(u, frame_u, config.grid, config.advection)
+    up = _pad(u)
+    g = -_advection_padded(up, frame_u, config.grid, config.advection)
     if config.body_force:
         g = g + params.force
     if config.viscous == "explicit":
-        g = g + laplacian(u, config.grid) / params.re
+        g = g + _laplacian_padded(up, config.grid) / params.re
     return g
 
 

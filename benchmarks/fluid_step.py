@@ -1,0 +1,238 @@
+"""Cost of one periodic flow step, in nanoseconds per cell per time step, side by side.
+
+    python benchmarks/fluid_step.py            # full run (about 5 minutes on 2 cores)
+    python benchmarks/fluid_step.py --quick    # fewer repeats
+
+Implementations, all float32, grids 128^2, 256^2, 512x256, batch 1 and 16 (vmap):
+
+- ``fishjax-cn``: fishjax's default step (AB2 + Crank-Nicolson, projection in Fourier
+  space, two FFT pairs);
+- ``fishjax-explicit``: fishjax with explicit viscosity (one FFT pair);
+- ``numpy-cn`` / ``numpy-explicit``: the same two steps in NumPy + scipy.fft;
+- ``jax-cfd``: jax-cfd 0.2.1's ``semi_implicit_navier_stokes`` (staggered FVM, van Leer,
+  ``solve_fast_diag``), in its own virtual environment with the JAX it supports (0.4.28);
+- ``fft-pair``: one ``jnp.fft.rfft2`` + ``irfft2`` of a scalar field;
+- ``limit-*``: the FFT- and memory-bound estimate for each fishjax step,
+  ``pairs * t(fft-pair) + bytes / bandwidth`` with the copy bandwidth measured in the same run.
+
+Writes ``benchmarks/results/fluid_step.json`` (a list of records ``{"impl", "nx", "ny",
+"batch", "dtype", "ns_per_cell_step"}``) and the table in ``benchmarks/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.fft as sfft
+
+from fishjax import fluid
+from fishjax.grid import Grid
+from fishjax.validation.flow_cases import random_solenoidal
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+GRIDS = [(128, 128), (256, 256), (512, 256)]
+BATCHES = [1, 16]
+# unavoidable non-FFT memory traffic per cell (bytes, float32 fields): explicit = tendency
+# (read u, n_prev; write g, r: 8 fields) + divergence (read r, write div: 3) + gradient
+# update (read r, phi; write u: 5); CN = tendency (8) + spectral multiply of the two
+# complex half-spectra (read and write 2 x 2 x 1/2-size complex = 4) + halo of u (4)
+TRAFFIC = {"fishjax-explicit": 4 * 16, "fishjax-cn": 4 * 16}
+PAIRS = {"fishjax-explicit": 1, "fishjax-cn": 2}
+
+
+def _best(f, x, repeats):
+    jax.block_until_ready(f(x))
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(f(x))
+        out.append(time.perf_counter() - t)
+    return min(out)
+
+
+def fishjax_step(nx, ny, batch, viscous, n_steps, repeats):
+    grid = Grid(nx, ny, 2 * np.pi * nx / ny, 2 * np.pi)
+    config = fluid.FlowConfig(grid, viscous=viscous)
+    params = fluid.FlowParams(re=jnp.asarray(1e3, jnp.float32),
+                              dt=jnp.asarray(0.2 * grid.hx, jnp.float32))
+    state = fluid.init_flow_state(config, random_solenoidal(grid, dtype="float32"), params)
+    step = fluid.make_flow_step(config)
+    run = lambda s: jax.lax.scan(lambda s, _: (step(s, params), None), s, None, length=n_steps)[0]
+    if batch > 1:
+        state = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), state)
+        run = jax.vmap(run)
+    return _best(jax.jit(run), state, repeats) / (n_steps * nx * ny * batch) * 1e9
+
+
+def fft_pair(nx, ny, batch, n_steps, repeats):
+    c = jnp.asarray(np.random.default_rng(0).standard_normal((batch, nx, ny)), jnp.float32)
+    pair = lambda c: jnp.fft.irfft2(jnp.fft.rfft2(c) * 0.5, s=(nx, ny))
+    run = lambda c: jax.lax.fori_loop(0, n_steps, lambda i, c: pair(c), c)
+    return _best(jax.jit(run), c, repeats) / (n_steps * nx * ny * batch) * 1e9
+
+
+def copy_bandwidth(repeats):
+    """Read+write bytes per second of a fused elementwise update of a 64 MiB array."""
+    x = jnp.ones((16 * 1024 * 1024,), jnp.float32)
+    f = jax.jit(lambda x: jax.lax.fori_loop(0, 10, lambda i, y: y * 1.0001 + 1e-7, x))
+    return 10 * 2 * x.nbytes / _best(f, x, repeats)
+
+
+def numpy_step(nx, ny, batch, viscous, n_steps, repeats):
+    """fishjax's step in NumPy + scipy.fft: same stencils, same projection, same AB2."""
+    grid = Grid(nx, ny, 2 * np.pi * nx / ny, 2 * np.pi)
+    hx, hy = grid.hx, grid.hy
+    dx, dy, inv_dg, lap_sym = fluid.symbols(grid, np.float32)
+    u = np.broadcast_to(np.asarray(random_solenoidal(grid, dtype="float32")),
+                        (batch, 2, nx, ny)).copy()
+    n_prev = np.zeros_like(u)
+    dt, re = np.float32(0.2 * hx), np.float32(1e3)
+    sh = lambda f, i, ax: np.roll(f, -i, axis=ax)
+
+    def tendency(u):
+        ax, ay = u[:, :1], u[:, 1:]
+        g = -((sh(ax * u, 1, -2) - sh(ax * u, -1, -2)) / (2 * hx)
+              + (sh(ay * u, 1, -1) - sh(ay * u, -1, -1)) / (2 * hy))
+        lap = ((sh(u, 1, -2) - 2 * u + sh(u, -1, -2)) / hx**2
+               + (sh(u, 1, -1) - 2 * u + sh(u, -1, -1)) / hy**2)
+        return g, lap
+
+    def step(u, n_prev):
+        g, lap = tendency(u)
+        if viscous == "explicit":
+            g = g + lap / re
+            r = u + dt * (1.5 * g - 0.5 * n_prev)
+            ux, uy = r[:, 0], r[:, 1]
+            sx, sy = ux + sh(ux, 1, -1), uy + sh(uy, 1, -2)
+            div = (sh(sx, 1, -2) - sx) / (2 * hx) + (sh(sy, 1, -1) - sy) / (2 * hy)
+            phi = sfft.irfft2(sfft.rfft2(div) * inv_dg, s=(nx, ny))
+            cy, cx = phi + sh(phi, -1, -1), phi + sh(phi, -1, -2)
+            r[:, 0] -= (cy - sh(cy, -1, -2)) / (2 * hx)
+            r[:, 1] -= (cx - sh(cx, -1, -1)) / (2 * hy)
+            return r, g
+        a = dt / (2 * re)
+        r = u + dt * (1.5 * g - 0.5 * n_prev) + a * lap
+        w = sfft.rfft2(r) / (1 - a * lap_sym)
+        phi = (dx * w[:, 0] + dy * w[:, 1]) * inv_dg
+        w[:, 0] += np.conj(dx) * phi
+        w[:, 1] += np.conj(dy) * phi
+        return sfft.irfft2(w, s=(nx, ny)).astype(np.float32), g
+
+    def run(_):
+        s = (u, n_prev)
+        for _ in range(n_steps):
+            s = step(*s)
+        return s
+
+    run(None)
+    best = min(_time_np(run) for _ in range(repeats))
+    return best / (n_steps * nx * ny * batch) * 1e9
+
+
+def _time_np(f):
+    t = time.perf_counter()
+    f(None)
+    return time.perf_counter() - t
+
+
+def jaxcfd_records(cases):
+    """Run jax-cfd in its own virtual environment (built on first use)."""
+    venv = os.path.join(HERE, ".venv-jaxcfd")
+    py = os.path.join(venv, "bin", "python")
+    if not os.path.exists(py):
+        subprocess.run([sys.executable, "-m", "venv", venv], check=True)
+        subprocess.run([py, "-m", "pip", "install", "-q", "jax[cpu]==0.4.28", "jax-cfd==0.2.1"],
+                       check=True)
+    out = subprocess.run([py, os.path.join(HERE, "_jaxcfd_step.py"), json.dumps(cases)],
+                         check=True, capture_output=True, text=True).stdout
+    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+
+
+def table(records) -> str:
+    impls = ["fishjax-explicit", "fishjax-cn", "jax-cfd", "numpy-explicit", "numpy-cn",
+             "fft-pair", "limit-fishjax-explicit", "limit-fishjax-cn"]
+    cols = [(nx, ny, b) for nx, ny in GRIDS for b in BATCHES]
+    idx = {(r["impl"], r["nx"], r["ny"], r["batch"]): r["ns_per_cell_step"] for r in records}
+    head = "| implementation | " + " | ".join(f"{nx}x{ny} B={b}" for nx, ny, b in cols) + " |"
+    lines = [head, "|---" * (len(cols) + 1) + "|"]
+    for impl in impls:
+        vals = [idx.get((impl, *c)) for c in cols]
+        if any(v is not None for v in vals):
+            lines.append(f"| {impl} | " + " | ".join("-" if v is None else f"{v:.2f}" for v in vals)
+                         + " |")
+    for impl in ("fishjax-explicit", "fishjax-cn"):
+        r_cfd = [idx[(impl, *c)] / idx[("jax-cfd", *c)] for c in cols if ("jax-cfd", *c) in idx]
+        r_lim = [idx[(impl, *c)] / idx[(f"limit-{impl}", *c)] for c in cols]
+        if r_cfd:
+            lines.append(f"| {impl} / jax-cfd | " + " | ".join(f"{v:.2f}" for v in r_cfd) + " |")
+        lines.append(f"| {impl} / its limit | " + " | ".join(f"{v:.2f}" for v in r_lim) + " |")
+    return "\n".join(lines)
+
+
+def write_readme_section(name: str, body: str) -> None:
+    """Replace the section between ``<!-- name -->`` markers in benchmarks/README.md."""
+    path = os.path.join(HERE, "README.md")
+    text = open(path).read() if os.path.exists(path) else "# fishjax benchmarks\n"
+    start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
+    block = f"{start}\n{body}\n{end}"
+    if start in text:
+        text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    open(path, "w").write(text)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-jaxcfd", action="store_true")
+    args = ap.parse_args()
+    reps = 2 if args.quick else 5
+    records = []
+
+    def add(impl, nx, ny, b, ns, **extra):
+        records.append({"impl": impl, "nx": nx, "ny": ny, "batch": b, "dtype": "float32",
+                        "ns_per_cell_step": ns, **extra})
+        print(f"{impl:24s} {nx}x{ny} B={b:<3d} {ns:8.2f} ns/cell/step", flush=True)
+
+    bw = copy_bandwidth(reps)
+    print(f"copy bandwidth {bw / 1e9:.1f} GB/s")
+    for nx, ny in GRIDS:
+        for b in BATCHES:
+            n = max(5, int(4e6 // (nx * ny * b)))
+            for viscous, impl in (("explicit", "fishjax-explicit"), ("crank-nicolson", "fishjax-cn")):
+                add(impl, nx, ny, b, fishjax_step(nx, ny, b, viscous, n, reps), jax=jax.__version__)
+            pair = fft_pair(nx, ny, b, n, reps)
+            add("fft-pair", nx, ny, b, pair)
+            for impl in ("fishjax-explicit", "fishjax-cn"):
+                add(f"limit-{impl}", nx, ny, b, PAIRS[impl] * pair + TRAFFIC[impl] / bw * 1e9,
+                    copy_bandwidth_gbs=bw / 1e9)
+            nn = max(2, n // 10)
+            add("numpy-explicit", nx, ny, b, numpy_step(nx, ny, b, "explicit", nn, max(2, reps // 2)))
+            add("numpy-cn", nx, ny, b, numpy_step(nx, ny, b, "crank-nicolson", nn, max(2, reps // 2)))
+    if not args.no_jaxcfd:
+        cases = [[nx, ny, b, max(5, int(4e6 // (nx * ny * b))), reps] for nx, ny in GRIDS
+                 for b in BATCHES]
+        for r in jaxcfd_records(cases):
+            add(r.pop("impl"), r.pop("nx"), r.pop("ny"), r.pop("batch"), r.pop("ns_per_cell_step"),
+                jax=r.get("jax_version"))
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    with open(os.path.join(HERE, "results", "fluid_step.json"), "w") as f:
+        json.dump(records, f, indent=1)
+    body = ("## Flow step (`benchmarks/fluid_step.py`)\n\nns per cell per time step, float32, "
+            f"2 CPU cores, JAX {jax.__version__} (jax-cfd on JAX 0.4.28); B = batch (vmap), "
+            "per-simulation cost. Measured " + time.strftime("%Y-%m-%d") + ".\n\n" + table(records))
+    write_readme_section("fluid_step", body)
+    print(table(records))
+
+
+if __name__ == "__main__":
+    main()
