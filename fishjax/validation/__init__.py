@@ -16,5 +16,6 @@ from typing import Callable
 from .registry import CASES, case, run_case
 
 from . import flow_cases as _flow_cases  # noqa: F401  (registers the cases)
+from . import solid_cases as _solid_cases  # noqa: F401
 
 __all__ = ["CASES", "case", "run_case"]

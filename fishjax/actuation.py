@@ -1,0 +1,64 @@
+"""The active stretch field lambda_a(s, Y, t): the seed's muscle model ([S] eq. 3, 8).
+
+Sinusoidal law, with the typos of [S] eq. 3 corrected as design/method.md 2.2 explains
+(inactive means ``lambda_a = 1``, not 0; the R half-period uses ``|sin|``; the R decay is
+measured from the R face)::
+
+    lambda_a = 1 - alpha_L sin+(2 pi t/T)  exp(-(h - Y)/d0)     while sin(2 pi t/T) >= 0
+    lambda_a = 1 - alpha_R sin+(-2 pi t/T) exp(-Y/d0)           while sin(2 pi t/T) <  0
+
+on the active segment ``head <= s <= head + delta`` and 1 elsewhere. One face contracts at
+a time: the left (Y = h) face in the first half of each period, the right face in the
+second. ``alpha_L`` and ``alpha_R`` are traced, so a controller may change them every
+control interval.
+
+Constant law (static tests): ``lambda_a = 1 - alpha_L exp(-(h-Y)/d0) - alpha_R exp(-Y/d0)``
+on the active segment (with one of the two amplitudes zero it is the one-face profile).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from .beam import BeamGeometry
+from .grid import _require
+from .params import check_range
+
+KINDS = ("sinusoidal", "constant")
+
+
+class Actuation(eqx.Module):
+    """Static description of the actuation law: ``kind`` (``"sinusoidal"`` or
+    ``"constant"``) and the ``period`` T (> 0; [S]: T = 2)."""
+
+    kind: str = eqx.field(static=True, default="sinusoidal")
+    period: float = eqx.field(static=True, default=2.0)
+
+    def __check_init__(self):
+        _require(self.kind in KINDS, "actuation kind", f"one of {KINDS}", self.kind)
+        _require(self.period > 0, "period (T)", "> 0", self.period)
+
+
+def check_amplitudes(alpha_l, alpha_r) -> None:
+    """alpha_L, alpha_R in [0, 1) (a contraction ratio lambda_a = 1 - alpha > 0)."""
+    check_range("alpha_L", alpha_l, lo=0, hi=1, hi_open=True)
+    check_range("alpha_R", alpha_r, lo=0, hi=1, hi_open=True)
+
+
+def face_profiles(geometry: BeamGeometry, s, Y):
+    """Decay profiles ``(f_L, f_R)`` of the two faces times the active-segment mask."""
+    on = (s >= geometry.head - 1e-12) & (s <= geometry.head + geometry.delta + 1e-12)
+    d0 = geometry.decay
+    f_l = jnp.where(on, jnp.exp(-(geometry.thickness - Y) / d0), 0.0)
+    f_r = jnp.where(on, jnp.exp(-Y / d0), 0.0)
+    return f_l, f_r
+
+
+def active_stretch(actuation: Actuation, geometry: BeamGeometry, s, Y, t, alpha_l, alpha_r):
+    """``lambda_a`` at body points ``(s, Y)`` (any shape) at time ``t``."""
+    f_l, f_r = face_profiles(geometry, s, Y)
+    if actuation.kind == "constant":
+        return 1 - alpha_l * f_l - alpha_r * f_r
+    phase = jnp.sin(2 * jnp.pi * t / actuation.period)
+    return 1 - alpha_l * jnp.maximum(phase, 0) * f_l - alpha_r * jnp.maximum(-phase, 0) * f_r

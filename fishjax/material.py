@@ -1,0 +1,111 @@
+"""Compressible neo-Hookean material with active strain (method.md 2.1; [S] eqs. 1-2, 6, 14).
+
+Multiplicative split ``F = F_e F_a`` with ``F_a = diag(lambda_a, 1/lambda_a)`` in the body
+axes, so ``B_e = F C_a^{-1} F^T`` with ``C_a^{-1} = diag(lambda_a^-2, lambda_a^2)``. The
+stored energy per reference area
+
+    W = G/2 (tr(F C_a^{-1} F^T) - 2)  +  [ -G ln J + K0/2 (ln J)^2 ]
+        `------ isochoric part -----'    `---- volumetric part ---'
+
+gives the first Piola stress ``P = G (F C_a^{-1} - F^{-T}) + K0 ln J F^{-T}``, i.e. the
+seed's Kirchhoff stress ``tau = G (B_e - I) + K0 ln J I``. The two parts are integrated
+with the mesh's ``iso`` and ``vol`` quadrature sets (selective-reduced integration for
+the default element). Lengths in body lengths; stresses in rho_f U_c^2.
+
+Internal nodal forces are hand-coded, ``f_a = -sum_q w_q P(F_q) grad N_a``, and tested
+against ``-jax.grad`` of the total energy.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .beam import BeamMesh, Quadrature
+from .params import check_range
+
+
+class Material(eqx.Module):
+    """Traced material parameters: shear modulus ``G`` (> 0) and bulk-like modulus ``K0``
+    (>= 0), both in units of rho_f U_c^2. Seed: G = 1000, K0 = 1e4."""
+
+    G: jax.Array
+    K0: jax.Array
+
+    def __check_init__(self):
+        check_range("G", self.G, lo=0, lo_open=True, allowed="> 0")
+        check_range("K0", self.K0, lo=0, allowed=">= 0")
+
+
+def deformation_gradient(q: Quadrature, x):
+    """``F = sum_a x_a (x) grad N_a`` at every point, (Ne, nq, 2, 2), from nodes x (Nn, 2)."""
+    return jnp.einsum("eai,eqaj->eqij", x[q.conn], q.dN)
+
+
+def _det(F):
+    return F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
+
+
+def isochoric_energy_density(F, lam, G):
+    """``G/2 (tr(F C_a^{-1} F^T) - 2)`` with ``C_a^{-1} = diag(lam^-2, lam^2)``."""
+    tr = (F[..., 0, 0] ** 2 + F[..., 1, 0] ** 2) / lam**2 + (F[..., 0, 1] ** 2 + F[..., 1, 1] ** 2) * lam**2
+    return 0.5 * G * (tr - 2)
+
+
+def volumetric_energy_density(F, G, K0):
+    """``-G ln J + K0/2 (ln J)^2``."""
+    lnj = jnp.log(_det(F))
+    return -G * lnj + 0.5 * K0 * lnj**2
+
+
+def total_energy(mesh: BeamMesh, x, material: Material, lam_iso, lam_vol=None):
+    """Total elastic energy (per unit depth) of the configuration ``x`` (Nn, 2).
+
+    `lam_iso`, `lam_vol`: active stretch at the ``iso`` and ``vol`` points, shapes
+    (Ne, nq); the volumetric part does not depend on it (``det F_a = 1``).
+    """
+    del lam_vol
+    Fi = deformation_gradient(mesh.iso, x)
+    Fv = Fi if mesh.vol is mesh.iso else deformation_gradient(mesh.vol, x)
+    return (jnp.sum(mesh.iso.w * isochoric_energy_density(Fi, lam_iso, material.G))
+            + jnp.sum(mesh.vol.w * volumetric_energy_density(Fv, material.G, material.K0)))
+
+
+def _scatter(mesh: BeamMesh, q: Quadrature, P):
+    """``-sum_q w_q P grad N_a`` assembled to nodes, (Nn, 2)."""
+    fe = -jnp.einsum("eq,eqij,eqaj->eai", q.w, P, q.dN)
+    return jnp.zeros((mesh.n_nodes, 2), P.dtype).at[q.conn].add(fe)
+
+
+def internal_forces(mesh: BeamMesh, x, material: Material, lam_iso):
+    """Internal nodal forces ``-dPi/dx`` (Nn, 2); they sum to zero and exert no torque."""
+    Fi = deformation_gradient(mesh.iso, x)
+    scale = jnp.stack([1 / lam_iso**2, lam_iso**2], axis=-1)[..., None, :]   # C_a^{-1} diagonal
+    f = _scatter(mesh, mesh.iso, material.G * Fi * scale)
+    Fv = Fi if mesh.vol is mesh.iso else deformation_gradient(mesh.vol, x)
+    J = _det(Fv)
+    inv_t = jnp.stack([jnp.stack([Fv[..., 1, 1], -Fv[..., 1, 0]], -1),
+                       jnp.stack([-Fv[..., 0, 1], Fv[..., 0, 0]], -1)], -2) / J[..., None, None]
+    coef = material.K0 * jnp.log(J) - material.G
+    return f + _scatter(mesh, mesh.vol, coef[..., None, None] * inv_t)
+
+
+def kirchhoff_stress(F, lam, material: Material):
+    """``tau = G (B_e - I) + K0 ln J I`` at points, (..., 2, 2)."""
+    cinv = jnp.stack([1 / lam**2, lam**2], axis=-1)
+    Be = jnp.einsum("...ik,...k,...jk->...ij", F, cinv, F)
+    eye = jnp.eye(2, dtype=F.dtype)
+    return material.G * (Be - eye) + (material.K0 * jnp.log(_det(F)))[..., None, None] * eye
+
+
+def strain_energy(mesh: BeamMesh, x, material: Material, lam_iso):
+    """The seed's strain-energy objective ``E = int G (tr B_e - 2) dV`` ([S] eq. 14 and the
+    line after it: no factor 1/2), over the reference area with the ``iso`` points."""
+    Fi = deformation_gradient(mesh.iso, x)
+    return 2 * jnp.sum(mesh.iso.w * isochoric_energy_density(Fi, lam_iso, material.G))
+
+
+def jacobians(mesh: BeamMesh, x):
+    """``J = det F`` at the ``iso`` points, (Ne, nq)."""
+    return _det(deformation_gradient(mesh.iso, x))
