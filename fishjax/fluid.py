@@ -307,7 +307,7 @@ class FlowState(eqx.Module):
     n: jax.Array
 
 
-def _explicit_tendency(config: FlowConfig, u, frame_u, params: FlowParams):
+def explicit_tendency(config: FlowConfig, u, frame_u, params: FlowParams):
     """Terms integrated by AB2: ``-N + f`` (+ viscosity when explicit)."""
     up = _pad(u)
     g = -_advection_padded(up, frame_u, config.grid, config.advection)
@@ -327,7 +327,7 @@ def init_flow_state(config: FlowConfig, u0, params: FlowParams, frame_u=(0.0, 0.
              u0.shape)
     u0, _ = project(u0, config.grid)
     frame_u = jnp.asarray(frame_u, u0.dtype)
-    return FlowState(u=u0, n_prev=_explicit_tendency(config, u0, frame_u, params),
+    return FlowState(u=u0, n_prev=explicit_tendency(config, u0, frame_u, params),
                      x0=jnp.asarray(x0, u0.dtype), frame_u=frame_u, frame_u_prev=frame_u,
                      n=jnp.zeros((), jnp.int32))
 
@@ -364,7 +364,7 @@ def make_flow_step(config: FlowConfig):
 
     def step(state: FlowState, params: FlowParams) -> FlowState:
         u = apply_fringe(config, state.u, params.dt)
-        g = _explicit_tendency(config, u, state.frame_u, params)
+        g = explicit_tendency(config, u, state.frame_u, params)
         u_new, _ = predictor(config, u, 1.5 * g - 0.5 * state.n_prev, params)
         x0 = state.x0 + params.dt * (1.5 * state.frame_u - 0.5 * state.frame_u_prev)
         return FlowState(u=u_new, n_prev=g, x0=x0, frame_u=state.frame_u,

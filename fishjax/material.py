@@ -40,7 +40,7 @@ class Material(eqx.Module):
 
 def deformation_gradient(q: Quadrature, x):
     """``F = sum_a x_a (x) grad N_a`` at every point, (Ne, nq, 2, 2), from nodes x (Nn, 2)."""
-    return jnp.einsum("eai,eqaj->eqij", x[q.conn], q.dN)
+    return jnp.einsum("eai,eqaj->eqij", x[q.conn], jnp.asarray(q.dN, x.dtype))
 
 
 def _det(F):
@@ -68,13 +68,14 @@ def total_energy(mesh: BeamMesh, x, material: Material, lam_iso, lam_vol=None):
     del lam_vol
     Fi = deformation_gradient(mesh.iso, x)
     Fv = Fi if mesh.vol is mesh.iso else deformation_gradient(mesh.vol, x)
-    return (jnp.sum(mesh.iso.w * isochoric_energy_density(Fi, lam_iso, material.G))
-            + jnp.sum(mesh.vol.w * volumetric_energy_density(Fv, material.G, material.K0)))
+    wi, wv = jnp.asarray(mesh.iso.w, x.dtype), jnp.asarray(mesh.vol.w, x.dtype)
+    return (jnp.sum(wi * isochoric_energy_density(Fi, lam_iso, material.G))
+            + jnp.sum(wv * volumetric_energy_density(Fv, material.G, material.K0)))
 
 
 def _scatter(mesh: BeamMesh, q: Quadrature, P):
     """``-sum_q w_q P grad N_a`` assembled to nodes, (Nn, 2)."""
-    fe = -jnp.einsum("eq,eqij,eqaj->eai", q.w, P, q.dN)
+    fe = -jnp.einsum("eq,eqij,eqaj->eai", jnp.asarray(q.w, P.dtype), P, jnp.asarray(q.dN, P.dtype))
     return jnp.zeros((mesh.n_nodes, 2), P.dtype).at[q.conn].add(fe)
 
 
@@ -103,7 +104,8 @@ def strain_energy(mesh: BeamMesh, x, material: Material, lam_iso):
     """The seed's strain-energy objective ``E = int G (tr B_e - 2) dV`` ([S] eq. 14 and the
     line after it: no factor 1/2), over the reference area with the ``iso`` points."""
     Fi = deformation_gradient(mesh.iso, x)
-    return 2 * jnp.sum(mesh.iso.w * isochoric_energy_density(Fi, lam_iso, material.G))
+    return 2 * jnp.sum(jnp.asarray(mesh.iso.w, x.dtype)
+                       * isochoric_energy_density(Fi, lam_iso, material.G))
 
 
 def jacobians(mesh: BeamMesh, x):

@@ -1,0 +1,265 @@
+"""The fictitious-domain / active-strain step: the beam fully coupled to the flow
+([S] section 2, eqs. 4-7; design/method.md 1.4-1.5).
+
+One step ``t^n -> t^{n+1}`` (direct forcing, Yu & Shao 2007):
+
+1. fluid predictor with the previous multiplier spread as a body force,
+   ``u* = P[u^n + dt(-AB2 N + S[lam^n]) + viscous]``;
+2. solid sub-problem at the FE nodes, with ``u*_l = I[u*](X^n)`` and the elastic force
+   density ``f_e = -F_int(X^n; lambda_a(t^{n+1})) / dV``::
+
+       rho_r V^{n+1} = (rho_r - 1) V^n + u*_l + dt (f_e - lam^n + (rho_r - 1) Fr g_hat)
+       lam^{n+1}     = (V^{n+1} - u*_l) / dt + lam^n
+       X^{n+1}       = X^n + dt (V^n + V^{n+1}) / 2
+
+   At ``rho_r = 1`` (every case of the seed) this reduces exactly to ``lam^{n+1} = f_e``,
+   ``V^{n+1} = u*_l + dt (f_e - lam^n)``: the inertia and gravity terms are then absent
+   from the compiled step (``SwimmerConfig.neutral``);
+3. fluid correction ``u^{n+1} = u* + dt S[lam^{n+1} - lam^n](X^n)``, spread with the same
+   weights as the interpolation;
+4. frame: ``"follow"`` moves the box with the centre-of-mass velocity low-passed over
+   ``frame_tau`` (``dU/dt = (u_com - U)/tau``), exact for any ``U(t)``; ``"fixed"`` keeps
+   ``U = 0``.
+
+Spreading and interpolation use the same kernel at the same points, so momentum and power
+move between fluid and body exactly; at ``rho_r = 1`` the internal forces sum to zero and
+the total momentum stays at its initial value to round-off.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import fluid
+from .actuation import Actuation, active_stretch, check_amplitudes
+from .beam import BeamMesh
+from .diagnostics import kinetic_energy, max_cfl
+from .grid import _require
+from .kernels import KERNELS, interpolate, spread, stencil
+from .material import Material, internal_forces, jacobians, strain_energy
+from .params import check_positive, check_range
+from .rollout import CFL, INVERTED, NONFINITE, first_failure
+
+
+class SwimmerConfig(eqx.Module):
+    """Static description of a coupled scene.
+
+    - `flow`: the :class:`~fishjax.fluid.FlowConfig` (grid, viscosity, advection, fringe).
+    - `mesh`: the beam's :class:`~fishjax.beam.BeamMesh`; `actuation`: its law.
+    - `kernel`: ``"bilinear"`` (default, [YS07]) or ``"peskin4"``.
+    - `neutral`: ``rho_r = 1`` (default): inertia and gravity terms are compiled out.
+    - `frame`: ``"follow"`` (default) or ``"fixed"``; `frame_tau`: the follow filter's
+      time constant (default: the actuation period).
+    - `cfl_max`: the CFL number above which a rollout is flagged as failed.
+    """
+
+    flow: fluid.FlowConfig
+    mesh: BeamMesh = eqx.field(static=True)
+    actuation: Actuation
+    kernel: str = eqx.field(static=True, default="bilinear")
+    neutral: bool = eqx.field(static=True, default=True)
+    frame: str = eqx.field(static=True, default="follow")
+    frame_tau: float | None = eqx.field(static=True, default=None)
+    cfl_max: float = eqx.field(static=True, default=0.5)
+
+    def __check_init__(self):
+        _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)
+        _require(self.frame in ("follow", "fixed"), "frame", "'follow' or 'fixed'", self.frame)
+        if self.frame_tau is not None:
+            _require(self.frame_tau > 0, "frame_tau", "> 0", self.frame_tau)
+
+    @property
+    def tau(self) -> float:
+        return self.actuation.period if self.frame_tau is None else self.frame_tau
+
+
+class SwimParams(eqx.Module):
+    """Traced parameters of a coupled scene (vmappable, differentiable).
+
+    - `re`: Reynolds number ``f_c L^2 / nu`` (> 0); `dt` (> 0).
+    - `material`: G, K0. `alpha_l`, `alpha_r`: contraction amplitudes in [0, 1).
+    - `rho_r`, `froude`, `gravity`: density ratio (> 0), Froude number (>= 0) and the unit
+      gravity direction (2,); used only when the config is not neutral.
+    """
+
+    re: jax.Array
+    dt: jax.Array
+    material: Material
+    alpha_l: jax.Array
+    alpha_r: jax.Array
+    rho_r: jax.Array | None = None
+    froude: jax.Array | None = None
+    gravity: jax.Array | None = None
+
+    def __check_init__(self):
+        check_positive("re", self.re)
+        check_positive("dt", self.dt)
+        check_amplitudes(self.alpha_l, self.alpha_r)
+        if self.rho_r is not None:
+            check_positive("rho_r", self.rho_r)
+        if self.froude is not None:
+            check_range("froude", self.froude, lo=0, allowed=">= 0")
+
+    def flow_params(self) -> fluid.FlowParams:
+        return fluid.FlowParams(re=self.re, dt=self.dt)
+
+
+class Accumulators(eqx.Module):
+    """Running time integrals: ``work = int P dt`` (P = sum lam . V dV, the power of the
+    multiplier on the fluid), ``work_pos`` (its positive part), ``strain = int E dt``."""
+
+    work: jax.Array
+    work_pos: jax.Array
+    strain: jax.Array
+
+
+class SwimState(eqx.Module):
+    """State of the coupled step: `flow` (:class:`~fishjax.fluid.FlowState`), body node
+    positions `x` and velocities `v` (Nl, 2, absolute frame), multiplier `lam` (Nl, 2,
+    force per unit area), and the :class:`Accumulators` `acc`."""
+
+    flow: fluid.FlowState
+    x: jax.Array
+    v: jax.Array
+    lam: jax.Array
+    acc: Accumulators
+
+    @property
+    def n(self):
+        return self.flow.n
+
+
+def place_body(mesh: BeamMesh, head=(0.0, 0.0), heading: float = 0.0):
+    """Reference node positions with the head at ``head``, rotated to ``heading`` (rad)."""
+    c, s = np.cos(heading), np.sin(heading)
+    return mesh.X @ np.array([[c, s], [-s, c]]) + np.asarray(head)
+
+
+def init_swim_state(config: SwimmerConfig, params: SwimParams, x0=None, u0=None,
+                    dtype="float64") -> SwimState:
+    """Fluid at rest (or ``u0``), body in its reference shape at ``x0`` (default: head at
+    the box centre plus L/2, so the body is centred), multipliers zero."""
+    grid = config.flow.grid
+    if x0 is None:
+        L = config.mesh.geometry.length
+        x0 = place_body(config.mesh, head=(0.5 * grid.lx + 0.5 * L, 0.5 * grid.ly))
+    x0 = jnp.asarray(x0, dtype)
+    u0 = jnp.zeros((2,) + grid.shape, dtype) if u0 is None else jnp.asarray(u0, dtype)
+    fs = fluid.init_flow_state(config.flow, u0, params.flow_params())
+    zero = jnp.zeros((), dtype)
+    return SwimState(flow=fs, x=x0, v=jnp.zeros_like(x0), lam=jnp.zeros_like(x0),
+                     acc=Accumulators(work=zero, work_pos=zero, strain=zero))
+
+
+def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
+    """``lambda_a`` at the isochoric quadrature points at time ``t``."""
+    q = config.mesh.iso
+    return active_stretch(config.actuation, config.mesh.geometry, q.s, q.Y, t, alpha_l, alpha_r)
+
+
+def _cast(tree, dtype):
+    """Floating leaves of ``tree`` in the state's dtype (parameters follow the state)."""
+    def cast(a):
+        a = jnp.asarray(a)
+        return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
+
+    return jax.tree.map(cast, tree)
+
+
+def make_swim_step(config: SwimmerConfig):
+    """Build the pure coupled step ``step(state, params) -> state``."""
+    flow, mesh = config.flow, config.mesh
+    grid = flow.grid
+
+    def step(state: SwimState, p: SwimParams) -> SwimState:
+        dtype = state.x.dtype
+        p = _cast(p, dtype)
+        fs, dt = state.flow, p.dt
+        dv = jnp.asarray(mesh.area, dtype)
+        fp = p.flow_params()
+        t1 = (fs.n + 1) * dt
+        st = stencil(config.kernel, grid, state.x, fs.x0)
+        # 1. fluid predictor with the previous multiplier as a body force
+        u = fluid.apply_fringe(flow, fs.u, dt)
+        g = fluid.explicit_tendency(flow, u, fs.frame_u, fp)
+        force = spread(st, grid, state.lam, dv)
+        u_star, _ = fluid.predictor(flow, u, 1.5 * g - 0.5 * fs.n_prev + force, fp)
+        # 2. solid sub-problem at the nodes
+        us = interpolate(st, u_star)
+        lam_a = active_field(config, t1, p.alpha_l, p.alpha_r).astype(dtype)
+        f_e = internal_forces(mesh, state.x, p.material, lam_a) / dv[:, None]
+        if config.neutral:
+            lam = f_e
+            v = us + dt * (f_e - state.lam)
+        else:
+            rho = p.rho_r
+            v = ((rho - 1) * state.v + us
+                 + dt * (f_e - state.lam + (rho - 1) * p.froude * p.gravity)) / rho
+            lam = (v - us) / dt + state.lam
+        # 3. fluid correction with the same weights
+        u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
+        x = state.x + 0.5 * dt * (state.v + v)
+        # 4. frame
+        if config.frame == "follow":
+            u_com = jnp.sum(dv[:, None] * v, axis=0) / jnp.sum(dv)
+            frame_u = fs.frame_u + dt / config.tau * (u_com - fs.frame_u)
+        else:
+            frame_u = fs.frame_u
+        x0 = fs.x0 + dt * (1.5 * fs.frame_u - 0.5 * fs.frame_u_prev)
+        power = jnp.sum(dv[:, None] * lam * v)
+        energy = strain_energy(mesh, x, p.material, lam_a)
+        acc = Accumulators(work=state.acc.work + dt * power,
+                           work_pos=state.acc.work_pos + dt * jnp.maximum(power, 0.0),
+                           strain=state.acc.strain + dt * energy)
+        new_flow = fluid.FlowState(u=u_new, n_prev=g, x0=x0, frame_u=frame_u,
+                                   frame_u_prev=fs.frame_u, n=fs.n + 1)
+        return SwimState(flow=new_flow, x=x, v=v, lam=lam, acc=acc)
+
+    return step
+
+
+def swim_check(config: SwimmerConfig):
+    """Rollout health check: non-finite values, an inverted element, or the CFL number
+    ``|u - U| dt / h`` above ``config.cfl_max``."""
+    mesh, grid = config.mesh, config.flow.grid
+
+    def check(state: SwimState, p: SwimParams):
+        finite = jnp.all(jnp.isfinite(state.x)) & jnp.all(jnp.isfinite(state.flow.u))
+        safe_x = jnp.where(finite, state.x, jnp.asarray(mesh.X, state.x.dtype))
+        jmin = jnp.min(jacobians(mesh, safe_x))
+        cfl = max_cfl(state.flow.u, state.flow.frame_u, p.dt, grid)
+        return first_failure([jnp.where(finite, 0, NONFINITE), jnp.where(jmin <= 0, INVERTED, 0),
+                              jnp.where(cfl > config.cfl_max, CFL, 0)])
+
+    return check
+
+
+def observe(config: SwimmerConfig):
+    """Diagnostics recorded after each rollout chunk."""
+    mesh, grid = config.mesh, config.flow.grid
+
+    def obs(state: SwimState, p: SwimParams):
+        dtype = state.x.dtype
+        dv = jnp.asarray(mesh.area, dtype)
+        m = jnp.sum(dv)
+        t = state.flow.n * p.dt
+        lam_a = active_field(config, t, p.alpha_l, p.alpha_r).astype(dtype)
+        return {"t": t,
+                "com": jnp.sum(dv[:, None] * state.x, 0) / m,
+                "u_com": jnp.sum(dv[:, None] * state.v, 0) / m,
+                "head": jnp.mean(state.x[mesh.head_face], 0),
+                "tail": jnp.mean(state.x[mesh.tail_face], 0),
+                "strain_energy": strain_energy(mesh, state.x, p.material, lam_a),
+                "power": jnp.sum(dv[:, None] * state.lam * state.v),
+                "work": state.acc.work, "work_pos": state.acc.work_pos,
+                "strain_integral": state.acc.strain,
+                "fluid_momentum": jnp.sum(state.flow.u, axis=(1, 2)) * grid.cell_area,
+                "kinetic_energy": kinetic_energy(state.flow.u, grid),
+                "j_min": jnp.min(jacobians(mesh, state.x)),
+                "cfl": max_cfl(state.flow.u, state.flow.frame_u, p.dt, grid),
+                "frame_x0": state.flow.x0, "frame_u": state.flow.frame_u}
+
+    return obs

@@ -1,0 +1,129 @@
+"""Validation of the coupled FD/active-strain step (validation.md 1.5, 4.4)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import fluid
+from ..actuation import Actuation, active_stretch
+from ..beam import BeamGeometry, make_beam_mesh
+from ..coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state, make_swim_step,
+                        observe, place_body, swim_check)
+from ..grid import Grid
+from ..material import Material, total_energy
+from ..rollout import describe, rollout
+from ..solid import fit_circle, solve_equilibrium
+from .registry import case, result
+
+
+def small_scene(n_per: int = 32, box=(2.0, 1.0), kernel: str = "peskin4", n_across: int = 3,
+                period: float = 0.5, advection: str = "conservative", fringe=None,
+                kind: str = "sinusoidal", frame: str = "follow", delta: float = 0.4):
+    """A small coupled scene for invariant checks (the beam of the seed, coarse grid)."""
+    grid = Grid(int(box[0] * n_per), int(box[1] * n_per), *box)
+    mesh = make_beam_mesh(BeamGeometry(delta=delta), int(1.25 * n_per), n_across)
+    flow = fluid.FlowConfig(grid, viscous="explicit", advection=advection, fringe=fringe)
+    return SwimmerConfig(flow=flow, mesh=mesh, actuation=Actuation(kind, period), kernel=kernel,
+                         frame=frame)
+
+
+def _params(re=500.0, dt=2e-5, alpha=(0.15, 0.15), G=1e3, K0=1e4):
+    return SwimParams(re=jnp.asarray(re), dt=jnp.asarray(dt),
+                      material=Material(G=jnp.asarray(G), K0=jnp.asarray(K0)),
+                      alpha_l=jnp.asarray(alpha[0]), alpha_r=jnp.asarray(alpha[1]))
+
+
+def run_scene(config, params, state, n_chunks, every):
+    step = make_swim_step(config)
+    return jax.jit(lambda s: rollout(step, s, params, n_chunks, every, observe(config),
+                                     swim_check(config)))(state)
+
+
+@case("swim-momentum", "A neutrally buoyant swimmer started from rest keeps the total momentum "
+      "at zero to round-off")
+def swim_momentum(n_steps: int = 2000, dt: float = 2e-5):
+    """Total momentum ``sum u h^2`` over the whole box (real plus fictitious fluid) with
+    rho_r = 1, no fringe, actuated (alpha_L = alpha_R = 0.15, T = 0.5) from rest; relative to
+    the momentum scale ``sum |u| h^2`` at the end."""
+    config = small_scene()
+    params = _params(dt=dt)
+    _, status, obs = run_scene(config, params, init_swim_state(config, params), 20, n_steps // 20)
+    mom = np.asarray(obs["fluid_momentum"])
+    scale = float(np.asarray(obs["kinetic_energy"]).max()) ** 0.5 * np.sqrt(config.flow.grid.lx * config.flow.grid.ly)
+    metrics = {"momentum_drift": float(np.abs(mom).max() / scale), "status": describe(status, dt),
+               "tail_speed_scale": scale}
+    return result("swim-momentum", metrics, {"momentum_drift": [0.0, 1e-12]},
+                  {"n_steps": n_steps, "dt": dt, "grid": "64 x 32 on 2 x 1", "kernel": "peskin4"})
+
+
+@case("power-balance", "Power of the multiplier on the fluid = dK/dt + viscous dissipation, "
+      "period-averaged")
+def power_balance(periods: float = 1.0, dt: float = 1e-5, n_per: int = 32):
+    """Skew-symmetric advection (energy-neutral), no fringe, rho_r = 1, from rest. Over the
+    run, ``W = int P dt`` with ``P = sum lam . V dV`` (accumulated every step) must equal
+    ``K(t) - K(0) + int eps dt``, ``eps = -(1/Re) sum u . L u h^2`` (the dissipation of the
+    discrete Laplacian), sampled every chunk and integrated by the trapezoid rule."""
+    config = small_scene(n_per=n_per, advection="skew")
+    params = _params(dt=dt)
+    grid = config.flow.grid
+    n_chunks = 100
+    every = int(round(periods * config.actuation.period / dt / n_chunks))
+    step = make_swim_step(config)
+    obs0 = observe(config)
+
+    def obs(s, p):
+        d = obs0(s, p)
+        d["dissipation"] = -jnp.sum(s.flow.u * fluid.laplacian(s.flow.u, grid)) * grid.cell_area / p.re
+        return d
+
+    s0 = init_swim_state(config, params)
+    _, status, o = jax.jit(lambda s: rollout(step, s, params, n_chunks, every, obs,
+                                             swim_check(config)))(s0)
+    o = jax.tree.map(np.asarray, o)
+    t = np.concatenate([[0.0], o["t"]])
+    eps = np.concatenate([[0.0], o["dissipation"]])
+    dissipated = float(np.sum(0.5 * (eps[1:] + eps[:-1]) * np.diff(t)))
+    work = float(o["work"][-1])
+    gained = float(o["kinetic_energy"][-1]) + dissipated
+    metrics = {"work": work, "kinetic_plus_dissipated": gained,
+               "relative_mismatch": abs(work - gained) / abs(work), "status": describe(status, dt)}
+    return result("power-balance", metrics, {"relative_mismatch": [0.0, 0.01]},
+                  {"periods": periods, "dt": dt, "n_per": n_per, "advection": "skew",
+                   "kernel": config.kernel})
+
+
+@case("relaxation", "An elastic body released from a bent shape in still fluid: total energy "
+      "decreases monotonically")
+def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32):
+    """The beam is bent by a constant contraction (Newton, solid only), then released with
+    no actuation in fluid at rest. Total energy = fluid kinetic energy (the fictitious fluid
+    inside the body included) + elastic energy, sampled every chunk."""
+    config = small_scene(n_per=n_per, kind="constant")
+    mesh, geom = config.mesh, config.mesh.geometry
+    params = _params(dt=dt, alpha=(0.0, 0.0))
+    lam = active_stretch(Actuation("constant"), geom, mesh.iso.s, mesh.iso.Y, 0.0, 0.1, 0.0)
+    xb, _ = solve_equilibrium(mesh, params.material, lam)
+    grid = config.flow.grid
+    x0 = xb - xb.mean(0) + np.array([grid.lx / 2, grid.ly / 2])
+    s0 = init_swim_state(config, params, x0=x0)
+    step = make_swim_step(config)
+    ones = jnp.ones_like(jnp.asarray(mesh.iso.w))
+    obs = lambda s, p: {"fluid": observe(config)(s, p)["kinetic_energy"],
+                        "elastic": total_energy(mesh, s.x, p.material, ones)}
+    n_chunks = 50
+    _, status, o = jax.jit(lambda s: rollout(step, s, params, n_chunks,
+                                             int(round(t_end / dt / n_chunks)), obs,
+                                             swim_check(config)))(s0)
+    e = np.asarray(o["fluid"]) + np.asarray(o["elastic"])
+    e_start = float(total_energy(mesh, s0.x, params.material, ones))
+    e = np.concatenate([[e_start], e])
+    rises = np.diff(e)
+    metrics = {"largest_rise": float(max(rises.max(), 0.0) / e_start),
+               "energy_left": float(e[-1] / e_start),
+               "elastic_left": float(np.asarray(o["elastic"])[-1] / e_start),
+               "status": describe(status, dt)}
+    bands = {"largest_rise": [0.0, 1e-9], "energy_left": [0.0, 0.99]}
+    return result("relaxation", metrics, bands, {"dt": dt, "t_end": t_end, "n_per": n_per,
+                                                 "alpha_bent": 0.1})

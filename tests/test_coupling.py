@@ -1,0 +1,146 @@
+"""The coupled FD/active-strain step: invariants, transfer kernels, transforms, failures."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fishjax import fluid
+from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
+                              observe, swim_check)
+from fishjax.grid import Grid
+from fishjax.kernels import interpolate, spread, stencil
+from fishjax.material import Material
+from fishjax.rollout import CFL, INVERTED, NONFINITE, OK, rollout
+from fishjax.validation import run_case
+from fishjax.validation.coupled_cases import _params, small_scene
+from fishjax.validation.flow_cases import random_solenoidal
+
+
+@pytest.mark.parametrize("kind", ["bilinear", "peskin4"])
+def test_kernels_are_adjoint_and_conserve_momentum(kind):
+    grid = Grid(32, 24, 2.0, 1.5)
+    rng = np.random.default_rng(0)
+    pts = jnp.asarray(rng.uniform([-1, -1], [3, 2.5], (50, 2)))    # some wrap around the box
+    lam = jnp.asarray(rng.standard_normal((50, 2)))
+    dv = jnp.asarray(rng.uniform(0.5, 1.5, 50) * 1e-3)
+    u = random_solenoidal(grid, seed=2)
+    st = stencil(kind, grid, pts, jnp.asarray([0.1, -0.2]))
+    f = spread(st, grid, lam, dv)
+    lhs = jnp.sum(f * u) * grid.cell_area
+    rhs = jnp.sum(lam * interpolate(st, u) * dv[:, None])
+    assert abs(float(lhs - rhs)) < 1e-13 * float(jnp.sum(jnp.abs(lam * dv[:, None])))
+    np.testing.assert_allclose(jnp.sum(f, axis=(1, 2)) * grid.cell_area,
+                               jnp.sum(lam * dv[:, None], 0), rtol=1e-13)
+    # interpolation reproduces constants and linear fields exactly (away from the wrap)
+    X, Y = grid.nodes()
+    lin = jnp.asarray(np.stack([1.0 + 0 * X, 0.3 + 0 * X]))
+    np.testing.assert_allclose(interpolate(st, lin), np.tile([1.0, 0.3], (50, 1)), atol=1e-13)
+
+
+def test_swimmer_momentum_is_conserved():
+    r = run_case("swim-momentum")
+    assert r["passed"] and r["metrics"]["status"] == "ok", r["metrics"]
+    assert r["metrics"]["momentum_drift"] < 1e-13
+
+
+def test_power_balance_converges_with_dt():
+    fine = run_case("power-balance")
+    coarse = run_case("power-balance", dt=2e-5)
+    assert fine["passed"], fine["metrics"]
+    assert fine["metrics"]["relative_mismatch"] < 0.005
+    # the mismatch is the splitting error of the step: it falls faster than dt
+    assert coarse["metrics"]["relative_mismatch"] > 2 * fine["metrics"]["relative_mismatch"]
+
+
+def test_relaxation_energy_decreases():
+    r = run_case("relaxation")
+    assert r["passed"], r["metrics"]
+    assert r["metrics"]["elastic_left"] < 0.5
+
+
+def test_neutral_step_has_no_inertia_or_gravity_terms():
+    cfg = small_scene(n_per=16)
+    heavy = SwimmerConfig(flow=cfg.flow, mesh=cfg.mesh, actuation=cfg.actuation,
+                          kernel=cfg.kernel, neutral=False)
+    p = _params()
+    ph = SwimParams(re=p.re, dt=p.dt, material=p.material, alpha_l=p.alpha_l, alpha_r=p.alpha_r,
+                    rho_r=jnp.asarray(1.0), froude=jnp.asarray(0.0), gravity=jnp.asarray([0.0, -1.0]))
+    s = init_swim_state(cfg, p)
+    j_neutral = jax.make_jaxpr(make_swim_step(cfg))(s, p)
+    j_heavy = jax.make_jaxpr(make_swim_step(heavy))(s, ph)
+    assert len(j_neutral.jaxpr.invars) + 3 == len(j_heavy.jaxpr.invars)
+    assert len(j_neutral.jaxpr.eqns) < len(j_heavy.jaxpr.eqns)
+    # at rho_r = 1 the general formula reduces to the neutral one
+    a = jax.jit(lambda s: jax.lax.fori_loop(0, 30, lambda i, s: make_swim_step(cfg)(s, p), s))(s)
+    b = jax.jit(lambda s: jax.lax.fori_loop(0, 30, lambda i, s: make_swim_step(heavy)(s, ph), s))(s)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-12)
+    np.testing.assert_allclose(a.flow.u, b.flow.u, atol=1e-10)
+
+
+def _short(cfg, p, n=200):
+    step = make_swim_step(cfg)
+    return jax.lax.fori_loop(0, n, lambda i, s: step(s, p), init_swim_state(cfg, p))
+
+
+def test_vmap_over_actuation_and_material():
+    cfg = small_scene(n_per=16)
+    alphas = jnp.asarray([0.05, 0.15])
+
+    def run(a):
+        p = _params()
+        p = SwimParams(re=p.re, dt=p.dt, material=Material(G=jnp.asarray(1e3), K0=jnp.asarray(1e4)),
+                       alpha_l=a, alpha_r=a)
+        return _short(cfg, p).x
+
+    batched = jax.jit(jax.vmap(run))(alphas)
+    for i in range(2):
+        np.testing.assert_allclose(batched[i], jax.jit(run)(alphas[i]), atol=1e-12)
+
+
+def test_grad_of_swimming_speed_matches_finite_differences():
+    """d(mean CoM x-velocity over a short rollout)/d(alpha), reverse mode vs central FD."""
+    cfg = small_scene(n_per=16, period=0.02)
+    mesh = cfg.mesh
+    dv = jnp.asarray(mesh.area)
+
+    def speed(alpha):
+        p = _params(alpha=(0.15, 0.15))
+        p = SwimParams(re=p.re, dt=p.dt, material=p.material, alpha_l=alpha, alpha_r=alpha)
+        step = make_swim_step(cfg)
+
+        def body(s, _):
+            s = step(s, p)
+            return s, jnp.sum(dv * s.v[:, 0]) / jnp.sum(dv)
+
+        _, u = jax.lax.scan(body, init_swim_state(cfg, p), None, length=300)
+        return jnp.mean(u)
+
+    g = jax.grad(speed)(0.15)
+    eps = 1e-4
+    fd = (speed(0.15 + eps) - speed(0.15 - eps)) / (2 * eps)
+    assert abs(float(fd)) > 1e-6
+    assert abs(float(g) - float(fd)) < 1e-4 * abs(float(fd)), (g, fd)
+
+
+def test_divergence_is_flagged_and_state_stays_finite():
+    cfg = small_scene(n_per=16)
+    ok, bad = _params(dt=2e-5), _params(dt=6e-4)
+    run = lambda p: jax.jit(lambda s: rollout(make_swim_step(cfg), s, p, 10, 50, observe(cfg),
+                                              swim_check(cfg)))(init_swim_state(cfg, p))
+    _, st_ok, _ = run(ok)
+    final, st, obs = run(bad)
+    assert int(st_ok.code) == OK
+    assert int(st.code) in (NONFINITE, INVERTED, CFL) and int(st.step) > 0
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in jax.tree.leaves(final))
+    assert np.all(np.isfinite(np.asarray(obs["com"])))
+
+
+def test_float32_swimmer_runs():
+    cfg = small_scene(n_per=16)
+    p = _params()
+    s = init_swim_state(cfg, p, dtype="float32")
+    out = jax.jit(lambda s: jax.lax.fori_loop(0, 100, lambda i, s: make_swim_step(cfg)(s, p), s))(s)
+    assert out.x.dtype == jnp.float32 and out.flow.u.dtype == jnp.float32
+    ref = _short(cfg, p, 100)
+    assert float(jnp.max(jnp.abs(out.x - ref.x))) < 1e-5
