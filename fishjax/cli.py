@@ -1,4 +1,4 @@
-"""The ``fishjax`` command line: ``fishjax demo``, ``fishjax validate``."""
+"""The ``fishjax`` command line: ``fishjax demo``, ``fishjax swim``, ``fishjax validate``."""
 
 from __future__ import annotations
 
@@ -46,6 +46,52 @@ def _demo(args, extra) -> int:
     return 0
 
 
+def _swim(args, extra) -> int:
+    import dataclasses
+    import tomllib
+
+    from .swim import SwimSetup, plot_swim, run_swim
+
+    fields = {f.name: f for f in dataclasses.fields(SwimSetup)}
+    p = argparse.ArgumentParser(prog="fishjax swim", description="Run a free-swimming or "
+                                "fixed-bias scene; writes HDF5, a wake PNG and a trajectory PNG.")
+    p.add_argument("--config", help="TOML file whose keys are the options below")
+    p.add_argument("--restart", help="continue from the last snapshot of this HDF5 file")
+    p.add_argument("--allow-unstable-dt", action="store_true",
+                   help="warn instead of failing when dt exceeds the preflight estimate")
+    p.add_argument("--no-plots", action="store_true")
+    for name, f in fields.items():
+        if name == "box":
+            p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"))
+        else:
+            typ = {"int": int, "float": float, "str": str}.get(
+                str(f.type).split("|")[0].strip(), float)
+            p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
+    ns = p.parse_args(extra)
+    values = {}
+    if ns.config:
+        with open(ns.config, "rb") as fh:
+            values.update(tomllib.load(fh))
+        unknown = set(values) - set(fields)
+        if unknown:
+            print(f"fishjax swim: unknown keys in {ns.config}: {sorted(unknown)}", file=sys.stderr)
+            return 2
+    values.update({k: v for k, v in vars(ns).items() if k in fields and v is not None})
+    if "box" in values:
+        values["box"] = tuple(values["box"])
+    try:
+        setup = SwimSetup(**values)
+        summary = run_swim(setup, restart=ns.restart, strict_dt=not ns.allow_unstable_dt)
+    except ValueError as e:
+        print(f"fishjax swim: {e}", file=sys.stderr)
+        return 2
+    if not ns.no_plots:
+        summary["plots"] = plot_swim(setup.out)
+    summary["h5"] = setup.out
+    print(json.dumps(summary))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="fishjax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -54,6 +100,9 @@ def main(argv=None) -> int:
     d.add_argument("--n", type=int, default=256, help="grid cells per side (even)")
     d.add_argument("--t-end", type=float, default=1.0, help="final time")
     d.set_defaults(func=_demo)
+    w = sub.add_parser("swim", help="free-swimming / fixed-bias scene -> HDF5 + PNGs",
+                       add_help=False)
+    w.set_defaults(func=_swim)
     v = sub.add_parser("validate", help="run a validation case and print its JSON result",
                        add_help=False)
     v.add_argument("case", nargs="?", help="case name (see --list)")
@@ -63,6 +112,8 @@ def main(argv=None) -> int:
     if args.command == "validate" and ("-h" in extra or "--help" in extra) and not args.case:
         v.print_help()
         return 0
+    if args.command == "swim":
+        return _swim(args, [a for a in (argv if argv is not None else sys.argv[1:]) if a != "swim"])
     return args.func(args, extra)
 
 

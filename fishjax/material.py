@@ -100,12 +100,22 @@ def kirchhoff_stress(F, lam, material: Material):
     return material.G * (Be - eye) + (material.K0 * jnp.log(_det(F)))[..., None, None] * eye
 
 
-def strain_energy(mesh: BeamMesh, x, material: Material, lam_iso):
+def strain_energy(mesh: BeamMesh, x, material: Material, lam_iso, isochoric: bool = True):
     """The seed's strain-energy objective ``E = int G (tr B_e - 2) dV`` ([S] eq. 14 and the
-    line after it: no factor 1/2), over the reference area with the ``iso`` points."""
+    line after it: no factor 1/2, "for an incompressible neo-Hookean material"), over the
+    reference area with the ``iso`` points.
+
+    **[R]** The penalty solid is only nearly incompressible, and ``tr B_e - 2`` has a
+    first-order part ``2 (J - 1)`` that changes sign with J and swamps the bending energy at
+    K0 = 1e4. With ``isochoric=True`` (default) the integrand is ``G (tr(J^-1 B_e) - 2)``,
+    which is >= 0 and equals the seed's expression wherever J = 1; ``isochoric=False`` gives
+    the literal formula."""
     Fi = deformation_gradient(mesh.iso, x)
-    return 2 * jnp.sum(jnp.asarray(mesh.iso.w, x.dtype)
-                       * isochoric_energy_density(Fi, lam_iso, material.G))
+    dens = 2 * isochoric_energy_density(Fi, lam_iso, material.G)
+    if isochoric:
+        J = _det(Fi)
+        dens = (dens + 2 * material.G) / J - 2 * material.G
+    return jnp.sum(jnp.asarray(mesh.iso.w, x.dtype) * dens)
 
 
 def jacobians(mesh: BeamMesh, x):

@@ -1,0 +1,294 @@
+"""Free-swimming and fixed-bias scenes: build, preflight, run in chunks, write HDF5.
+
+A :class:`SwimSetup` holds every user-facing parameter of a run (``fishjax swim`` flags
+or a TOML file map onto its fields one to one). :func:`run_swim` runs it chunk by chunk
+with a progress bar, appending time series and snapshots to an HDF5 file as it goes, so
+an interrupted run keeps what it finished and can be continued with ``restart``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import warnings
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import fluid
+from .actuation import Actuation
+from .beam import BeamGeometry, make_beam_mesh
+from .coupling import (Accumulators, SwimmerConfig, SwimParams, SwimState, init_swim_state,
+                       make_swim_step, observe, place_body, swim_check)
+from .diagnostics import vorticity
+from .grid import Grid, _require
+from .material import Material
+from .rollout import Status, describe, rollout
+from .solid import max_frequency
+
+
+@dataclasses.dataclass
+class SwimSetup:
+    """Every parameter of a swimming run (defaults: the seed's Fig. 3 swimmer, [S]/[R]).
+
+    Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
+    (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2, each clipped at 0 [S eq. 8]),
+    `period` T (2 [S]), `delta` (0.4 [S]), `thickness` h (0.05 [R]).
+    Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
+    docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `dt` (``None``: 0.8x the
+    preflight estimate), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
+    Run: `t_end`, `snapshot_every` (time between vorticity snapshots), `chunk` (time per
+    rollout chunk, the resolution of the time series), `out` (HDF5 path).
+    """
+
+    re: float = 500.0
+    G: float = 1e3
+    K0: float = 1e4
+    alpha0: float = 0.15
+    beta: float = 0.0
+    period: float = 2.0
+    delta: float = 0.4
+    thickness: float = 0.05
+    cells_per_length: int = 64
+    box: tuple = (4.0, 2.0)
+    kernel: str = "peskin4"
+    dt: float | None = None
+    dtype: str = "float32"
+    fringe_width: float = 0.1
+    fringe_strength: float = 20.0
+    t_end: float = 10.0
+    snapshot_every: float = 0.5
+    chunk: float = 0.02
+    out: str = "fishjax-out/swim.h5"
+
+    def alphas(self) -> tuple[float, float]:
+        """(alpha_L, alpha_R) from alpha0 and beta, clipped at zero."""
+        return max(self.alpha0 - self.beta / 2, 0.0), max(self.alpha0 + self.beta / 2, 0.0)
+
+
+def build(setup: SwimSetup):
+    """``(config, params)`` of a setup; raises ``ValueError`` on bad input."""
+    n = setup.cells_per_length
+    _require(isinstance(n, int) and n >= 8, "cells_per_length", "an integer >= 8", n)
+    lx, ly = setup.box
+    grid = Grid(int(round(lx * n / 2)) * 2, int(round(ly * n / 2)) * 2, float(lx), float(ly))
+    geom = BeamGeometry(thickness=setup.thickness, delta=setup.delta)
+    n_across = max(int(np.ceil(geom.thickness / geom.decay - 1e-9)),
+                   int(round(geom.thickness * n / 0.8)))
+    mesh = make_beam_mesh(geom, int(round(1.25 * n)), n_across)
+    fringe = fluid.Fringe(width=setup.fringe_width, strength=setup.fringe_strength)
+    config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
+                           mesh=mesh, actuation=Actuation("sinusoidal", setup.period),
+                           kernel=setup.kernel)
+    al, ar = setup.alphas()
+    dt = setup.dt if setup.dt is not None else 0.8 * stable_dt(config, setup.re, setup.G, setup.K0)
+    params = SwimParams(re=jnp.asarray(setup.re), dt=jnp.asarray(dt),
+                        material=Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)),
+                        alpha_l=jnp.asarray(al), alpha_r=jnp.asarray(ar))
+    return config, params
+
+
+def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: float = 1.0) -> float:
+    """Preflight estimate of the largest stable dt of the explicit coupled step: the
+    smallest of the elastic limit ``1/omega_max`` (the undamped sub-kernel modes of the
+    lumped-mass beam; measured limits in docs/validation.md), the advective limit
+    ``0.3 h / u_max`` and the explicit-viscosity limit ``Re h^2 / 8``."""
+    mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
+    h = min(config.flow.grid.hx, config.flow.grid.hy)
+    return min(1.0 / max_frequency(config.mesh, mat), 0.3 * h / u_max, re * h**2 / 8)
+
+
+def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):
+    """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate."""
+    limit = stable_dt(config, setup.re, setup.G, setup.K0)
+    dt = float(params.dt)
+    if dt > limit:
+        msg = (f"dt = {dt:.3g} is above the estimated stable limit {limit:.3g} of this scene "
+               f"(elastic 1/omega_max, CFL and viscous limits); lower dt or pass "
+               f"--allow-unstable-dt to run anyway")
+        if strict:
+            raise ValueError(msg)
+        warnings.warn(msg)
+    return limit
+
+
+# --------------------------------------------------------------------------------------
+# HDF5: series appended per chunk, snapshots, and the full state for restarts.
+# --------------------------------------------------------------------------------------
+
+SERIES = ("t", "com", "u_com", "head", "tail", "strain_energy", "power", "work", "work_pos",
+          "strain_integral", "fluid_momentum", "kinetic_energy", "j_min", "cfl")
+
+
+def _append(group, name, arr):
+    arr = np.asarray(arr)
+    if name not in group:
+        group.create_dataset(name, data=arr, maxshape=(None,) + arr.shape[1:],
+                             chunks=(max(1, min(len(arr), 256)),) + arr.shape[1:])
+    else:
+        d = group[name]
+        d.resize(d.shape[0] + len(arr), axis=0)
+        d[-len(arr):] = arr
+
+
+def _save_state(f, state: SwimState, status: Status):
+    if "state" in f:
+        del f["state"]
+    g = f.create_group("state")
+    leaves, _ = jax.tree.flatten((state, status))
+    for i, leaf in enumerate(leaves):
+        g.create_dataset(f"leaf{i:02d}", data=np.asarray(leaf))
+
+
+def load_state(path, config: SwimmerConfig, params: SwimParams):
+    """The last saved :class:`SwimState` and :class:`Status` of a run file."""
+    template = (init_swim_state(config, params), Status.healthy())
+    with h5py.File(path, "r") as f:
+        g = f["state"]
+        leaves = [g[f"leaf{i:02d}"][...] for i in range(len(g))]
+    treedef = jax.tree.structure(template)
+    if len(leaves) != treedef.num_leaves:
+        raise ValueError(f"{path}: saved state does not match this scene")
+    return jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
+
+
+def run_swim(setup: SwimSetup, restart: str | None = None, progress: bool = True,
+             strict_dt: bool = True) -> dict:
+    """Run a swimming scene and write ``setup.out`` (HDF5); returns the summary dict."""
+    from tqdm import tqdm
+
+    config, params = build(setup)
+    preflight(setup, config, params, strict=strict_dt)
+    dt = float(params.dt)
+    per_snap = max(1, int(round(setup.snapshot_every / setup.chunk)))
+    every = max(1, int(round(setup.snapshot_every / (per_snap * dt))))
+    n_snaps = max(1, int(round(setup.t_end / setup.snapshot_every)))
+    step = make_swim_step(config)
+    advance = jax.jit(lambda s, st: rollout(step, s, params, per_snap, every, observe(config),
+                                            swim_check(config), st))
+    grid = config.flow.grid
+    if restart:
+        state, status = load_state(restart, config, params)
+        state = jax.tree.map(lambda a, b: a.astype(b.dtype),
+                             state, init_swim_state(config, params, dtype=setup.dtype))
+        if restart != setup.out:
+            import shutil
+            shutil.copyfile(restart, setup.out)
+    else:
+        state, status = init_swim_state(config, params, dtype=setup.dtype), Status.healthy()
+        os.makedirs(os.path.dirname(os.path.abspath(setup.out)), exist_ok=True)
+        with h5py.File(setup.out, "w") as f:
+            cfg = dataclasses.asdict(setup)
+            cfg["dt"] = dt
+            f.attrs["config_json"] = json.dumps(cfg)
+            for k, v in cfg.items():
+                f.attrs[k] = json.dumps(v) if isinstance(v, (tuple, list)) or v is None else v
+            f.attrs["fishjax_version"] = _version()
+            f.create_dataset("mesh_X", data=config.mesh.X)
+            f.create_dataset("mesh_area", data=config.mesh.area)
+    done = int(state.flow.n) // (per_snap * every)
+    with h5py.File(setup.out, "a") as f:
+        series = f.require_group("series")
+        snaps = f.require_group("snapshots")
+        bar = tqdm(total=n_snaps, initial=done, desc="swim", unit="snapshot", disable=not progress)
+        for _ in range(done, n_snaps):
+            state, status, obs = advance(state, status)
+            for k in SERIES:
+                _append(series, k, obs[k])
+            _append(snaps, "t", np.asarray(state.flow.n * params.dt)[None])
+            _append(snaps, "vorticity", np.asarray(vorticity(state.flow.u, grid))[None])
+            _append(snaps, "x", np.asarray(state.x)[None])
+            _append(snaps, "frame_x0", np.asarray(state.flow.x0)[None])
+            _save_state(f, state, status)
+            f.attrs["status"] = describe(status, dt)
+            f.flush()
+            bar.update(1)
+            bar.set_postfix(t=f"{float(obs['t'][-1]):.2f}", status=describe(status))
+            if bool(status.failed):
+                break
+        bar.close()
+        summary = swim_metrics({k: series[k][...] for k in SERIES}, setup.period)
+        summary["status"] = describe(status, dt)
+        summary["dt"] = dt
+        f.attrs["summary_json"] = json.dumps(summary)
+    return summary
+
+
+def _version():
+    from . import __version__
+    return __version__
+
+
+def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
+    """Swimming figures from time series (method.md 3.4, [S] eqs. 13-14):
+
+    - `U`: mean CoM speed over the last ``last_periods`` periods (net displacement / time);
+    - `E_mean`: ``(1/t) int E dt``; `P_mean`: ``E_f / t`` with ``E_f = int P dt``;
+    - `path_length` ``d = int |<u>_T| dt`` of the one-period moving average of the CoM
+      velocity, and `C_ot = E_f / d`;
+    - `U_chord`: the mean speed of the period-averaged CoM over the whole run.
+    """
+    t = np.asarray(series["t"])
+    com, ucom = np.asarray(series["com"]), np.asarray(series["u_com"])
+    t_end = float(t[-1])
+    dt_s = float(np.median(np.diff(t))) if len(t) > 1 else t_end
+    w = max(1, int(round(period / dt_s)))
+    out = {"t_end": t_end}
+    k = min(len(t) - 1, w * last_periods)
+    out["U"] = float(np.linalg.norm(com[-1] - com[-1 - k]) / (t[-1] - t[-1 - k])) if k > 0 else float("nan")
+    if len(ucom) >= w:
+        kernel = np.ones(w) / w
+        avg = np.stack([np.convolve(ucom[:, i], kernel, mode="valid") for i in range(2)], 1)
+        d = float(np.sum(np.linalg.norm(avg, axis=1)) * dt_s)
+    else:
+        d = float("nan")
+    ef = float(series["work"][-1])
+    out.update({"E_mean": float(series["strain_integral"][-1]) / t_end, "E_f": ef,
+                "P_mean": ef / t_end, "path_length": d,
+                "C_ot": ef / d if d and d > 0 else float("nan"),
+                "work_positive": float(series["work_pos"][-1])})
+    return out
+
+
+def plot_swim(path: str, out_prefix: str | None = None) -> list[str]:
+    """PNGs of a run file: the wake (last vorticity snapshot with the body) and the CoM,
+    head and tail trajectories."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_prefix = out_prefix or os.path.splitext(path)[0]
+    with h5py.File(path, "r") as f:
+        cfg = json.loads(f.attrs["config_json"])
+        w = f["snapshots/vorticity"][-1]
+        x = f["snapshots/x"][-1]
+        x0 = f["snapshots/frame_x0"][-1]
+        ts = f["snapshots/t"][-1]
+        com, head, tail = (f[f"series/{k}"][...] for k in ("com", "head", "tail"))
+    lx, ly = cfg["box"]
+    lim = float(np.percentile(np.abs(w), 99.5)) or 1.0
+    fig, ax = plt.subplots(figsize=(8, 8 * ly / lx + 0.6))
+    ax.imshow(w.T, origin="lower", extent=(x0[0], x0[0] + lx, x0[1], x0[1] + ly), cmap="RdBu_r",
+              vmin=-lim, vmax=lim)
+    xb = x0 + np.mod(x - x0, [lx, ly])
+    ax.plot(xb[:, 0], xb[:, 1], ".", color="k", ms=1.5)
+    ax.set(title=f"vorticity at t = {ts:.2f}, alpha0 = {cfg['alpha0']}, beta = {cfg['beta']}, "
+                 f"Re = {cfg['re']:g}", xlabel="x / L", ylabel="y / L", aspect="equal")
+    fig.tight_layout()
+    wake = out_prefix + "_wake.png"
+    fig.savefig(wake, dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for arr, lab in ((com, "centre of mass"), (head, "head"), (tail, "tail")):
+        ax.plot(arr[:, 0], arr[:, 1], lw=1 if lab != "centre of mass" else 2, label=lab)
+    ax.set(xlabel="x / L", ylabel="y / L", aspect="equal", title="trajectories")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    traj = out_prefix + "_trajectory.png"
+    fig.savefig(traj, dpi=120)
+    plt.close(fig)
+    return [wake, traj]

@@ -1,0 +1,74 @@
+"""`fishjax swim`: HDF5 output, plots, restart, preflight and bad input."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from fishjax.cli import main
+from fishjax.swim import SwimSetup, build, preflight, run_swim, swim_metrics
+
+TINY = dict(cells_per_length=16, box=(2.0, 1.0), snapshot_every=0.05, chunk=0.01)
+
+
+def test_swim_writes_series_snapshots_and_plots(tmp_path, capsys):
+    out = tmp_path / "run.h5"
+    assert main(["swim", "--cells-per-length", "16", "--box", "2", "1", "--t-end", "0.1",
+                 "--snapshot-every", "0.05", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["status"] == "ok" and summary["E_mean"] > 0 and summary["E_f"] > 0
+    with h5py.File(out) as f:
+        cfg = json.loads(f.attrs["config_json"])
+        assert cfg["alpha0"] == 0.15 and cfg["re"] == 500.0 and f.attrs["G"] == 1000.0
+        t = f["series/t"][...]
+        assert abs(t[-1] - 0.1) < 0.011 and f["series/com"].shape == (len(t), 2)
+        assert f["snapshots/vorticity"].shape[0] == 2
+        assert f["snapshots/x"].shape[1:] == f["mesh_X"].shape
+    for png in summary["plots"]:
+        assert (tmp_path / png.split("/")[-1]).stat().st_size > 5000
+
+
+def test_restart_continues_exactly(tmp_path):
+    full = run_swim(SwimSetup(t_end=0.1, out=str(tmp_path / "full.h5"), **TINY), progress=False)
+    run_swim(SwimSetup(t_end=0.05, out=str(tmp_path / "part.h5"), **TINY), progress=False)
+    cont = run_swim(SwimSetup(t_end=0.1, out=str(tmp_path / "part.h5"), **TINY),
+                    restart=str(tmp_path / "part.h5"), progress=False)
+    with h5py.File(tmp_path / "full.h5") as a, h5py.File(tmp_path / "part.h5") as b:
+        np.testing.assert_array_equal(a["series/t"][...], b["series/t"][...])
+        np.testing.assert_allclose(a["series/com"][...], b["series/com"][...], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(a["state/leaf00"][...], b["state/leaf00"][...], atol=1e-6)
+    assert abs(full["E_f"] - cont["E_f"]) < 1e-6 * abs(full["E_f"])
+
+
+def test_preflight_rejects_an_unstable_dt():
+    setup = SwimSetup(dt=1e-3, **TINY)
+    config, params = build(setup)
+    with pytest.raises(ValueError, match=r"^dt = 0.001 is above the estimated stable limit"):
+        preflight(setup, config, params)
+    with pytest.warns(UserWarning):
+        limit = preflight(setup, config, params, strict=False)
+    assert 1e-5 < limit < 1e-3
+
+
+@pytest.mark.parametrize("kwargs,name", [(dict(re=0.0), "re"), (dict(G=-1.0), "G"),
+                                         (dict(alpha0=1.2), "alpha_L"), (dict(delta=1.5), "delta"),
+                                         (dict(thickness=-0.1), r"thickness \(h\)"),
+                                         (dict(cells_per_length=7), "cells_per_length")])
+def test_bad_swim_input(kwargs, name):
+    with pytest.raises(ValueError, match=rf"^{name} must be"):
+        build(SwimSetup(**{**TINY, **kwargs}))
+
+
+def test_swim_metrics_on_synthetic_series():
+    t = np.linspace(0.01, 8.0, 800)
+    u = np.stack([0.2 + 0.05 * np.sin(2 * np.pi * t / 2), 0.1 * np.cos(np.pi * t)], 1)
+    com = np.stack([0.2 * t - 0.05 * 2 / (2 * np.pi) * np.cos(2 * np.pi * t / 2),
+                    0.1 / np.pi * np.sin(np.pi * t)], 1)
+    s = {"t": t, "com": com, "u_com": u, "work": 0.3 * t, "work_pos": 0.3 * t,
+         "strain_integral": 0.5 * t}
+    m = swim_metrics(s, period=2.0)
+    assert abs(m["U"] - 0.2) < 1e-3                 # net speed over whole periods
+    assert abs(m["E_mean"] - 0.5) < 1e-12 and abs(m["P_mean"] - 0.3) < 1e-12
+    # the period average removes the oscillation: d = 0.2 * (t_end - T) over the valid window
+    assert abs(m["path_length"] - 0.2 * (8.0 - 2.0)) < 0.02
