@@ -40,7 +40,7 @@ from .diagnostics import kinetic_energy, max_cfl
 from .grid import _require
 from .kernels import KERNELS, interpolate, spread, stencil
 from .material import Material, internal_forces, jacobians, strain_energy
-from .params import check_positive, check_range
+from .params import cast_floats, check_positive, check_range
 from .rollout import CFL, INVERTED, NONFINITE, first_failure
 
 
@@ -160,15 +160,6 @@ def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
     return active_stretch(config.actuation, config.mesh.geometry, q.s, q.Y, t, alpha_l, alpha_r)
 
 
-def _cast(tree, dtype):
-    """Floating leaves of ``tree`` in the state's dtype (parameters follow the state)."""
-    def cast(a):
-        a = jnp.asarray(a)
-        return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
-
-    return jax.tree.map(cast, tree)
-
-
 def make_swim_step(config: SwimmerConfig):
     """Build the pure coupled step ``step(state, params) -> state``."""
     flow, mesh = config.flow, config.mesh
@@ -176,7 +167,7 @@ def make_swim_step(config: SwimmerConfig):
 
     def step(state: SwimState, p: SwimParams) -> SwimState:
         dtype = state.x.dtype
-        p = _cast(p, dtype)
+        p = cast_floats(p, dtype)
         fs, dt = state.flow, p.dt
         dv = jnp.asarray(mesh.area, dtype)
         fp = p.flow_params()

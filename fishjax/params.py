@@ -46,3 +46,14 @@ def check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False
 def check_positive(name: str, value, allowed: str | None = None) -> None:
     """``value > 0`` (and finite), elementwise."""
     check_range(name, value, lo=0, lo_open=True, allowed=allowed or "> 0")
+
+
+def cast_floats(tree, dtype):
+    """Floating leaves of ``tree`` cast to ``dtype`` (parameters follow the state's dtype)."""
+    import jax.numpy as jnp
+
+    def cast(a):
+        a = jnp.asarray(a)
+        return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
+
+    return jax.tree.map(cast, tree)

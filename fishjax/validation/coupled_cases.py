@@ -127,3 +127,26 @@ def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32):
     bands = {"largest_rise": [0.0, 1e-9], "energy_left": [0.0, 0.99]}
     return result("relaxation", metrics, bands, {"dt": dt, "t_end": t_end, "n_per": n_per,
                                                  "alpha_bent": 0.1})
+
+
+@case("cylinder-re100", "Flow past a fixed cylinder at Re = 100 held by the multiplier: "
+      "Strouhal number and mean drag against the spread of published results",
+      {"d_over_h": (int, "cells per diameter"), "lx": (float, "box length / D"),
+       "ly": (float, "box width / D"), "t_end": (float, "final time (D/U)")})
+def cylinder_re100(d_over_h: int = 20, lx: float = 32.0, ly: float = 16.0, t_end: float = 200.0,
+                   kernel: str = "peskin4"):
+    """A fixed cylinder (diameter 1, Peskin 4-point kernel, points filling the disk) at
+    x = lx/4 in a periodic box with a fringe on the x-edges relaxing to the free stream.
+    Statistics over the second half of the run. Bands (validation.md 2.2-2.3): St in
+    [0.160, 0.175], mean C_D in [1.30, 1.46] (body-fitted to immersed-boundary spread; a
+    diffuse interface sits high in C_D)."""
+    from ..rigid import cylinder_scene, run_cylinder, shedding_metrics
+
+    config = cylinder_scene(d_over_h, lx, ly, x_c=lx / 4, kernel=kernel)
+    times, forces, status, dt = run_cylinder(config, t_end=t_end)
+    m = shedding_metrics(times, forces, t_from=0.5 * t_end)
+    m["status"] = describe(status, dt)
+    bands = {"strouhal": [0.160, 0.175], "cd_mean": [1.30, 1.46]}
+    return result("cylinder-re100", m, bands,
+                  {"re": 100.0, "d_over_h": d_over_h, "lx": lx, "ly": ly, "t_end": t_end,
+                   "kernel": kernel, "dt": dt, "statistics_from": 0.5 * t_end})

@@ -1,0 +1,177 @@
+"""A rigid body held fixed or moved with a prescribed velocity by the same multiplier
+(direct forcing, Yu & Shao 2007), and the flow-past-a-cylinder scene.
+
+The body is a cloud of Lagrangian points filling its area, each with an area weight.
+One step: fluid predictor with ``S[lam^n]``; ``u*_l = I[u*]``; the rigid projection of the
+solid velocity, here the prescribed ``V_b``; ``lam^{n+1} = (V_b - u*_l)/dt + lam^n``;
+correction ``u^{n+1} = u* + dt S[lam^{n+1} - lam^n]``; the points move with ``V_b``.
+
+The hydrodynamic force on a body whose interior is at rest (or moves uniformly) is
+``F = -sum_l lam_l dV_l``: the multiplier's force on the fluid, reversed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import fluid
+from .grid import Grid, _require
+from .kernels import KERNELS, interpolate, spread, stencil
+from .params import cast_floats, check_positive
+
+
+def disk_points(radius: float, spacing: float, centre=(0.0, 0.0)):
+    """Points filling a disk on rings ``r_k = (k + 1/2) dr``, about ``spacing`` apart, with
+    the ring annulus areas shared equally as weights. Returns ``(points (N, 2), dV (N,))``;
+    the weights sum to ``pi radius^2`` exactly."""
+    n = max(1, int(round(radius / spacing)))
+    dr = radius / n
+    pts, wts = [], []
+    for k in range(n):
+        r = (k + 0.5) * dr
+        m = max(1, int(round(2 * np.pi * r / spacing)))
+        th = 2 * np.pi * (np.arange(m) + 0.5 * (k % 2)) / m
+        pts.append(np.stack([r * np.cos(th), r * np.sin(th)], 1))
+        wts.append(np.full(m, np.pi * ((r + dr / 2) ** 2 - (r - dr / 2) ** 2) / m))
+    return np.concatenate(pts) + np.asarray(centre), np.concatenate(wts)
+
+
+@dataclass(frozen=True, eq=False)
+class PointCloud:
+    """The body's Lagrangian points (N, 2) and area weights (N,) (numpy, static)."""
+
+    points: np.ndarray
+    weights: np.ndarray
+
+
+class RigidConfig(eqx.Module):
+    """Static rigid-body scene: flow config, the body's :class:`PointCloud`, the kernel."""
+
+    flow: fluid.FlowConfig
+    body: PointCloud = eqx.field(static=True)
+    kernel: str = eqx.field(static=True, default="peskin4")
+
+    def __check_init__(self):
+        _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)
+
+
+class RigidParams(eqx.Module):
+    """Traced: Reynolds number (based on the body size and the reference speed), dt, and
+    the prescribed body velocity (2,)."""
+
+    re: jax.Array
+    dt: jax.Array
+    velocity: jax.Array
+
+    def __check_init__(self):
+        check_positive("re", self.re)
+        check_positive("dt", self.dt)
+
+
+class RigidState(eqx.Module):
+    flow: fluid.FlowState
+    x: jax.Array
+    lam: jax.Array
+
+    @property
+    def n(self):
+        return self.flow.n
+
+
+def init_rigid_state(config: RigidConfig, params: RigidParams, u0=None, dtype="float64"):
+    grid = config.flow.grid
+    u0 = jnp.zeros((2,) + grid.shape, dtype) if u0 is None else jnp.asarray(u0, dtype)
+    fs = fluid.init_flow_state(config.flow, u0, fluid.FlowParams(re=params.re, dt=params.dt))
+    x = jnp.asarray(config.body.points, dtype)
+    return RigidState(flow=fs, x=x, lam=jnp.zeros_like(x))
+
+
+def make_rigid_step(config: RigidConfig):
+    """Build ``step(state, params) -> state`` for a prescribed-motion rigid body."""
+    flow, grid = config.flow, config.flow.grid
+
+    def step(state: RigidState, p: RigidParams) -> RigidState:
+        p = cast_floats(p, state.x.dtype)
+        fs, dt = state.flow, p.dt
+        dv = jnp.asarray(config.body.weights, state.x.dtype)
+        fp = fluid.FlowParams(re=p.re, dt=dt)
+        st = stencil(config.kernel, grid, state.x, fs.x0)
+        u = fluid.apply_fringe(flow, fs.u, dt)
+        g = fluid.explicit_tendency(flow, u, fs.frame_u, fp)
+        u_star, _ = fluid.predictor(flow, u, 1.5 * g - 0.5 * fs.n_prev + spread(st, grid, state.lam, dv), fp)
+        lam = (p.velocity - interpolate(st, u_star)) / dt + state.lam
+        u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
+        x0 = fs.x0 + dt * (1.5 * fs.frame_u - 0.5 * fs.frame_u_prev)
+        new_flow = fluid.FlowState(u=u_new, n_prev=g, x0=x0, frame_u=fs.frame_u,
+                                   frame_u_prev=fs.frame_u, n=fs.n + 1)
+        return RigidState(flow=new_flow, x=state.x + dt * p.velocity, lam=lam)
+
+    return step
+
+
+def body_force(config: RigidConfig, state: RigidState):
+    """Hydrodynamic force on the body, ``-sum lam dV`` (2,)."""
+    return -jnp.sum(state.lam * jnp.asarray(config.body.weights, state.lam.dtype)[:, None], axis=0)
+
+
+def cylinder_scene(d_over_h: int = 20, lx: float = 32.0, ly: float = 16.0, x_c: float = 8.0,
+                   fringe_width: float = 0.1, fringe_strength: float = 2.0,
+                   kernel: str = "peskin4") -> RigidConfig:
+    """A fixed cylinder of diameter 1 at ``(x_c, ly/2)`` in a periodic ``lx x ly`` box; a
+    fringe on the two x-edges (``fringe_width`` of lx each) relaxes the flow to the free
+    stream ``(1, 0)``, which acts as inflow and removes the wake before it re-enters."""
+    n = int(round(lx * d_over_h / 2)) * 2, int(round(ly * d_over_h / 2)) * 2
+    grid = Grid(n[0], n[1], lx, ly)
+    fringe = fluid.Fringe(width=fringe_width, strength=fringe_strength, velocity=(1.0, 0.0),
+                          axes="x")
+    pts, w = disk_points(0.5, 1.0 / d_over_h, centre=(x_c, ly / 2))
+    return RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
+                       body=PointCloud(pts, w), kernel=kernel)
+
+
+def run_cylinder(config: RigidConfig, re: float = 100.0, t_end: float = 200.0, cfl: float = 0.25,
+                 sample_every: float = 0.05, dtype: str = "float32", seed: int = 0):
+    """Flow past the fixed cylinder from a uniform stream with a small transverse kick
+    (to trigger shedding). Returns ``(times, forces (T, 2), status)``."""
+    from .rollout import rollout
+    from .demo import flow_check
+
+    grid = config.flow.grid
+    dt = cfl * grid.hx / 1.5
+    every = max(1, int(round(sample_every / dt)))
+    n_chunks = int(round(t_end / (every * dt)))
+    params = RigidParams(re=jnp.asarray(re), dt=jnp.asarray(dt), velocity=jnp.zeros(2))
+    X, Y = grid.nodes()
+    rng = np.random.default_rng(seed)
+    kick = 0.05 * np.exp(-((X - grid.lx / 4 - 2) ** 2 + (Y - grid.ly / 2) ** 2))
+    u0 = np.stack([np.ones_like(X), kick * (1 + 0.1 * rng.standard_normal(X.shape))])
+    state = init_rigid_state(config, params, u0=u0, dtype=dtype)
+    step = make_rigid_step(config)
+    check = flow_check(grid, cfl_max=1.0)
+    _, status, forces = jax.jit(lambda s: rollout(
+        step, s, params, n_chunks, every, lambda s, p: body_force(config, s),
+        lambda s, p: check(s.flow, fluid.FlowParams(re=p.re, dt=p.dt))))(state)
+    times = dt * every * np.arange(1, n_chunks + 1)
+    return times, np.asarray(forces, float), status, dt
+
+
+def shedding_metrics(times, forces, t_from: float):
+    """Mean drag coefficient ``2 F_x``, lift amplitude and Strouhal number (lift frequency
+    from zero crossings) over ``t > t_from`` (D = U = rho = 1)."""
+    sel = times > t_from
+    t, fx, fy = times[sel], forces[sel, 0], forces[sel, 1]
+    cl = 2 * fy
+    ups = np.where((cl[:-1] < 0) & (cl[1:] >= 0))[0]
+    tc = t[ups] - cl[ups] * (t[ups + 1] - t[ups]) / (cl[ups + 1] - cl[ups])
+    st = (len(tc) - 1) / (tc[-1] - tc[0]) if len(tc) > 2 else float("nan")
+    # whole shedding cycles only, for the means
+    if len(tc) > 2:
+        w = (t >= tc[0]) & (t <= tc[-1])
+        fx, cl = fx[w], cl[w]
+    return {"cd_mean": float(2 * fx.mean()), "cl_amplitude": float(0.5 * (cl.max() - cl.min())),
+            "strouhal": float(st), "cycles": max(len(tc) - 1, 0)}
