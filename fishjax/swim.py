@@ -91,14 +91,20 @@ def build(setup: SwimSetup):
     return config, params
 
 
+#: Largest stable ``dt * omega_max`` of the explicit coupled step, measured: the seed's
+#: swimmer at h_E = 1/64 (80 x 4 mesh, G = 1e3, K0 = 1e4, alpha = 0.15, Re = 500) ran clean
+#: at 0.55 (dt = 3e-5) and went unstable at t = 1 with 0.8 (dt = 4.35e-5).
+ELASTIC_DT_OMEGA = 0.55
+
+
 def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: float = 1.0) -> float:
     """Preflight estimate of the largest stable dt of the explicit coupled step: the
-    smallest of the elastic limit ``1/omega_max`` (the undamped sub-kernel modes of the
-    lumped-mass beam; measured limits in docs/validation.md), the advective limit
-    ``0.3 h / u_max`` and the explicit-viscosity limit ``Re h^2 / 8``."""
+    smallest of the elastic limit ``ELASTIC_DT_OMEGA / omega_max`` (omega_max of the
+    lumped-mass beam by power iteration), the advective limit ``0.3 h / u_max`` and the
+    explicit-viscosity limit ``Re h^2 / 8``."""
     mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
     h = min(config.flow.grid.hx, config.flow.grid.hy)
-    return min(1.0 / max_frequency(config.mesh, mat), 0.3 * h / u_max, re * h**2 / 8)
+    return min(ELASTIC_DT_OMEGA / max_frequency(config.mesh, mat), 0.3 * h / u_max, re * h**2 / 8)
 
 
 def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):
