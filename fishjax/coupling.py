@@ -54,6 +54,12 @@ class SwimmerConfig(eqx.Module):
     - `frame`: ``"follow"`` (default) or ``"fixed"``; `frame_tau`: the follow filter's
       time constant (default: the actuation period).
     - `cfl_max`: the CFL number above which a rollout is flagged as failed.
+    - `solid_update`: ``"explicit"`` (default, the scheme above) or ``"implicit"``: the
+      elastic force is taken at ``X^{n+1} = X^n + dt V^{n+1}``, linearised, which gives
+      ``(I + dt^2 K) V^{n+1} = u*_l + dt (f_e(X^n) - lam^n)`` (``K = -df_e/dX`` per unit
+      mass), solved by `cg_iterations` steps of conjugate gradients in the mass inner
+      product with Hessian-vector products from ``jax.jvp``; then
+      ``lam^{n+1} = f_e(X^n) - dt K V^{n+1}`` (neutral buoyancy only).
     """
 
     flow: fluid.FlowConfig
@@ -64,8 +70,14 @@ class SwimmerConfig(eqx.Module):
     frame: str = eqx.field(static=True, default="follow")
     frame_tau: float | None = eqx.field(static=True, default=None)
     cfl_max: float = eqx.field(static=True, default=0.5)
+    solid_update: str = eqx.field(static=True, default="explicit")
+    cg_iterations: int = eqx.field(static=True, default=25)
 
     def __check_init__(self):
+        _require(self.solid_update in ("explicit", "implicit"), "solid_update",
+                 "'explicit' or 'implicit'", self.solid_update)
+        _require(self.solid_update == "explicit" or self.neutral, "solid_update",
+                 "'explicit' when rho_r != 1", self.solid_update)
         _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)
         _require(self.frame in ("follow", "fixed"), "frame", "'follow' or 'fixed'", self.frame)
         if self.frame_tau is not None:
@@ -181,8 +193,14 @@ def make_swim_step(config: SwimmerConfig):
         # 2. solid sub-problem at the nodes
         us = interpolate(st, u_star)
         lam_a = active_field(config, t1, p.alpha_l, p.alpha_r).astype(dtype)
-        f_e = internal_forces(mesh, state.x, p.material, lam_a) / dv[:, None]
-        if config.neutral:
+        force_density = lambda y: internal_forces(mesh, y, p.material, lam_a) / dv[:, None]
+        f_e = force_density(state.x)
+        if config.solid_update == "implicit":
+            stiff = lambda w: -jax.jvp(force_density, (state.x,), (w,))[1]
+            v = _cg(lambda w: w + dt**2 * stiff(w), us + dt * (f_e - state.lam), dv,
+                    config.cg_iterations)
+            lam = f_e - dt * stiff(v)
+        elif config.neutral:
             lam = f_e
             v = us + dt * (f_e - state.lam)
         else:
@@ -210,6 +228,24 @@ def make_swim_step(config: SwimmerConfig):
         return SwimState(flow=new_flow, x=x, v=v, lam=lam, acc=acc)
 
     return step
+
+
+def _cg(apply, b, m, iterations: int):
+    """``iterations`` steps of conjugate gradients for ``apply(x) = b`` with ``apply``
+    self-adjoint and positive in the inner product ``<a, c> = sum m a.c``; x0 = b."""
+    dot = lambda a, c: jnp.sum(m[:, None] * a * c)
+
+    def body(_, carry):
+        x, r, d, rr = carry
+        ad = apply(d)
+        a = rr / jnp.maximum(dot(d, ad), jnp.finfo(b.dtype).tiny)
+        x, r = x + a * d, r - a * ad
+        rr_new = dot(r, r)
+        return x, r, r + (rr_new / jnp.maximum(rr, jnp.finfo(b.dtype).tiny)) * d, rr_new
+
+    r0 = b - apply(b)
+    x, *_ = jax.lax.fori_loop(0, iterations, body, (b, r0, r0, dot(r0, r0)))
+    return x
 
 
 def swim_check(config: SwimmerConfig):

@@ -55,6 +55,7 @@ class SwimSetup:
     cells_per_length: int = 64
     box: tuple = (4.0, 2.0)
     kernel: str = "peskin4"
+    solid_update: str = "explicit"
     dt: float | None = None
     dtype: str = "float32"
     fringe_width: float = 0.1
@@ -82,7 +83,7 @@ def build(setup: SwimSetup):
     fringe = fluid.Fringe(width=setup.fringe_width, strength=setup.fringe_strength)
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                            mesh=mesh, actuation=Actuation("sinusoidal", setup.period),
-                           kernel=setup.kernel)
+                           kernel=setup.kernel, solid_update=setup.solid_update)
     al, ar = setup.alphas()
     dt = setup.dt if setup.dt is not None else 0.8 * stable_dt(config, setup.re, setup.G, setup.K0)
     params = SwimParams(re=jnp.asarray(setup.re), dt=jnp.asarray(dt),
@@ -104,7 +105,10 @@ def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: floa
     explicit-viscosity limit ``Re h^2 / 8``."""
     mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
     h = min(config.flow.grid.hx, config.flow.grid.hy)
-    return min(ELASTIC_DT_OMEGA / max_frequency(config.mesh, mat), 0.3 * h / u_max, re * h**2 / 8)
+    limits = [0.3 * h / u_max, re * h**2 / 8]
+    if config.solid_update == "explicit":
+        limits.append(ELASTIC_DT_OMEGA / max_frequency(config.mesh, mat))
+    return min(limits)
 
 
 def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):

@@ -10,7 +10,7 @@ from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_s
                               observe, swim_check)
 from fishjax.grid import Grid
 from fishjax.kernels import interpolate, spread, stencil
-from fishjax.material import Material
+from fishjax.material import Material, jacobians
 from fishjax.rollout import CFL, INVERTED, NONFINITE, OK, rollout
 from fishjax.validation import run_case
 from fishjax.validation.coupled_cases import _params, small_scene
@@ -144,3 +144,25 @@ def test_float32_swimmer_runs():
     assert out.x.dtype == jnp.float32 and out.flow.u.dtype == jnp.float32
     ref = _short(cfg, p, 100)
     assert float(jnp.max(jnp.abs(out.x - ref.x))) < 1e-5
+
+
+def test_implicit_solid_update_conserves_momentum_and_solves_its_system():
+    cfg = small_scene(n_per=16)
+    imp = SwimmerConfig(flow=cfg.flow, mesh=cfg.mesh, actuation=cfg.actuation, kernel=cfg.kernel,
+                        solid_update="implicit", cg_iterations=40)
+    p = _params(dt=2e-4)                     # 10x the explicit limit of this mesh
+    step = make_swim_step(imp)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, 300, lambda i, s: step(s, p), s))(init_swim_state(imp, p))
+    mom = jnp.sum(s.flow.u, axis=(1, 2)) * imp.flow.grid.cell_area
+    assert float(jnp.max(jnp.abs(mom))) < 1e-12 * float(jnp.sum(jnp.abs(s.flow.u)) * imp.flow.grid.cell_area)
+    assert float(jnp.min(jacobians(imp.mesh, s.x))) > 0.9
+    # the conjugate-gradient solve of (I + dt^2 K) v = b in the mass inner product
+    from fishjax.coupling import _cg
+    from fishjax.material import internal_forces
+    dv = jnp.asarray(imp.mesh.area)
+    lam = jnp.ones_like(jnp.asarray(imp.mesh.iso.w)) * 0.95
+    fd = lambda y: internal_forces(imp.mesh, y, p.material, lam) / dv[:, None]
+    op = lambda w: w - 4e-8 * jax.jvp(fd, (s.x,), (w,))[1]
+    b = jnp.asarray(np.random.default_rng(0).standard_normal(s.x.shape))
+    x = _cg(op, b, dv, 40)
+    assert float(jnp.max(jnp.abs(op(x) - b))) < 1e-8 * float(jnp.max(jnp.abs(b)))
