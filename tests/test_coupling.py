@@ -166,3 +166,23 @@ def test_implicit_solid_update_conserves_momentum_and_solves_its_system():
     b = jnp.asarray(np.random.default_rng(0).standard_normal(s.x.shape))
     x = _cg(op, b, dv, 40)
     assert float(jnp.max(jnp.abs(op(x) - b))) < 1e-8 * float(jnp.max(jnp.abs(b)))
+
+
+def test_frame_choice_is_within_discretisation_error():
+    """Fixed frame vs a frame that follows the CoM (tau = T/10, so the box really moves):
+    the CoM and tail paths differ by less than a change of resolution does."""
+    paths = {}
+    for n in (32, 48):
+        for frame in ("fixed", "follow"):
+            base = small_scene(n_per=n, frame=frame)
+            cfg = SwimmerConfig(flow=base.flow, mesh=base.mesh, actuation=base.actuation,
+                                kernel=base.kernel, frame=frame, frame_tau=0.05)
+            p = _params(dt=1e-5)
+            _, st, o = jax.jit(lambda s: rollout(make_swim_step(cfg), s, p, 10, 3000, observe(cfg),
+                                                 swim_check(cfg)))(init_swim_state(cfg, p))
+            assert int(st.code) == OK
+            paths[n, frame] = np.concatenate([np.asarray(o["com"]), np.asarray(o["tail"])], 1)
+    frame_diff = np.max(np.abs(paths[48, "fixed"] - paths[48, "follow"]))
+    resolution_diff = np.max(np.abs(paths[48, "fixed"] - paths[32, "fixed"]))
+    moved = np.max(np.abs(paths[48, "fixed"] - paths[48, "fixed"][0]))
+    assert frame_diff < 0.5 * resolution_diff and resolution_diff < 0.5 * moved
