@@ -21,35 +21,36 @@ from fishjax.validation import run_case  # noqa: E402
 from fluid_step import write_readme_section  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SETTINGS = [  # (D/h, Lx/D, Ly/D)
-    (10, 24, 12), (10, 32, 16), (10, 48, 24),
-    (20, 24, 12), (20, 32, 16), (20, 48, 24),
-    (30, 32, 16),
+SETTINGS = [  # (D/h, Lx/D, Ly/D, kernel), the validation default first
+    (20, 32, 16, "peskin4"), (10, 32, 16, "peskin4"), (30, 32, 16, "peskin4"),
+    (20, 32, 16, "bilinear"), (20, 48, 24, "peskin4"), (20, 24, 12, "peskin4"),
+    (30, 32, 16, "bilinear"),
 ]
 
 
 def main():
     out = os.path.join(HERE, "results", "cylinder.json")
     recs = json.load(open(out)) if os.path.exists(out) else []
-    done = {(r["parameters"]["d_over_h"], r["parameters"]["lx"], r["parameters"]["ly"]) for r in recs}
-    for dh, lx, ly in SETTINGS:
-        if (dh, float(lx), float(ly)) in done:
+    done = {(r["parameters"]["d_over_h"], r["parameters"]["lx"], r["parameters"]["ly"],
+             r["parameters"]["kernel"]) for r in recs}
+    for dh, lx, ly, kernel in SETTINGS:
+        if (dh, float(lx), float(ly), kernel) in done:
             continue
         t0 = time.time()
-        r = run_case("cylinder-re100", d_over_h=dh, lx=float(lx), ly=float(ly))
+        r = run_case("cylinder-re100", d_over_h=dh, lx=float(lx), ly=float(ly), kernel=kernel)
         r["wall_s"] = time.time() - t0
         recs.append(r)
         print(json.dumps(r), flush=True)
         json.dump(recs, open(out, "w"), indent=1)
     lines = ["## Cylinder at Re = 100 (`benchmarks/cylinder.py`)", "",
-             "Fixed cylinder held by the multiplier (Peskin 4-point kernel), periodic box with a "
+             "Fixed cylinder held by the multiplier, periodic box with a "
              "fringe on the x-edges (10% of Lx each, strength 2), t = 200 D/U, statistics over "
              "t > 100. Bands: St 0.160-0.175, C_D 1.30-1.46 (validation.md 2.2).", "",
-             "| D/h | Lx/D x Ly/D | St | C_D mean | C_L amplitude | in bands | wall s |",
-             "|---|---|---|---|---|---|---|"]
+             "| D/h | Lx/D x Ly/D | kernel | St | C_D mean | C_L amplitude | in bands | wall s |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in recs:
         p, m = r["parameters"], r["metrics"]
-        lines.append(f"| {p['d_over_h']} | {p['lx']:g} x {p['ly']:g} | {m['strouhal']:.4f} | "
+        lines.append(f"| {p['d_over_h']} | {p['lx']:g} x {p['ly']:g} | {p['kernel']} | {m['strouhal']:.4f} | "
                      f"{m['cd_mean']:.3f} | {m['cl_amplitude']:.3f} | {'yes' if r['passed'] else 'no'} | "
                      f"{r['wall_s']:.0f} |")
     write_readme_section("cylinder", "\n".join(lines))

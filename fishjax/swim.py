@@ -263,9 +263,9 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
     return out
 
 
-def plot_swim(path: str, out_prefix: str | None = None) -> list[str]:
-    """PNGs of a run file: the wake (last vorticity snapshot with the body) and the CoM,
-    head and tail trajectories."""
+def plot_swim(path: str, out_prefix: str | None = None, snapshot: int = -1) -> list[str]:
+    """PNGs of a run file: the wake (vorticity snapshot ``snapshot``, the last by default,
+    with the body) and the CoM, head and tail trajectories."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -274,10 +274,10 @@ def plot_swim(path: str, out_prefix: str | None = None) -> list[str]:
     out_prefix = out_prefix or os.path.splitext(path)[0]
     with h5py.File(path, "r") as f:
         cfg = json.loads(f.attrs["config_json"])
-        w = f["snapshots/vorticity"][-1]
-        x = f["snapshots/x"][-1]
-        x0 = f["snapshots/frame_x0"][-1]
-        ts = f["snapshots/t"][-1]
+        w = f["snapshots/vorticity"][snapshot]
+        x = f["snapshots/x"][snapshot]
+        x0 = f["snapshots/frame_x0"][snapshot]
+        ts = f["snapshots/t"][snapshot]
         com, head, tail = (f[f"series/{k}"][...] for k in ("com", "head", "tail"))
     lx, ly = cfg["box"]
     lim = float(np.percentile(np.abs(w), 99.5)) or 1.0
