@@ -13,10 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import fluid
-from .diagnostics import kinetic_energy, max_cfl, max_divergence, vorticity
+from .diagnostics import flow_check, kinetic_energy, max_divergence, vorticity
 from .grid import Grid
 from .io import write_series
-from .rollout import describe, first_failure, rollout, CFL, NONFINITE
+from .rollout import describe, rollout
 
 
 def double_shear_layer(grid: Grid, rho: float = 30.0, delta: float = 0.05):
@@ -24,17 +24,6 @@ def double_shear_layer(grid: Grid, rho: float = 30.0, delta: float = 0.05):
     u = np.where(Y <= 0.5, np.tanh(rho * (Y - 0.25)), np.tanh(rho * (0.75 - Y)))
     v = delta * np.sin(2 * np.pi * (X + 0.25))
     return np.stack([u, v])
-
-
-def flow_check(grid: Grid, cfl_max: float = 1.0):
-    """Rollout health check for a flow state: non-finite velocity or CFL above ``cfl_max``."""
-
-    def check(state, params):
-        c = max_cfl(state.u, state.frame_u, params.dt, grid)
-        return first_failure([jnp.where(jnp.isfinite(c), 0, NONFINITE),
-                              jnp.where(c > cfl_max, CFL, 0)])
-
-    return check
 
 
 def run_demo(out_dir="fishjax-out", n: int = 256, t_end: float = 1.0, re: float = 1e4,

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 
 from .fluid import curl, divergence
 from .grid import Grid
+from .rollout import CFL, NONFINITE, first_failure
 
 
 def vorticity(u, grid: Grid):
@@ -42,3 +43,14 @@ def enstrophy(u, grid: Grid):
     """``(1/2) sum omega^2 hx hy``."""
     w = curl(u, grid)
     return 0.5 * jnp.sum(w * w) * grid.cell_area
+
+
+def flow_check(grid: Grid, cfl_max: float = 1.0):
+    """Rollout health check for a flow state: non-finite velocity or CFL above ``cfl_max``."""
+
+    def check(state, params):
+        c = max_cfl(state.u, state.frame_u, params.dt, grid)
+        return first_failure([jnp.where(jnp.isfinite(c), 0, NONFINITE),
+                              jnp.where(c > cfl_max, CFL, 0)])
+
+    return check

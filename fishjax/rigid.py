@@ -139,7 +139,7 @@ def run_cylinder(config: RigidConfig, re: float = 100.0, t_end: float = 200.0, c
     """Flow past the fixed cylinder from a uniform stream with a small transverse kick
     (to trigger shedding). Returns ``(times, forces (T, 2), status)``."""
     from .rollout import rollout
-    from .demo import flow_check
+    from .diagnostics import flow_check
 
     grid = config.flow.grid
     dt = cfl * grid.hx / 1.5

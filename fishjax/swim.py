@@ -21,8 +21,8 @@ import numpy as np
 from . import fluid
 from .actuation import Actuation
 from .beam import BeamGeometry, make_beam_mesh
-from .coupling import (Accumulators, SwimmerConfig, SwimParams, SwimState, init_swim_state,
-                       make_swim_step, observe, place_body, swim_check)
+from .coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state,
+                       make_swim_step, observe, swim_check)
 from .diagnostics import vorticity
 from .grid import Grid, _require
 from .material import Material
@@ -103,12 +103,11 @@ def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: floa
     smallest of the elastic limit ``ELASTIC_DT_OMEGA / omega_max`` (omega_max of the
     lumped-mass beam by power iteration), the advective limit ``0.3 h / u_max`` and the
     explicit-viscosity limit ``Re h^2 / 8``."""
-    mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
-    h = min(config.flow.grid.hx, config.flow.grid.hy)
-    limits = [0.3 * h / u_max, re * h**2 / 8]
+    dt = fluid.stable_dt(config.flow, umax=u_max, re=re, cfl=0.3)
     if config.solid_update == "explicit":
-        limits.append(ELASTIC_DT_OMEGA / max_frequency(config.mesh, mat))
-    return min(limits)
+        mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
+        dt = min(dt, ELASTIC_DT_OMEGA / max_frequency(config.mesh, mat))
+    return dt
 
 
 def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):

@@ -5,7 +5,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fishjax import fluid
 from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
                               observe, swim_check)
 from fishjax.grid import Grid

@@ -11,7 +11,6 @@ calls the same functions; ``fishjax validate <case>`` prints their result.
 
 from __future__ import annotations
 
-from typing import Callable
 
 from .registry import CASES, case, run_case
 

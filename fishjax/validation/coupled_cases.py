@@ -9,12 +9,12 @@ import numpy as np
 from .. import fluid
 from ..actuation import Actuation, active_stretch
 from ..beam import BeamGeometry, make_beam_mesh
-from ..coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state, make_swim_step,
-                        observe, place_body, swim_check)
+from ..coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
+                        observe, swim_check)
 from ..grid import Grid
 from ..material import Material, total_energy
 from ..rollout import describe, rollout
-from ..solid import fit_circle, solve_equilibrium
+from ..solid import solve_equilibrium
 from .registry import case, result
 
 
