@@ -54,7 +54,7 @@ class RigidConfig(eqx.Module):
 
     flow: fluid.FlowConfig
     body: PointCloud = eqx.field(static=True)
-    kernel: str = eqx.field(static=True, default="peskin4")
+    kernel: str = eqx.field(static=True, default="bilinear")
 
     def __check_init__(self):
         _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)

@@ -134,8 +134,8 @@ def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32):
       {"d_over_h": (int, "cells per diameter"), "lx": (float, "box length / D"),
        "ly": (float, "box width / D"), "t_end": (float, "final time (D/U)")})
 def cylinder_re100(d_over_h: int = 20, lx: float = 32.0, ly: float = 16.0, t_end: float = 200.0,
-                   kernel: str = "peskin4"):
-    """A fixed cylinder (diameter 1, Peskin 4-point kernel, points filling the disk) at
+                   kernel: str = "bilinear"):
+    """A fixed cylinder (diameter 1, the seed's bilinear kernel, points filling the disk) at
     x = lx/4 in a periodic box with a fringe on the x-edges relaxing to the free stream.
     Statistics over the second half of the run. Bands (validation.md 2.2-2.3): St in
     [0.160, 0.175], mean C_D in [1.30, 1.46] (body-fitted to immersed-boundary spread; a
