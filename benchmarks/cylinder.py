@@ -21,10 +21,11 @@ from fishjax.validation import run_case  # noqa: E402
 from fluid_step import write_readme_section  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SETTINGS = [  # (D/h, Lx/D, Ly/D, kernel), the validation default first
+SETTINGS = [  # (D/h, Lx/D, Ly/D, kernel): the validation default (bilinear, 20, 32 x 16)
+    # with its resolution and box neighbours, and the 4-point kernel for comparison
     (20, 32, 16, "peskin4"), (10, 32, 16, "peskin4"), (30, 32, 16, "peskin4"),
-    (20, 32, 16, "bilinear"), (20, 48, 24, "peskin4"), (20, 24, 12, "peskin4"),
-    (30, 32, 16, "bilinear"),
+    (20, 32, 16, "bilinear"), (30, 32, 16, "bilinear"), (10, 32, 16, "bilinear"),
+    (20, 24, 12, "bilinear"), (20, 48, 24, "bilinear"),
 ]
 
 

@@ -6,6 +6,11 @@ The public API is flat; each module holds one physical concept:
 - :mod:`fishjax.grid`: the periodic half-staggered grid;
 - :mod:`fishjax.fluid`: incompressible flow in a moving frame, FFT projection;
 - :mod:`fishjax.diagnostics`: vorticity, energy, momentum, CFL;
+- :mod:`fishjax.beam`, :mod:`fishjax.material`, :mod:`fishjax.actuation`,
+  :mod:`fishjax.solid`: the active-strain neo-Hookean body;
+- :mod:`fishjax.kernels`, :mod:`fishjax.coupling`: the fictitious-domain / active-strain
+  step; :mod:`fishjax.rigid`: bodies with prescribed motion;
+- :mod:`fishjax.swim`: user-level swimming scenes; :mod:`fishjax.controller`: PID control;
 - :mod:`fishjax.rollout`: chunked scans with blow-up detection;
 - :mod:`fishjax.validation`: exact-solution and invariant checks.
 """
@@ -17,3 +22,11 @@ from .fluid import (FlowConfig as FlowConfig, FlowParams as FlowParams, FlowStat
                     Fringe as Fringe, init_flow_state as init_flow_state,
                     make_flow_step as make_flow_step, project as project)
 from .rollout import Status as Status, rollout as rollout, describe as describe
+from .beam import BeamGeometry as BeamGeometry, make_beam_mesh as make_beam_mesh
+from .material import Material as Material
+from .actuation import Actuation as Actuation
+from .coupling import (SwimmerConfig as SwimmerConfig, SwimParams as SwimParams,
+                       SwimState as SwimState, init_swim_state as init_swim_state,
+                       make_swim_step as make_swim_step, observe as observe,
+                       swim_check as swim_check)
+from .swim import SwimSetup as SwimSetup, run_swim as run_swim
