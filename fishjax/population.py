@@ -1,0 +1,122 @@
+"""Closed-loop rollouts of PID genomes and their three objectives ([S] eqs. 12-14), as one
+pure function that ``vmap`` turns into a batched population evaluation.
+
+A rollout runs ``n_control`` control intervals; in each, the controller measures the
+swimmer (CoM, head, tail) against the target, sets ``(alpha_L, alpha_R)`` (zero-order
+hold) and the coupled step advances ``steps_per_control`` times. Health is checked every
+control interval with :func:`fishjax.rollout.rollout`: a diverged member is frozen, flagged
+with its step, and reported with objectives :data:`PENALTY` so an optimiser treats it as
+infeasible; the other members of its batch are untouched.
+
+Objectives, minimised:
+
+- tracking error ``e = |e1|_mean + |e2|_mean`` (length and radians mixed, as in [S]);
+- cost of transport ``C_ot = E_f / d``, ``E_f = int P dt``, ``d = int |<u>_T| dt`` with
+  ``<u>_T`` the one-period moving average of the mass-weighted body velocity;
+- mean strain energy ``E = (1/t) int E dt``.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .controller import (ControllerConfig, Gains, control_update, init_controller,
+                         sinusoidal_target, straight_target)
+from .coupling import SwimmerConfig, SwimParams, init_swim_state, make_swim_step, swim_check
+from .grid import _require
+from .material import Material
+from .rollout import Status, rollout
+
+PENALTY = 1e6
+OBJECTIVES = ("tracking_error", "cost_of_transport", "strain_energy")
+
+
+class TrackingScene(eqx.Module):
+    """Static description of a tracking task.
+
+    - `swimmer`: the coupled :class:`~fishjax.coupling.SwimmerConfig`.
+    - `controller`: :class:`~fishjax.controller.ControllerConfig`.
+    - `target`: ``"straight"`` or ``"sinusoidal"``; `target_speed` v.
+    - `target_offset`: start of the target relative to the swimmer's initial CoM
+      (**[R]** (1, 0): [S] only implies that the target starts ahead).
+    - `t_end`: run length; `steps_per_control`: coupled steps per control interval.
+    """
+
+    swimmer: SwimmerConfig
+    controller: ControllerConfig
+    target: str = eqx.field(static=True, default="straight")
+    target_speed: float = eqx.field(static=True, default=0.2)
+    target_offset: tuple = eqx.field(static=True, default=(1.0, 0.0))
+    t_end: float = eqx.field(static=True, default=80.0)
+    steps_per_control: int = eqx.field(static=True, default=400)
+
+    def __check_init__(self):
+        _require(self.target in ("straight", "sinusoidal"), "target",
+                 "'straight' or 'sinusoidal'", self.target)
+        _require(self.t_end > 0, "t_end", "> 0", self.t_end)
+        _require(self.steps_per_control >= 1, "steps_per_control", ">= 1", self.steps_per_control)
+
+    @property
+    def n_control(self) -> int:
+        return max(1, int(round(self.t_end / self.controller.dt_c)))
+
+
+def make_tracking_rollout(scene: TrackingScene):
+    """``run(genome (6,), re, dt, G, K0) -> (objectives (3,), diagnostics, status)``.
+
+    Pure and vmappable over every argument; ``dt`` must equal
+    ``controller.dt_c / steps_per_control`` for the control clock to match the flow's.
+    """
+    cfg, ctrl = scene.swimmer, scene.controller
+    mesh = cfg.mesh
+    step = make_swim_step(cfg)
+    check = swim_check(cfg)
+    w = ctrl.window
+
+    def run(genome, re, dt, G, K0):
+        gains = Gains.from_array(genome)
+        base = SwimParams(re=re, dt=dt, material=Material(G=G, K0=K0),
+                          alpha_l=jnp.asarray(0.0), alpha_r=jnp.asarray(0.0))
+        state = init_swim_state(cfg, base, dtype=jnp.result_type(dt))
+        dv = jnp.asarray(mesh.area, state.x.dtype)
+        m = jnp.sum(dv)
+        com0 = jnp.sum(dv[:, None] * state.x, 0) / m
+        start = com0 + jnp.asarray(scene.target_offset, state.x.dtype)
+
+        def interval(carry, k):
+            s, cs, st, ubuf, d = carry
+            t = k * ctrl.dt_c
+            com = jnp.sum(dv[:, None] * s.x, 0) / m
+            head = jnp.mean(s.x[mesh.head_face], 0)
+            tail = jnp.mean(s.x[mesh.tail_face], 0)
+            if scene.target == "straight":
+                xt, vt = straight_target(t, scene.target_speed, start)
+            else:
+                xt, vt = sinusoidal_target(t, scene.target_speed, start)
+            cs, (al, ar) = control_update(ctrl, gains, cs, t, com, head, tail, xt, vt)
+            p = SwimParams(re=re, dt=dt, material=base.material, alpha_l=al, alpha_r=ar)
+            s, st, _ = rollout(step, s, p, 1, scene.steps_per_control, None, check, st)
+            u_com = jnp.sum(dv[:, None] * s.v, 0) / m
+            ubuf = ubuf.at[k % w].set(u_com)
+            filled = jnp.minimum(k + 1, w)
+            avg = jnp.sum(ubuf, 0) / filled
+            d = d + jnp.linalg.norm(avg) * ctrl.dt_c
+            return (s, cs, st, ubuf, d), (com, xt, al, ar)
+
+        zero = jnp.zeros((), state.x.dtype)
+        carry0 = (state, init_controller(ctrl, state.x.dtype), Status.healthy(),
+                  jnp.zeros((w, 2), state.x.dtype), zero)
+        (s, cs, st, _, d), (com, xt, al, ar) = jax.lax.scan(
+            interval, carry0, jnp.arange(scene.n_control))
+        t_end = scene.n_control * ctrl.dt_c
+        obj = jnp.stack([(cs.abs_e1 + cs.abs_e2) / t_end,
+                         s.acc.work / jnp.maximum(d, jnp.finfo(d.dtype).tiny),
+                         s.acc.strain / t_end])
+        obj = jnp.where(st.failed | ~jnp.all(jnp.isfinite(obj)), PENALTY, obj)
+        diag = {"com": com, "target": xt, "alpha_l": al, "alpha_r": ar, "path_length": d,
+                "work": s.acc.work}
+        return obj, diag, st
+
+    return run

@@ -1,0 +1,52 @@
+"""Closed-loop tracking rollouts of PID genomes, batched."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fishjax.controller import ControllerConfig
+from fishjax.population import PENALTY, TrackingScene, make_tracking_rollout
+from fishjax.rollout import OK
+from fishjax.validation.coupled_cases import small_scene
+
+DT = 2e-5
+
+
+def _scene():
+    cfg = small_scene(n_per=16)
+    ctrl = ControllerConfig(period=cfg.actuation.period, dt_c=0.01, t_forward=0.05,
+                            t_heading=0.1)
+    return TrackingScene(swimmer=cfg, controller=ctrl, t_end=0.2,
+                         steps_per_control=int(round(0.01 / DT)))
+
+
+def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
+    scene = _scene()
+    run = make_tracking_rollout(scene)
+    traces = []
+
+    def counted(*args):
+        traces.append(1)
+        return run(*args)
+
+    batched = jax.jit(jax.vmap(counted))
+    genomes = jnp.asarray([[0.1, 0.0, 0.0, 0.1, 0.0, 0.0], [0.3, 0.01, 0.5, 0.05, 0.0, 0.2],
+                           [0.1, 0.0, 0.0, 0.1, 0.0, 0.0]])
+    n = genomes.shape[0]
+    res = lambda r: (jnp.asarray(r), jnp.full(n, DT), jnp.full(n, 1e3), jnp.full(n, 1e4))
+    # the third member runs at Re = 1e-3: explicit viscosity far above its limit, it diverges
+    obj, diag, st = batched(genomes, *res([500.0, 500.0, 1e-3]))
+    obj2, _, _ = batched(genomes[jnp.asarray([1, 0, 2])], *res([500.0, 500.0, 1e-3]))
+    assert len(traces) == 1                                   # one compile per scene
+    assert obj.shape == (3, 3) and diag["alpha_l"].shape == (3, scene.n_control)
+    assert [int(c) for c in st.code[:2]] == [OK, OK] and int(st.code[2]) != OK
+    assert np.all(np.asarray(obj[2]) == PENALTY) and np.all(np.isfinite(np.asarray(obj[:2])))
+    # the healthy members are unaffected by their diverging neighbour and by their order
+    single = jax.jit(run)(genomes[0], jnp.asarray(500.0), jnp.asarray(DT), jnp.asarray(1e3),
+                          jnp.asarray(1e4))[0]
+    np.testing.assert_allclose(obj[0], single, rtol=1e-10)
+    np.testing.assert_allclose(obj2[1], obj[0], rtol=1e-10)
+    # objectives: a positive tracking error about the 1 L start offset, positive energy
+    assert 0.8 < float(obj[0, 0]) < 1.6 and float(obj[0, 2]) > 0
+    # the controller really drives the muscles: the gains change the actuation history
+    assert float(jnp.max(jnp.abs(diag["alpha_r"][0] - diag["alpha_r"][1]))) > 1e-3
