@@ -1,0 +1,116 @@
+"""U-NSGA-III loop: reproducibility, HDF5 log, resume after SIGKILL, bad run files."""
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, optimize
+
+LO, HI = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
+
+
+def surrogate(X):
+    """A DTLZ2-like three-objective test function of the normalised gains; members with
+    y0 > 0.97 'diverge'."""
+    y = (np.asarray(X) - LO) / (HI - LO)
+    g = np.sum((y[:, 2:] - 0.5) ** 2, axis=1)
+    a, b = y[:, 0] * np.pi / 2, y[:, 1] * np.pi / 2
+    F = np.stack([(1 + g) * np.cos(a) * np.cos(b), (1 + g) * np.cos(a) * np.sin(b),
+                  (1 + g) * np.sin(a)], 1)
+    flags = (y[:, 0] > 0.97).astype(np.int32)
+    return np.where(flags[:, None] == 1, 1e6, F), flags
+
+
+def test_same_seed_same_front(tmp_path):
+    a = optimize(surrogate, str(tmp_path / "a.h5"), pop_size=16, n_gen=6, seed=3, progress=False)
+    b = optimize(surrogate, str(tmp_path / "b.h5"), pop_size=16, n_gen=6, seed=3, progress=False)
+    np.testing.assert_array_equal(a[1], b[1])
+    c = optimize(surrogate, str(tmp_path / "c.h5"), pop_size=16, n_gen=6, seed=4, progress=False)
+    assert not np.array_equal(a[1], c[1])
+    with h5py.File(tmp_path / "a.h5") as f:
+        assert f.attrs["complete"] == 6 and f["X"].shape == (6, 16, 6) and f["F"].shape == (6, 16, 3)
+        assert np.all(f["X"][...] >= LO) and np.all(f["X"][...] <= HI)
+    # the front improves: final mean distance to the unit sphere below the first generation's
+    with h5py.File(tmp_path / "a.h5") as f:
+        first = f["F"][0]
+    ok = a[2] == 0
+    assert np.mean(np.linalg.norm(a[1][ok], axis=1)) < np.mean(np.linalg.norm(first[first[:, 0] < 1e5], axis=1))
+
+
+SCRIPT = textwrap.dedent("""
+    import sys, time, numpy as np
+    sys.path.insert(0, {tests!r})
+    from test_optimize import surrogate
+    from fishjax.optimize import optimize
+    def slow(X):
+        time.sleep(0.4)
+        F, flags = surrogate(X)
+        with open({calls!r}, "a") as f:
+            f.write(f"{{X[0, 0]!r}}\\n")
+        return F, flags
+    optimize(slow, {out!r}, pop_size=12, n_gen=8, seed=5, progress=False)
+""")
+
+
+def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
+    out, calls = str(tmp_path / "run.h5"), str(tmp_path / "calls.txt")
+    script = tmp_path / "run.py"
+    script.write_text(SCRIPT.format(tests=os.path.dirname(__file__), calls=calls, out=out))
+    proc = subprocess.Popen([sys.executable, str(script)])
+    deadline = time.time() + 120
+    while time.time() < deadline:           # kill during the evaluation of generation 4
+        if os.path.exists(calls) and len(open(calls).read().splitlines()) >= 3:
+            time.sleep(0.2)
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    with h5py.File(out) as f:
+        killed_at = int(f.attrs["complete"])
+    assert 3 <= killed_at < 8
+    subprocess.run([sys.executable, str(script)], check=True, timeout=180)
+    ref = str(tmp_path / "ref.h5")
+    optimize(surrogate, ref, pop_size=12, n_gen=8, seed=5, progress=False)
+    with h5py.File(out) as a, h5py.File(ref) as b:
+        assert a.attrs["complete"] == b.attrs["complete"] == 8
+        np.testing.assert_array_equal(a["X"][...], b["X"][...])
+        np.testing.assert_array_equal(a["F"][...], b["F"][...])
+    # every logged generation was evaluated once; only the interrupted one was started twice
+    evaluated = open(calls).read().splitlines()
+    assert len(evaluated) in (8, 9)
+    with h5py.File(out) as f:
+        firsts = [repr(x) for x in f["X"][:, 0, 0]]
+    assert sorted(set(evaluated)) == sorted(set(firsts))
+
+
+def _digest(path):
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def test_mismatched_or_corrupt_run_files_are_refused_and_untouched(tmp_path):
+    out = str(tmp_path / "run.h5")
+    optimize(surrogate, out, pop_size=12, n_gen=2, seed=1, config={"target": "straight"},
+             progress=False)
+    before = _digest(out)
+    with pytest.raises(ValueError, match="different configuration .*'target'.* left untouched"):
+        optimize(surrogate, out, pop_size=12, n_gen=3, seed=1, config={"target": "sinusoidal"},
+                 progress=False)
+    with pytest.raises(ValueError, match="different configuration .*'seed'"):
+        optimize(surrogate, out, pop_size=12, n_gen=3, seed=2, config={"target": "straight"},
+                 progress=False)
+    assert _digest(out) == before
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"not an hdf5 file at all")
+    with pytest.raises(ValueError, match="not a readable fishjax run file"):
+        optimize(surrogate, str(bad), pop_size=12, n_gen=2, progress=False)
+    assert bad.read_bytes() == b"not an hdf5 file at all"
+    with pytest.raises(ValueError, match="gain bounds"):
+        optimize(surrogate, str(tmp_path / "x.h5"), lower=HI, upper=LO, progress=False)
