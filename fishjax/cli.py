@@ -1,10 +1,12 @@
-"""The ``fishjax`` command line: ``fishjax demo``, ``fishjax swim``, ``fishjax validate``."""
+"""The ``fishjax`` command line: ``demo``, ``swim``, ``optimize``, ``validate``."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+
+import numpy as np
 
 
 def _validate(args, extra) -> int:
@@ -92,6 +94,46 @@ def _swim(args, extra) -> int:
     return 0
 
 
+def _optimize(args, extra) -> int:
+    from .optimize import PRESETS, make_population_evaluator, optimize, tracking_setup
+
+    p = argparse.ArgumentParser(prog="fishjax optimize", description="U-NSGA-III over the six "
+                                "PID gains; the whole population is one batched rollout.")
+    p.add_argument("--preset", default="quick", choices=sorted(PRESETS))
+    p.add_argument("--out", default="fishjax-out/run.h5", help="HDF5 run file (resumed if it exists)")
+    p.add_argument("--config", help="TOML file of settings (keys as the flags below)")
+    p.add_argument("--no-progress", action="store_true")
+    for name, typ in (("pop_size", int), ("n_gen", int), ("seed", int), ("t_end", float),
+                      ("re", float), ("target_speed", float), ("cells_per_length", int),
+                      ("target", str), ("dt", float), ("G", float), ("K0", float),
+                      ("delta", float), ("alpha_max", float), ("dtype", str)):
+        p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
+    p.add_argument("--box", type=float, nargs=2)
+    ns = p.parse_args(extra)
+    over = {}
+    if ns.config:
+        import tomllib
+        with open(ns.config, "rb") as fh:
+            over.update(tomllib.load(fh))
+    over.update({k: v for k, v in vars(ns).items()
+                 if v is not None and k not in ("preset", "out", "config", "no_progress")})
+    try:
+        cfg = tracking_setup(ns.preset, **over)
+        evaluate = make_population_evaluator(cfg)
+        import os
+        os.makedirs(os.path.dirname(os.path.abspath(ns.out)), exist_ok=True)
+        X, F, infeasible = optimize(evaluate, ns.out, pop_size=cfg["pop_size"], n_gen=cfg["n_gen"],
+                                    seed=cfg["seed"], config={**cfg, "dt": evaluate.dt},
+                                    progress=not ns.no_progress)
+    except ValueError as e:
+        print(f"fishjax optimize: {e}", file=sys.stderr)
+        return 2
+    best = int(np.argmin(np.where(infeasible == 0, F[:, 0], np.inf)))
+    print(json.dumps({"out": ns.out, "final_population": len(X), "infeasible": int(infeasible.sum()),
+                      "min_tracking_error": float(F[best, 0]), "best_genome": X[best].tolist()}))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="fishjax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -100,6 +142,9 @@ def main(argv=None) -> int:
     d.add_argument("--n", type=int, default=256, help="grid cells per side (even)")
     d.add_argument("--t-end", type=float, default=1.0, help="final time")
     d.set_defaults(func=_demo)
+    o = sub.add_parser("optimize", help="U-NSGA-III over the PID gains -> HDF5 run file",
+                       add_help=False)
+    o.set_defaults(func=_optimize)
     w = sub.add_parser("swim", help="free-swimming / fixed-bias scene -> HDF5 + PNGs",
                        add_help=False)
     w.set_defaults(func=_swim)
@@ -112,8 +157,10 @@ def main(argv=None) -> int:
     if args.command == "validate" and ("-h" in extra or "--help" in extra) and not args.case:
         v.print_help()
         return 0
-    if args.command == "swim":
-        return _swim(args, [a for a in (argv if argv is not None else sys.argv[1:]) if a != "swim"])
+    if args.command in ("swim", "optimize"):
+        rest = list(argv if argv is not None else sys.argv[1:])
+        rest.remove(args.command)
+        return args.func(args, rest)
     return args.func(args, extra)
 
 

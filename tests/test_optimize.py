@@ -114,3 +114,26 @@ def test_mismatched_or_corrupt_run_files_are_refused_and_untouched(tmp_path):
     assert bad.read_bytes() == b"not an hdf5 file at all"
     with pytest.raises(ValueError, match="gain bounds"):
         optimize(surrogate, str(tmp_path / "x.h5"), lower=HI, upper=LO, progress=False)
+
+
+def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
+    import json
+
+    from fishjax.cli import main
+    out = str(tmp_path / "run.h5")
+    args = ["optimize", "--preset", "quick", "--out", out, "--pop-size", "4", "--n-gen", "2",
+            "--t-end", "0.06", "--cells-per-length", "16", "--box", "2", "1", "--dtype",
+            "float64", "--no-progress"]
+    assert main(args) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["final_population"] == 4 and res["infeasible"] == 0
+    with h5py.File(out) as f:
+        assert f.attrs["complete"] == 2
+        cfg = json.loads(f.attrs["config_json"])
+        assert cfg["preset"] == "quick" and cfg["t_end"] == 0.06 and cfg["pop_size"] == 4
+        F = f["F"][...]
+    assert np.all(np.isfinite(F)) and np.all(F[..., 0] > 0.5)      # about the 1 L offset
+    # rerunning the same command resumes a finished run at once; other settings are refused
+    assert main(args) == 0
+    capsys.readouterr()
+    assert main(args[:-1] + ["--seed", "9", "--no-progress"]) == 2
