@@ -134,6 +134,25 @@ def _optimize(args, extra) -> int:
     return 0
 
 
+def _report(args, extra) -> int:
+    from .report import make_report
+
+    p = argparse.ArgumentParser(prog="fishjax report", description="Figures of a run file "
+                                "(Pareto front, correlations, k_p vs error, trajectories).")
+    p.add_argument("run", help="HDF5 run file written by fishjax optimize")
+    p.add_argument("--out", help="output folder (default: RUN_report next to the file)")
+    p.add_argument("--trajectories", action="store_true",
+                   help="re-simulate the min-error and min-energy controllers (Fig. 5)")
+    ns = p.parse_args(extra)
+    try:
+        summary = make_report(ns.run, ns.out, trajectories=ns.trajectories)
+    except (OSError, KeyError, ValueError) as e:
+        print(f"fishjax report: cannot read {ns.run}: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in summary.items() if k != "config"}))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="fishjax", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -142,6 +161,8 @@ def main(argv=None) -> int:
     d.add_argument("--n", type=int, default=256, help="grid cells per side (even)")
     d.add_argument("--t-end", type=float, default=1.0, help="final time")
     d.set_defaults(func=_demo)
+    r = sub.add_parser("report", help="figures of an optimisation run file", add_help=False)
+    r.set_defaults(func=_report)
     o = sub.add_parser("optimize", help="U-NSGA-III over the PID gains -> HDF5 run file",
                        add_help=False)
     o.set_defaults(func=_optimize)
@@ -157,7 +178,7 @@ def main(argv=None) -> int:
     if args.command == "validate" and ("-h" in extra or "--help" in extra) and not args.case:
         v.print_help()
         return 0
-    if args.command in ("swim", "optimize"):
+    if args.command in ("swim", "optimize", "report"):
         rest = list(argv if argv is not None else sys.argv[1:])
         rest.remove(args.command)
         return args.func(args, rest)

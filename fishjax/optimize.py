@@ -27,6 +27,9 @@ import numpy as np
 
 from .controller import GAIN_NAMES
 
+#: Axis labels of the three objectives ([S] eqs. 12-14).
+OBJECTIVE_LABELS = ("tracking error e", "cost of transport C_ot", "strain energy E")
+
 #: Default gain bounds **[R]** (design/method.md 3.3; the seed gives none), in GAIN_NAMES order.
 DEFAULT_LOWER = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 DEFAULT_UPPER = (0.5, 0.05, 2.0, 0.2, 0.02, 1.0)

@@ -137,3 +137,26 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
     assert main(args) == 0
     capsys.readouterr()
     assert main(args[:-1] + ["--seed", "9", "--no-progress"]) == 2
+    capsys.readouterr()
+    # the report re-simulates the two controllers of [S] Fig. 5 with the run's configuration
+    assert main(["report", out, "--trajectories"]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert os.path.getsize(rep["files"]["trajectories"]) > 5000
+
+
+def test_report_figures_and_correlations(tmp_path, capsys):
+    import json
+
+    from fishjax.cli import main
+    from fishjax.report import non_dominated
+    out = str(tmp_path / "run.h5")
+    optimize(surrogate, out, pop_size=16, n_gen=5, seed=2, progress=False)
+    assert main(["report", out, "--out", str(tmp_path / "rep")]) == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for name in ("pareto", "correlations", "kp_vs_error"):
+        assert os.path.getsize(s["files"][name]) > 5000
+    assert s["evaluated"] == 80 and s["non_dominated"] >= 5
+    assert all(-1 <= v <= 1 for v in s["pearson"].values())
+    F = np.array([[1, 2, 3], [2, 1, 3], [2, 2, 4], [1, 2, 3.5]])
+    assert list(non_dominated(F)) == [True, True, False, False]
+    assert main(["report", str(tmp_path / "missing.h5")]) == 2

@@ -1,0 +1,150 @@
+"""Figures of an optimisation run file, after the seed's Figs. 5-9.
+
+- ``pareto.png``: the non-dominated set of all logged generations in 3D and its three 2D
+  projections (Figs. 6-7);
+- ``correlations.png`` and the JSON summary: Pearson correlations of the three objectives
+  over the non-trivial non-dominated set (Fig. 8);
+- ``kp_vs_error.png``: k_p,position against the tracking error, with trivial non-swimmers
+  (error above half the largest error, [S] 4.2.3) marked (Fig. 9);
+- ``trajectories.png`` (with ``trajectories=True``): the CoM paths of the minimum-error
+  controller and of the minimum-strain-energy controller among those with moderate error,
+  against the target, re-simulated with the run's own configuration (Fig. 5).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import h5py
+import numpy as np
+
+from .optimize import OBJECTIVE_LABELS
+
+
+def non_dominated(F):
+    """Boolean mask of the non-dominated rows of F (minimisation)."""
+    F = np.asarray(F)
+    keep = np.ones(len(F), bool)
+    for i in range(len(F)):
+        if keep[i]:
+            dominated = np.all(F[i] <= F, axis=1) & np.any(F[i] < F, axis=1)
+            keep &= ~dominated
+    return keep
+
+
+def load_run(path):
+    with h5py.File(path, "r") as f:
+        n = int(f.attrs["complete"])
+        cfg = json.loads(f.attrs["config_json"])
+        X, F, flags = f["X"][:n], f["F"][:n], f["flags"][:n]
+    return cfg, X.reshape(-1, 6), F.reshape(-1, 3), flags.reshape(-1)
+
+
+def summarize(path) -> dict:
+    """The non-dominated set, the trivial-solution cut and the Pearson correlations."""
+    cfg, X, F, flags = load_run(path)
+    ok = flags == 0
+    X, F = X[ok], F[ok]
+    nd = non_dominated(F)
+    Xn, Fn = X[nd], F[nd]
+    trivial = Fn[:, 0] > 0.5 * Fn[:, 0].max()
+    sel = Fn[~trivial] if (~trivial).sum() >= 3 else Fn
+
+    def pearson(a, b):
+        return float(np.corrcoef(a, b)[0, 1]) if len(a) >= 3 and np.std(a) > 0 and np.std(b) > 0 else float("nan")
+
+    return {"config": cfg, "evaluated": int(len(flags)), "infeasible": int((~ok).sum()),
+            "non_dominated": int(nd.sum()), "trivial": int(trivial.sum()),
+            "pearson": {"error_cot": pearson(sel[:, 0], sel[:, 1]),
+                        "error_energy": pearson(sel[:, 0], sel[:, 2]),
+                        "cot_energy": pearson(sel[:, 1], sel[:, 2])},
+            "X": Xn, "F": Fn, "trivial_mask": trivial}
+
+
+def make_report(path, out_dir=None, trajectories=False) -> dict:
+    """Write the figures next to the run file (or into ``out_dir``); returns the summary."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = summarize(path)
+    out_dir = out_dir or os.path.splitext(path)[0] + "_report"
+    os.makedirs(out_dir, exist_ok=True)
+    F, X, triv = s["F"], s["X"], s["trivial_mask"]
+    lab = OBJECTIVE_LABELS
+    fig = plt.figure(figsize=(12, 3.6))
+    ax = fig.add_subplot(1, 4, 1, projection="3d")
+    ax.scatter(F[:, 0], F[:, 1], F[:, 2], c=F[:, 2], s=12)
+    ax.set(xlabel=lab[0], ylabel=lab[1], zlabel=lab[2])
+    for i, (a, b) in enumerate(((0, 1), (2, 0), (1, 2))):
+        ax2 = fig.add_subplot(1, 4, i + 2)
+        ax2.scatter(F[~triv, a], F[~triv, b], s=10, label="swimmers")
+        ax2.scatter(F[triv, a], F[triv, b], s=10, marker="x", label="trivial")
+        ax2.set(xlabel=lab[a], ylabel=lab[b])
+    ax2.legend(fontsize=7)
+    fig.suptitle("non-dominated controllers over all generations")
+    fig.tight_layout()
+    files = {"pareto": os.path.join(out_dir, "pareto.png")}
+    fig.savefig(files["pareto"], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    names = ["e - C_ot", "e - E", "C_ot - E"]
+    ax.bar(names, [s["pearson"][k] for k in ("error_cot", "error_energy", "cot_energy")])
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set(ylim=(-1.05, 1.05), ylabel="Pearson rho", title="objective correlations")
+    fig.tight_layout()
+    files["correlations"] = os.path.join(out_dir, "correlations.png")
+    fig.savefig(files["correlations"], dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    ax.scatter(F[~triv, 0], X[~triv, 0], s=10, label="swimmers")
+    ax.scatter(F[triv, 0], X[triv, 0], s=10, marker="x", label="trivial")
+    ax.axvline(0.5 * F[:, 0].max(), ls="--", color="k", lw=0.8)
+    ax.set(xlabel=lab[0], ylabel="k_p,position")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    files["kp_vs_error"] = os.path.join(out_dir, "kp_vs_error.png")
+    fig.savefig(files["kp_vs_error"], dpi=110)
+    plt.close(fig)
+    if trajectories:
+        files["trajectories"] = _trajectories(s, out_dir)
+    summary = {k: v for k, v in s.items() if k not in ("X", "F", "trivial_mask")}
+    summary["files"] = files
+    with open(os.path.join(out_dir, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
+
+
+def _trajectories(s, out_dir):
+    """Re-simulate the two controllers of [S] Fig. 5 and plot their CoM paths."""
+    import jax.numpy as jnp
+    import matplotlib.pyplot as plt
+
+    from .optimize import make_population_evaluator
+    from .population import make_tracking_rollout
+
+    cfg, F, X, triv = s["config"], s["F"], s["X"], s["trivial_mask"]
+    best = int(np.argmin(F[:, 0]))
+    moderate = np.where(~triv)[0]
+    calm = int(moderate[np.argmin(F[moderate, 2])]) if len(moderate) else best
+    evaluate = make_population_evaluator(cfg)
+    run = make_tracking_rollout(evaluate.scene)
+    dtype = jnp.dtype(cfg["dtype"])
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for idx, label in ((best, "min error"), (calm, "min strain energy, moderate error")):
+        _, diag, _ = run(jnp.asarray(X[idx], dtype), jnp.asarray(cfg["re"], dtype),
+                         jnp.asarray(evaluate.dt, dtype), jnp.asarray(cfg["G"], dtype),
+                         jnp.asarray(cfg["K0"], dtype))
+        com = np.asarray(diag["com"])
+        ax.plot(com[:, 0], com[:, 1], label=f"{label} (e = {F[idx, 0]:.2f})")
+    tgt = np.asarray(diag["target"])
+    ax.plot(tgt[:, 0], tgt[:, 1], "k--", lw=1, label="target")
+    ax.set(xlabel="x / L", ylabel="y / L", aspect="equal")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = os.path.join(out_dir, "trajectories.png")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
