@@ -103,6 +103,9 @@ def _optimize(args, extra) -> int:
     p.add_argument("--out", default="fishjax-out/run.h5", help="HDF5 run file (resumed if it exists)")
     p.add_argument("--config", help="TOML file of settings (keys as the flags below)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--cpu-devices", type=int, default=None,
+                   help="split the population over N CPU devices (threads); set before JAX "
+                        "starts, ignored on GPU hosts, where all GPUs are used")
     for name, typ in (("pop_size", int), ("n_gen", int), ("seed", int), ("t_end", float),
                       ("re", float), ("target_speed", float), ("cells_per_length", int),
                       ("target", str), ("dt", float), ("G", float), ("K0", float),
@@ -110,13 +113,18 @@ def _optimize(args, extra) -> int:
         p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
     p.add_argument("--box", type=float, nargs=2)
     ns = p.parse_args(extra)
+    if ns.cpu_devices:
+        import os
+        flag = f"--xla_force_host_platform_device_count={ns.cpu_devices}"
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
     over = {}
     if ns.config:
         import tomllib
         with open(ns.config, "rb") as fh:
             over.update(tomllib.load(fh))
     over.update({k: v for k, v in vars(ns).items()
-                 if v is not None and k not in ("preset", "out", "config", "no_progress")})
+                 if v is not None and k not in ("preset", "out", "config", "no_progress",
+                                                "cpu_devices")})
     try:
         cfg = tracking_setup(ns.preset, **over)
         evaluate = make_population_evaluator(cfg)

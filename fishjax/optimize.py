@@ -187,6 +187,16 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     return cfg
 
 
+def population_sharding():
+    """The population axis split over every available device (``jax.sharding``): several
+    GPUs, several hosts under ``jax.distributed``, or one CPU device per core when
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` is set before JAX starts."""
+    import jax
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    return NamedSharding(Mesh(np.asarray(jax.devices()), ("pop",)), PartitionSpec("pop"))
+
+
 def make_population_evaluator(cfg: dict):
     """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))``: one jitted, vmapped closed-loop
     rollout per call (compiled once per scene and batch size).
@@ -220,14 +230,18 @@ def make_population_evaluator(cfg: dict):
     run = make_tracking_rollout(scene)
     dtype = jnp.dtype(cfg["dtype"])
     batched = jax.jit(jax.vmap(run, in_axes=(0, None, None, None, None)))
+    shard = population_sharding()
 
     def evaluate(X):
         from .controller import check_gains
         check_gains(X, np.zeros(6), np.full(6, np.inf))
-        F, _, status = batched(jnp.asarray(X, dtype), jnp.asarray(cfg["re"], dtype),
-                               jnp.asarray(dt, dtype), jnp.asarray(cfg["G"], dtype),
-                               jnp.asarray(cfg["K0"], dtype))
-        return np.asarray(F, float), np.asarray(status.code, np.int32)
+        n = len(X)
+        pad = (-n) % shard.mesh.size
+        Xp = np.concatenate([X, np.repeat(X[-1:], pad, 0)]) if pad else np.asarray(X)
+        F, _, status = batched(jax.device_put(jnp.asarray(Xp, dtype), shard),
+                               jnp.asarray(cfg["re"], dtype), jnp.asarray(dt, dtype),
+                               jnp.asarray(cfg["G"], dtype), jnp.asarray(cfg["K0"], dtype))
+        return np.asarray(F, float)[:n], np.asarray(status.code, np.int32)[:n]
 
     evaluate.dt = dt
     evaluate.scene = scene

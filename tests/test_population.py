@@ -50,3 +50,35 @@ def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
     assert 0.8 < float(obj[0, 0]) < 1.6 and float(obj[0, 2]) > 0
     # the controller really drives the muscles: the gains change the actuation history
     assert float(jnp.max(jnp.abs(diag["alpha_r"][0] - diag["alpha_r"][1]))) > 1e-3
+
+
+SHARD_SCRIPT = """
+import os, sys, json
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=" + sys.argv[1]
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+from fishjax.optimize import make_population_evaluator, tracking_setup
+cfg = tracking_setup("quick", t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64",
+                     pop_size=3)
+ev = make_population_evaluator(cfg)
+X = np.array([[0.1, 0, 0, 0.1, 0, 0], [0.3, 0.01, 0.5, 0.05, 0, 0.2], [0.2, 0, 1, 0, 0, 0.5]])
+F, flags = ev(X)
+print(json.dumps({"devices": jax.device_count(), "F": F.tolist(), "flags": flags.tolist()}))
+"""
+
+
+def test_population_sharded_over_two_devices_matches_one(tmp_path):
+    import json
+    import subprocess
+    import sys
+    script = tmp_path / "shard.py"
+    script.write_text(SHARD_SCRIPT)
+    out = {}
+    for n in (1, 2):
+        res = subprocess.run([sys.executable, str(script), str(n)], capture_output=True, text=True,
+                             check=True, timeout=300)
+        out[n] = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out[1]["devices"] == 1 and out[2]["devices"] == 2
+    np.testing.assert_allclose(out[2]["F"], out[1]["F"], rtol=1e-9)
+    assert out[2]["flags"] == [0, 0, 0]
