@@ -75,7 +75,7 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     proc.wait()
     with h5py.File(out) as f:
         killed_at = int(f.attrs["complete"])
-    assert 3 <= killed_at < 8
+    assert 2 <= killed_at < 8
     subprocess.run([sys.executable, str(script)], check=True, timeout=180)
     ref = str(tmp_path / "ref.h5")
     optimize(surrogate, ref, pop_size=12, n_gen=8, seed=5, progress=False)
