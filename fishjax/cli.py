@@ -48,9 +48,18 @@ def _demo(args, extra) -> int:
     return 0
 
 
+def _toml(path) -> dict:
+    """The settings of a TOML file (keys as the command's flags), or {} without one."""
+    if not path:
+        return {}
+    import tomllib
+
+    with open(path, "rb") as fh:
+        return tomllib.load(fh)
+
+
 def _swim(args, extra) -> int:
     import dataclasses
-    import tomllib
 
     from .swim import SwimSetup, plot_swim, run_swim
 
@@ -70,10 +79,8 @@ def _swim(args, extra) -> int:
                 str(f.type).split("|")[0].strip(), float)
             p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
     ns = p.parse_args(extra)
-    values = {}
-    if ns.config:
-        with open(ns.config, "rb") as fh:
-            values.update(tomllib.load(fh))
+    values = _toml(ns.config)
+    if values:
         unknown = set(values) - set(fields)
         if unknown:
             print(f"fishjax swim: unknown keys in {ns.config}: {sorted(unknown)}", file=sys.stderr)
@@ -117,11 +124,7 @@ def _optimize(args, extra) -> int:
         import os
         flag = f"--xla_force_host_platform_device_count={ns.cpu_devices}"
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
-    over = {}
-    if ns.config:
-        import tomllib
-        with open(ns.config, "rb") as fh:
-            over.update(tomllib.load(fh))
+    over = _toml(ns.config)
     over.update({k: v for k, v in vars(ns).items()
                  if v is not None and k not in ("preset", "out", "config", "no_progress",
                                                 "cpu_devices")})
