@@ -186,10 +186,7 @@ def make_swim_step(config: SwimmerConfig):
         t1 = (fs.n + 1) * dt
         st = stencil(config.kernel, grid, state.x, fs.x0)
         # 1. fluid predictor with the previous multiplier as a body force
-        u = fluid.apply_fringe(flow, fs.u, dt)
-        g = fluid.explicit_tendency(flow, u, fs.frame_u, fp)
-        force = spread(st, grid, state.lam, dv)
-        u_star, _ = fluid.predictor(flow, u, 1.5 * g - 0.5 * fs.n_prev + force, fp)
+        u_star, g = fluid.predict(flow, fs, fp, spread(st, grid, state.lam, dv))
         # 2. solid sub-problem at the nodes
         us = interpolate(st, u_star)
         lam_a = active_field(config, t1, p.alpha_l, p.alpha_r).astype(dtype)
@@ -217,15 +214,12 @@ def make_swim_step(config: SwimmerConfig):
             frame_u = fs.frame_u + dt / config.tau * (u_com - fs.frame_u)
         else:
             frame_u = fs.frame_u
-        x0 = fs.x0 + dt * (1.5 * fs.frame_u - 0.5 * fs.frame_u_prev)
         power = jnp.sum(dv[:, None] * lam * v)
         energy = strain_energy(mesh, x, p.material, lam_a)
         acc = Accumulators(work=state.acc.work + dt * power,
                            work_pos=state.acc.work_pos + dt * jnp.maximum(power, 0.0),
                            strain=state.acc.strain + dt * energy)
-        new_flow = fluid.FlowState(u=u_new, n_prev=g, x0=x0, frame_u=frame_u,
-                                   frame_u_prev=fs.frame_u, n=fs.n + 1)
-        return SwimState(flow=new_flow, x=x, v=v, lam=lam, acc=acc)
+        return SwimState(flow=fluid.advance(fs, u_new, g, dt, frame_u), x=x, v=v, lam=lam, acc=acc)
 
     return step
 

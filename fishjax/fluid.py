@@ -355,6 +355,28 @@ def predictor(config: FlowConfig, u, g_ab, params: FlowParams):
     return jnp.fft.irfft2(u_hat, s=grid.shape), jnp.fft.irfft2(phi_hat, s=grid.shape)
 
 
+def predict(config: FlowConfig, state: FlowState, params: FlowParams, force=None):
+    """The fluid part of a step from ``state``: fringe relaxation (if any), the AB2
+    tendency, and the projected predictor ``u*``; ``force`` (2, nx, ny), e.g. a spread
+    multiplier, is added at the current level (not extrapolated). Returns ``(u*, g)`` with
+    ``g`` the tendency to keep as the next AB2 history."""
+    u = apply_fringe(config, state.u, params.dt)
+    g = explicit_tendency(config, u, state.frame_u, params)
+    g_ab = 1.5 * g - 0.5 * state.n_prev
+    u_star, _ = predictor(config, u, g_ab if force is None else g_ab + force, params)
+    return u_star, g
+
+
+def advance(state: FlowState, u, g, dt, frame_u=None) -> FlowState:
+    """The next :class:`FlowState`: velocity ``u``, AB2 history ``g``, the frame origin moved
+    with the AB2 weights of the advection, and the frame velocity for the next step
+    (``frame_u``, default unchanged)."""
+    x0 = state.x0 + dt * (1.5 * state.frame_u - 0.5 * state.frame_u_prev)
+    return FlowState(u=u, n_prev=g, x0=x0,
+                     frame_u=state.frame_u if frame_u is None else frame_u,
+                     frame_u_prev=state.frame_u, n=state.n + 1)
+
+
 def make_flow_step(config: FlowConfig):
     """Build the pure flow step ``step(state, params) -> state`` for a static config.
 
@@ -363,12 +385,8 @@ def make_flow_step(config: FlowConfig):
     """
 
     def step(state: FlowState, params: FlowParams) -> FlowState:
-        u = apply_fringe(config, state.u, params.dt)
-        g = explicit_tendency(config, u, state.frame_u, params)
-        u_new, _ = predictor(config, u, 1.5 * g - 0.5 * state.n_prev, params)
-        x0 = state.x0 + params.dt * (1.5 * state.frame_u - 0.5 * state.frame_u_prev)
-        return FlowState(u=u_new, n_prev=g, x0=x0, frame_u=state.frame_u,
-                         frame_u_prev=state.frame_u, n=state.n + 1)
+        u_new, g = predict(config, state, params)
+        return advance(state, u_new, g, params.dt)
 
     return step
 

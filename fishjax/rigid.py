@@ -101,15 +101,11 @@ def make_rigid_step(config: RigidConfig):
         dv = jnp.asarray(config.body.weights, state.x.dtype)
         fp = fluid.FlowParams(re=p.re, dt=dt)
         st = stencil(config.kernel, grid, state.x, fs.x0)
-        u = fluid.apply_fringe(flow, fs.u, dt)
-        g = fluid.explicit_tendency(flow, u, fs.frame_u, fp)
-        u_star, _ = fluid.predictor(flow, u, 1.5 * g - 0.5 * fs.n_prev + spread(st, grid, state.lam, dv), fp)
+        u_star, g = fluid.predict(flow, fs, fp, spread(st, grid, state.lam, dv))
         lam = (p.velocity - interpolate(st, u_star)) / dt + state.lam
         u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
-        x0 = fs.x0 + dt * (1.5 * fs.frame_u - 0.5 * fs.frame_u_prev)
-        new_flow = fluid.FlowState(u=u_new, n_prev=g, x0=x0, frame_u=fs.frame_u,
-                                   frame_u_prev=fs.frame_u, n=fs.n + 1)
-        return RigidState(flow=new_flow, x=state.x + dt * p.velocity, lam=lam)
+        return RigidState(flow=fluid.advance(fs, u_new, g, dt), x=state.x + dt * p.velocity,
+                          lam=lam)
 
     return step
 
