@@ -54,3 +54,17 @@ def flow_check(grid: Grid, cfl_max: float = 1.0):
                               jnp.where(c > cfl_max, CFL, 0)])
 
     return check
+
+
+def velocity_from_vorticity(omega, grid: Grid):
+    """The zero-mean periodic velocity whose (spectral) curl is ``omega`` (nx, ny):
+    ``psi = -lap^{-1} omega``, ``u = (d psi/dy, -d psi/dx)``, on the points where
+    ``omega`` lives. Returns (2, nx, ny). A post-processing diagnostic (e.g. the wake of
+    stored vorticity snapshots), not a solver operator."""
+    kx = 2 * jnp.pi * jnp.fft.fftfreq(grid.nx, grid.hx)[:, None]
+    ky = 2 * jnp.pi * jnp.fft.rfftfreq(grid.ny, grid.hy)[None, :]
+    k2 = kx**2 + ky**2
+    psi = jnp.fft.rfft2(omega) / jnp.where(k2 == 0, 1.0, k2)
+    psi = jnp.where(k2 == 0, 0.0, psi)
+    s = grid.shape
+    return jnp.stack([jnp.fft.irfft2(1j * ky * psi, s=s), jnp.fft.irfft2(-1j * kx * psi, s=s)])

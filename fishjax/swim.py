@@ -262,6 +262,69 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
     return out
 
 
+def wake_metrics(path: str, periods: float = 1.0, behind=(0.2, 1.2), half_width: float = 0.2) -> dict:
+    """Wake type of a run ([S] Fig. 3a, design/validation.md S1), from the vorticity
+    snapshots of the last ``periods`` periods.
+
+    The velocity is recovered from each snapshot (:func:`~fishjax.diagnostics.velocity_from_vorticity`)
+    and sampled in a band behind the tail, ``behind`` body lengths downstream along the
+    mean swimming direction ``e`` and ``|lateral| <= half_width``. Returns:
+
+    - `axial_velocity`: the mean of ``u . e`` there. A thrust (reverse von Karman) wake is
+      a jet, ``< 0``; a drag wake follows the body, ``> 0``;
+    - `vorticity_left`, `vorticity_right`: mean vorticity on the left and right halves of
+      the band. A reverse von Karman street has ``left < 0 < right`` (clockwise vortices on
+      the swimmer's left), a drag street the opposite;
+    - `speed`: the CoM speed over the same window, for scale.
+    """
+    from .diagnostics import velocity_from_vorticity
+
+    with h5py.File(path, "r") as f:
+        cfg = json.loads(f.attrs["config_json"])
+        t = f["snapshots/t"][...]
+        keep = np.nonzero(t > t[-1] - periods * cfg["period"] + 1e-9)[0]
+        w = f["snapshots/vorticity"][keep[0]:keep[-1] + 1]
+        xs = f["snapshots/x"][keep[0]:keep[-1] + 1]
+        x0 = f["snapshots/frame_x0"][keep[0]:keep[-1] + 1]
+    cfg["box"] = tuple(cfg["box"])
+    config, _ = build(SwimSetup(**cfg))
+    grid, mesh = config.flow.grid, config.mesh
+    head = xs[:, mesh.head_face].mean(1)
+    tail = xs[:, mesh.tail_face].mean(1)
+    e = (head - tail).mean(0)
+    e /= np.linalg.norm(e)
+    n = np.array([-e[1], e[0]])                          # the swimmer's left
+    d = np.linspace(*behind, 21)
+    lat = np.linspace(-half_width, half_width, 17)
+    axial, left, right = [], [], []
+    for k in range(len(w)):
+        u = np.asarray(velocity_from_vorticity(jnp.asarray(w[k]), grid))
+        pts = tail[k] - d[:, None, None] * e + lat[None, :, None] * n     # (21, 17, 2)
+        sample = lambda f: _bilinear_centres(f, grid, pts - x0[k])
+        axial.append(np.mean(sample(u[0]) * e[0] + sample(u[1]) * e[1]))
+        om = sample(w[k])
+        left.append(om[:, lat > 0].mean())
+        right.append(om[:, lat < 0].mean())
+    com = np.einsum("tnd,n->td", xs, mesh.area) / mesh.area.sum()
+    dt_w = t[keep[-1]] - t[keep[0]]
+    speed = float(np.linalg.norm(com[-1] - com[0]) / dt_w) if dt_w > 0 else float("nan")
+    return {"axial_velocity": float(np.mean(axial)), "vorticity_left": float(np.mean(left)),
+            "vorticity_right": float(np.mean(right)), "speed": speed,
+            "reverse_karman": bool(np.mean(axial) < 0 and np.mean(left) < 0 < np.mean(right))}
+
+
+def _bilinear_centres(f, grid, q):
+    """Periodic bilinear interpolation of a centre field ``f`` (nx, ny) at box coordinates
+    ``q`` (..., 2) (relative to the grid origin)."""
+    gx = np.mod(q[..., 0] / grid.hx - 0.5, grid.nx)
+    gy = np.mod(q[..., 1] / grid.hy - 0.5, grid.ny)
+    i, j = np.floor(gx).astype(int), np.floor(gy).astype(int)
+    a, b = gx - i, gy - j
+    i1, j1 = (i + 1) % grid.nx, (j + 1) % grid.ny
+    return ((1 - a) * (1 - b) * f[i, j] + a * (1 - b) * f[i1, j]
+            + (1 - a) * b * f[i, j1] + a * b * f[i1, j1])
+
+
 def plot_swim(path: str, out_prefix: str | None = None, snapshot: int = -1) -> list[str]:
     """PNGs of a run file: the wake (vorticity snapshot ``snapshot``, the last by default,
     with the body) and the CoM, head and tail trajectories."""

@@ -72,3 +72,30 @@ def test_swim_metrics_on_synthetic_series():
     assert abs(m["E_mean"] - 0.5) < 1e-12 and abs(m["P_mean"] - 0.3) < 1e-12
     # the period average removes the oscillation: d = 0.2 * (t_end - T) over the valid window
     assert abs(m["path_length"] - 0.2 * (8.0 - 2.0)) < 0.02
+
+
+@pytest.mark.parametrize("jet", [1.0, -1.0])
+def test_wake_metrics_read_a_synthetic_jet_and_its_vortex_rows(tmp_path, jet):
+    """Snapshots replaced by the shear flow u = -jet cos(2 pi (y - y_tail)/ly) e_x (a jet
+    behind a swimmer heading +x for jet > 0): the band average of u . e over its 17
+    lateral samples in [-0.2, 0.2] is -jet mean(cos(2 pi l)), up to the bilinear
+    interpolation error (k h)^2 / 8 = 1.9% at 16 cells per wavelength, and the vortex rows
+    have the reverse von Karman signs exactly when jet > 0."""
+    from fishjax.grid import Grid
+    from fishjax.swim import wake_metrics
+
+    out = str(tmp_path / "run.h5")
+    run_swim(SwimSetup(t_end=0.1, out=out, **{**TINY, "period": 0.1}), progress=False)
+    grid = Grid(32, 16, 2.0, 1.0)
+    with h5py.File(out, "a") as f:
+        tail = f["series/tail"][-1]
+        for k in range(f["snapshots/t"].shape[0]):
+            _, Y = grid.centres()
+            y = Y + f["snapshots/frame_x0"][k][1]
+            k2 = 2 * np.pi / grid.ly
+            f["snapshots/vorticity"][k] = -jet * k2 * np.sin(k2 * (y - tail[1]))
+    m = wake_metrics(out, periods=1.0)
+    band = np.cos(2 * np.pi * np.linspace(-0.2, 0.2, 17)).mean()
+    assert m["axial_velocity"] == pytest.approx(-jet * band, rel=0.025)
+    assert m["reverse_karman"] is (jet > 0)
+    assert np.sign(m["vorticity_left"]) == -np.sign(jet) == -np.sign(m["vorticity_right"])

@@ -1,0 +1,128 @@
+"""Stability of the explicit coupled step on stiff and extreme scenes (issue 4, section 6).
+
+    python benchmarks/stability.py            # the G x K0 map, then alpha = 0.4, Re = 50, 5000
+    python benchmarks/stability.py --t-run 1  # shorter probe runs
+
+For each scene the largest stable time step is found by bisection on ``c = dt omega_max``
+(omega_max: the lumped-mass beam's highest frequency, the preflight's estimate): a probe
+runs the seed's swimmer from rest for ``t_run`` time units (the first contraction, the
+largest strain rate of a period) and counts as stable when the rollout's own health check
+(non-finite value, J <= 0, CFL > 0.5) never fires. Each extreme scene is then run for one
+full period at 0.9x and 1.1x its measured limit, recording the flag and the time it was
+raised. Results go to ``benchmarks/results/stability.json`` and the table in
+``benchmarks/README.md``.
+
+Scene: the 5% work-precision setting (h_E = 1/64, 80 x 4 Q1-SRI mesh, Peskin-4 kernel,
+float32), box 3 x 1.5 with the default fringe, alpha = 0.15, Re = 500 unless varied.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
+from fishjax.material import Material
+from fishjax.rollout import describe, rollout
+from fishjax.solid import max_frequency
+from fishjax.swim import ELASTIC_DT_OMEGA, SwimSetup, build
+
+from fluid_step import write_readme_section  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+BASE = SwimSetup(box=(3.0, 1.5), cells_per_length=64)
+MAP_G, MAP_K0 = (1e2, 1e3, 1e4), (1e3, 1e4, 1e5)
+EXTREMES = {"alpha = 0.4": {"alpha0": 0.4}, "Re = 50": {"re": 50.0}, "Re = 5000": {"re": 5000.0}}
+
+
+def probe(setup: SwimSetup, c: float, t_run: float, omega: float) -> dict:
+    """Run ``setup`` at ``dt = c / omega`` for ``t_run``; returns the status record."""
+    dt = c / omega
+    config, params = build(dataclasses.replace(setup, dt=dt))
+    n = int(np.ceil(t_run / dt))
+    chunks = 20
+    every = int(np.ceil(n / chunks))
+    step = make_swim_step(config)
+    t0 = time.time()
+    state, status, obs = jax.jit(lambda s: rollout(step, s, params, chunks, every, observe(config),
+                                                   swim_check(config)))(
+        init_swim_state(config, params, dtype=setup.dtype))
+    ok = not bool(status.failed)
+    return {"c": c, "dt": dt, "stable": ok, "status": describe(status, dt),
+            "t_fail": None if ok else float(status.step) * dt,
+            "max_cfl": float(np.nanmax(np.asarray(obs["cfl"]))),
+            "min_J": float(np.nanmin(np.asarray(obs["j_min"]))),
+            "wall_s": time.time() - t0}
+
+
+def limit(setup: SwimSetup, t_run: float, lo=0.3, hi=1.6, iterations=5) -> dict:
+    """Bisection on ``c = dt omega_max`` between a stable ``lo`` and an unstable ``hi``."""
+    omega = float(max_frequency(build(setup)[0].mesh,
+                                Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0))))
+    probes = [probe(setup, lo, t_run, omega), probe(setup, hi, t_run, omega)]
+    if not probes[0]["stable"] or probes[1]["stable"]:
+        return {"omega_max": omega, "c_limit": None, "probes": probes,
+                "note": f"bracket [{lo}, {hi}] does not straddle the limit"}
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        p = probe(setup, mid, t_run, omega)
+        probes.append(p)
+        lo, hi = (mid, hi) if p["stable"] else (lo, mid)
+    return {"omega_max": omega, "c_limit": lo, "c_unstable": hi, "dt_limit": lo / omega,
+            "preflight_dt": ELASTIC_DT_OMEGA / omega, "probes": probes}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--t-run", type=float, default=1.0)
+    ap.add_argument("--confirm-t", type=float, default=2.0)
+    args = ap.parse_args()
+    jax.config.update("jax_enable_x64", True)
+    out = os.path.join(HERE, "results", "stability.json")
+    recs = json.load(open(out)) if os.path.exists(out) else []
+    done = {r["scene"] for r in recs}
+
+    def save(rec):
+        recs.append(rec)
+        json.dump(recs, open(out, "w"), indent=1)
+        print(json.dumps({k: v for k, v in rec.items() if k != "probes"}), flush=True)
+
+    scenes = [(f"G = {G:g}, K0 = {K0:g}", {"G": G, "K0": K0}, False)
+              for G in MAP_G for K0 in MAP_K0]
+    scenes += [(name, kw, True) for name, kw in EXTREMES.items()]
+    for name, kw, confirm in scenes:
+        if name in done:
+            continue
+        setup = dataclasses.replace(BASE, **kw)
+        rec = {"scene": name, **kw, "t_run": args.t_run, **limit(setup, args.t_run)}
+        if confirm and rec["c_limit"]:
+            rec["confirm"] = {f"{f}x": probe(setup, f * rec["c_limit"], args.confirm_t,
+                                             rec["omega_max"]) for f in (0.9, 1.1)}
+        save(rec)
+    write_table(recs)
+
+
+def write_table(recs):
+    rows = ["| scene | omega_max | preflight dt (0.55/omega) | measured limit dt | "
+            "c = dt omega at the limit | 0.9x limit, one period | 1.1x limit, one period |",
+            "|---|---|---|---|---|---|---|"]
+    for r in recs:
+        conf = r.get("confirm", {})
+        cell = lambda k: conf[k]["status"] if k in conf else "-"
+        lim = (f"{r['dt_limit']:.3g} (unstable at {r['c_unstable'] / r['omega_max']:.3g})"
+               if r.get("c_limit") else r.get("note", "-"))
+        rows.append(f"| {r['scene']} | {r['omega_max']:.4g} | {ELASTIC_DT_OMEGA / r['omega_max']:.3g} "
+                    f"| {lim} | {r.get('c_limit') or '-'} | {cell('0.9x')} | {cell('1.1x')} |")
+    write_readme_section("stability", "## Coupled-step stability (`benchmarks/stability.py`)\n\n"
+                         + "\n".join(rows))
+
+
+if __name__ == "__main__":
+    main()
