@@ -7,6 +7,7 @@
     python benchmarks/free_swimming.py thickness              # h in {0.03, 0.04, 0.05, 0.06}, alpha = 3 h
     python benchmarks/free_swimming.py bias                   # alpha0 = 0, beta = 0.1, 0.2 (S7)
     python benchmarks/free_swimming.py alpha --refit          # redo gait / turning from the files
+    python benchmarks/free_swimming.py alpha --figures        # docs/img/ figures of all sweeps
 
 Each run is a `fishjax swim` scene (Re = 500, G = 1e3, K0 = 1e4, T = 2, delta = 0.4,
 h = 0.05, h_E = 1/64, explicit solid update at the preflight dt) whose HDF5 file goes to
@@ -27,6 +28,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import h5py  # noqa: E402
+import numpy as np  # noqa: E402
 
 from fishjax.gait import run_gait, turning  # noqa: E402
 from fishjax.swim import SwimSetup, run_swim, wake_metrics  # noqa: E402
@@ -41,9 +43,10 @@ SWEEPS = {"alpha": ("alpha0", [0.03, 0.05, 0.08, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35
 
 
 def _setting(text):
-    """``name=value`` -> (name, float value)."""
+    """``name=value`` -> (name, value parsed as JSON: 0.15, 106, [3, 1.5])."""
     name, _, value = text.partition("=")
-    return name, float(value)
+    value = json.loads(value)
+    return name, tuple(value) if isinstance(value, list) else value
 
 
 def _fields(sweep, value, fixed):
@@ -55,6 +58,13 @@ def _fields(sweep, value, fixed):
         kw.setdefault("alpha0", 3.0 * value)
         kw.setdefault("cells_per_length", int(round(64 * 0.05 / value / 2)) * 2)
     return kw
+
+
+def _normalise(rec: dict) -> dict:
+    """Records keep the requested ``t_end`` (the key) and the simulated end ``t_sim``."""
+    if "t_sim" not in rec:
+        rec["t_sim"], rec["t_end"] = rec["t_end"], round(rec["t_end"], 1)
+    return rec
 
 
 def _shape_and_path(h5: str, t_end: float) -> dict:
@@ -73,6 +83,83 @@ def _shape_and_path(h5: str, t_end: float) -> dict:
     return out
 
 
+def figures(recs, t_end: float):
+    """docs/img/: the alpha sweep (U, E, C_ot), the midlines of the last period beside the
+    seed's eq. 15, and the turning paths and 1/R against beta."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fishjax.gait import SEED_FIT, envelope_curve, swimming_frame
+    from fishjax.swim import build
+
+    img = os.path.join(HERE, "..", "docs", "img")
+    at = [r for r in recs if r["t_end"] == t_end and r.get("beta", 0.0) == 0.0
+          and (r["sweep"] == "alpha" or (r["sweep"] == "G" and r["value"] == 1000.0))]
+    at = sorted({r["alpha0"]: r for r in at}.values(), key=lambda r: r["alpha0"])
+    if at:
+        fig, axs = plt.subplots(1, 3, figsize=(11, 3.2))
+        a = [r["alpha0"] for r in at]
+        for ax, key, lab in zip(axs, ("U", "E_mean", "C_ot"), ("U (last 2 periods)", "mean E", "C_ot")):
+            ax.plot(a, [r[key] for r in at], "o-")
+            ax.set(xlabel="alpha", title=lab)
+        fig.suptitle(f"fishjax free swimming, Re = 500, G = 1e3, T = 2, t = {t_end:g}", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(os.path.join(img, "alpha_sweep.png"), dpi=120)
+        plt.close(fig)
+    shown = [r for r in recs if r["sweep"] == "G" and r["t_end"] == t_end]
+    if shown:
+        fig, axs = plt.subplots(1, len(shown) + 1, figsize=(3.6 * (len(shown) + 1), 3.2), sharey=True)
+        xx = np.linspace(0, 1, 101)
+        for ax, r in zip(axs, sorted(shown, key=lambda r: -r["value"])):
+            with h5py.File(os.path.join(HERE, r["h5"]), "r") as f:
+                cfg = json.loads(f.attrs["config_json"])
+                t, xs = f["snapshots/t"][...], f["snapshots/x"][...]
+            cfg["box"] = tuple(cfg["box"])
+            mesh = build(SwimSetup(**cfg))[0].mesh
+            keep = t > t[-1] - cfg["period"] + 1e-9
+            x, y = swimming_frame(mesh.midline(xs[keep]))
+            ax.plot(x.T, y.T, color="C0", lw=0.7)
+            ax.plot(xx, np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1, label="seed |envelope|")
+            ax.plot(xx, -np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1)
+            ax.set(title=f"fishjax, G = {r['value']:g}", xlabel="x / L (from the head)")
+            ax.set_aspect("equal")
+        ax = axs[-1]
+        for tt in np.arange(20) / 20:
+            ax.plot(xx, envelope_curve(SEED_FIT, xx) * np.sin(2 * np.pi * (0.4 * xx + tt) + 0.5),
+                    color="C1", lw=0.7)
+        ax.set(title="seed eq. 15 (Fig. 3b coefficients)", xlabel="x / L")
+        ax.set_aspect("equal")
+        axs[0].set_ylabel("lateral deflection / L")
+        axs[0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(os.path.join(img, "midlines.png"), dpi=120)
+        plt.close(fig)
+    turns = sorted((r for r in recs if r["sweep"] in ("beta", "bias") and "turning" in r),
+                   key=lambda r: (r["alpha0"], r["beta"]))
+    if turns:
+        fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+        for r in turns:
+            with h5py.File(os.path.join(HERE, r["h5"]), "r") as f:
+                com = f["series/com"][...]
+            axs[0].plot(com[:, 0] - com[0, 0], com[:, 1] - com[0, 1],
+                        label=f"alpha0 = {r['alpha0']:g}, beta = {r['beta']:+g}")
+        axs[0].set(aspect="equal", xlabel="x / L", ylabel="y / L", title=f"CoM paths, t = 0-{t_end:g}")
+        axs[0].legend(fontsize=6)
+        b = [r for r in turns if r["sweep"] == "beta"]
+        axs[1].plot([r["beta"] for r in b], [r["turning"]["curvature"] for r in b], "o-",
+                    label="1/R = d(heading)/ds")
+        axs[1].plot([r["beta"] for r in b], [r["turning"]["turn_rate"] for r in b], "s--",
+                    label="turn rate d(heading)/dt")
+        axs[1].axhline(0, color="0.7", lw=0.8)
+        axs[1].set(xlabel="beta (alpha0 = 0.2)", title="turning (positive = right)")
+        axs[1].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(os.path.join(img, "turning.png"), dpi=120)
+        plt.close(fig)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("sweep", choices=sorted(SWEEPS))
@@ -82,11 +169,15 @@ def main():
                     help="fixed SwimSetup fields for every run, e.g. alpha0=0.15 box=...")
     ap.add_argument("--snapshot-every", type=float, default=0.1,
                     help="time between stored midline/vorticity snapshots (midline fit)")
+    ap.add_argument("--figures", action="store_true", help="draw the report's figures and stop")
     ap.add_argument("--refit", action="store_true",
                     help="recompute the gait fit and turning figures of the finished runs")
     args = ap.parse_args()
     out = os.path.join(HERE, "results", "free_swimming.json")
-    recs = json.load(open(out)) if os.path.exists(out) else []
+    recs = [_normalise(r) for r in json.load(open(out))] if os.path.exists(out) else []
+    if args.figures:
+        figures(recs, args.t_end)
+        return
     if args.refit:
         for r in recs:
             if os.path.exists(os.path.join(HERE, r["h5"])):
@@ -97,15 +188,17 @@ def main():
     fixed = dict(args.set)
     for value in args.only or SWEEPS[args.sweep][1]:
         kw = _fields(args.sweep, value, fixed)
-        key = {"sweep": args.sweep, "value": value, "t_end": args.t_end, **fixed}
+        key = json.loads(json.dumps({"sweep": args.sweep, "value": value, "t_end": args.t_end,
+                                     **fixed}))
         if any(all(r.get(k) == v for k, v in key.items()) for r in recs):
             continue
-        tag = "".join(f"_{k}{v:g}" for k, v in sorted(fixed.items()))
+        tag = "".join(f"_{k}" + "x".join(f"{x:g}" for x in np.atleast_1d(v))
+                      for k, v in sorted(fixed.items()))
         h5 = os.path.join(HERE, "results", "swim", f"{args.sweep}_{value:+.3f}{tag}.h5")
         t0 = time.time()
         summary = run_swim(SwimSetup(t_end=args.t_end, out=h5, snapshot_every=args.snapshot_every,
                                      **kw), progress=False)
-        rec = {**key, **kw, **summary, "wall_s": time.time() - t0, "h5": os.path.relpath(h5, HERE),
+        rec = {**kw, **summary, **key, "t_sim": summary["t_end"], "wall_s": time.time() - t0, "h5": os.path.relpath(h5, HERE),
                **_shape_and_path(h5, args.t_end)}
         recs.append(rec)
         json.dump(recs, open(out, "w"), indent=1)

@@ -7,7 +7,11 @@ For each scene the largest stable time step is found by bisection on ``c = dt om
 (omega_max: the lumped-mass beam's highest frequency, the preflight's estimate): a probe
 runs the seed's swimmer from rest for ``t_run`` time units (the first contraction, the
 largest strain rate of a period) and counts as stable when the rollout's own health check
-(non-finite value, J <= 0, CFL > 0.5) never fires. Each extreme scene is then run for one
+(non-finite value, J <= 0, CFL > 0.5) never fires **and** the peak strain energy stays within
+25% of the reference probe's at c = 0.3. The second test is needed because the coupled
+instability can stay bounded: at c = 0.8 the seed's swimmer once ran with 70x the strain
+energy and J down to 0.53 without any value becoming non-finite (docs/method.md 3.4); at a
+stable dt the peak energy changes by far less than 1% with dt. Each extreme scene is then run for one
 full period at 0.9x and 1.1x its measured limit, recording the flag and the time it was
 raised. Results go to ``benchmarks/results/stability.json`` and the table in
 ``benchmarks/README.md``.
@@ -42,8 +46,13 @@ MAP_G, MAP_K0 = (1e2, 1e3, 1e4), (1e3, 1e4, 1e5)
 EXTREMES = {"alpha = 0.4": {"alpha0": 0.4}, "Re = 50": {"re": 50.0}, "Re = 5000": {"re": 5000.0}}
 
 
-def probe(setup: SwimSetup, c: float, t_run: float, omega: float) -> dict:
-    """Run ``setup`` at ``dt = c / omega`` for ``t_run``; returns the status record."""
+ENERGY_TOLERANCE = 0.25
+
+
+def probe(setup: SwimSetup, c: float, t_run: float, omega: float, ref_energy=None) -> dict:
+    """Run ``setup`` at ``dt = c / omega`` for ``t_run``; returns the status record, stable
+    when the health check passes and (given ``ref_energy``) the peak strain energy is within
+    ``ENERGY_TOLERANCE`` of it."""
     dt = c / omega
     config, params = build(dataclasses.replace(setup, dt=dt))
     n = int(np.ceil(t_run / dt))
@@ -54,9 +63,11 @@ def probe(setup: SwimSetup, c: float, t_run: float, omega: float) -> dict:
     state, status, obs = jax.jit(lambda s: rollout(step, s, params, chunks, every, observe(config),
                                                    swim_check(config)))(
         init_swim_state(config, params, dtype=setup.dtype))
-    ok = not bool(status.failed)
-    return {"c": c, "dt": dt, "stable": ok, "status": describe(status, dt),
-            "t_fail": None if ok else float(status.step) * dt,
+    healthy = not bool(status.failed)
+    e_max = float(np.nanmax(np.asarray(obs["strain_energy"])))
+    energy_ok = ref_energy is None or abs(e_max / ref_energy - 1) <= ENERGY_TOLERANCE
+    return {"c": c, "dt": dt, "stable": healthy and energy_ok, "status": describe(status, dt),
+            "t_fail": None if healthy else float(status.step) * dt, "max_strain_energy": e_max,
             "max_cfl": float(np.nanmax(np.asarray(obs["cfl"]))),
             "min_J": float(np.nanmin(np.asarray(obs["j_min"]))),
             "wall_s": time.time() - t0}
@@ -66,13 +77,14 @@ def limit(setup: SwimSetup, t_run: float, lo=0.3, hi=1.6, iterations=5) -> dict:
     """Bisection on ``c = dt omega_max`` between a stable ``lo`` and an unstable ``hi``."""
     omega = float(max_frequency(build(setup)[0].mesh,
                                 Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0))))
-    probes = [probe(setup, lo, t_run, omega), probe(setup, hi, t_run, omega)]
+    ref = probe(setup, lo, t_run, omega)
+    probes = [ref, probe(setup, hi, t_run, omega, ref["max_strain_energy"])]
     if not probes[0]["stable"] or probes[1]["stable"]:
         return {"omega_max": omega, "c_limit": None, "probes": probes,
                 "note": f"bracket [{lo}, {hi}] does not straddle the limit"}
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        p = probe(setup, mid, t_run, omega)
+        p = probe(setup, mid, t_run, omega, ref["max_strain_energy"])
         probes.append(p)
         lo, hi = (mid, hi) if p["stable"] else (lo, mid)
     return {"omega_max": omega, "c_limit": lo, "c_unstable": hi, "dt_limit": lo / omega,
@@ -105,17 +117,21 @@ def main():
         if confirm and rec["c_limit"]:
             rec["confirm"] = {f"{f}x": probe(setup, f * rec["c_limit"], args.confirm_t,
                                              rec["omega_max"]) for f in (0.9, 1.1)}
+            ref = probe(setup, 0.3, args.confirm_t, rec["omega_max"])
+            for p in rec["confirm"].values():
+                p["energy_ratio"] = p["max_strain_energy"] / ref["max_strain_energy"]
         save(rec)
     write_table(recs)
 
 
 def write_table(recs):
     rows = ["| scene | omega_max | preflight dt (0.55/omega) | measured limit dt | "
-            "c = dt omega at the limit | 0.9x limit, one period | 1.1x limit, one period |",
+            "c = dt omega at the limit | 0.9x limit, one period (E_max / E_max at c = 0.3) "
+            "| 1.1x limit, one period |",
             "|---|---|---|---|---|---|---|"]
     for r in recs:
         conf = r.get("confirm", {})
-        cell = lambda k: conf[k]["status"] if k in conf else "-"
+        cell = lambda k: (f"{conf[k]['status']} ({conf[k]['energy_ratio']:.3g})" if k in conf else "-")
         lim = (f"{r['dt_limit']:.3g} (unstable at {r['c_unstable'] / r['omega_max']:.3g})"
                if r.get("c_limit") else r.get("note", "-"))
         rows.append(f"| {r['scene']} | {r['omega_max']:.4g} | {ELASTIC_DT_OMEGA / r['omega_max']:.3g} "

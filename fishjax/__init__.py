@@ -10,7 +10,8 @@ The public API is flat; each module holds one physical concept:
   :mod:`fishjax.solid`: the active-strain neo-Hookean body;
 - :mod:`fishjax.kernels`, :mod:`fishjax.coupling`: the fictitious-domain / active-strain
   step; :mod:`fishjax.rigid`: bodies with prescribed motion;
-- :mod:`fishjax.swim`: user-level swimming scenes; :mod:`fishjax.controller`: PID control;
+- :mod:`fishjax.swim`: user-level swimming scenes; :mod:`fishjax.gait`: midline fit and
+  turning figures; :mod:`fishjax.controller`: PID control;
 - :mod:`fishjax.rollout`: chunked scans with blow-up detection;
 - :mod:`fishjax.validation`: exact-solution and invariant checks.
 """
@@ -30,3 +31,4 @@ from .coupling import (SwimmerConfig as SwimmerConfig, SwimParams as SwimParams,
                        make_swim_step as make_swim_step, observe as observe,
                        swim_check as swim_check)
 from .swim import SwimSetup as SwimSetup, run_swim as run_swim
+from . import gait as gait

@@ -35,7 +35,8 @@ class SwimSetup:
     """Every parameter of a swimming run (defaults: the seed's Fig. 3 swimmer, [S]/[R]).
 
     Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
-    (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2, each clipped at 0 [S eq. 8]),
+    (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2 with the envelope shift of
+    [S] eq. 8, see :meth:`alphas`),
     `period` T (2 [S]), `delta` (0.4 [S]), `thickness` h (0.05 [R]).
     Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
     docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `dt` (``None``: 0.8x the
@@ -66,8 +67,13 @@ class SwimSetup:
     out: str = "fishjax-out/swim.h5"
 
     def alphas(self) -> tuple[float, float]:
-        """(alpha_L, alpha_R) from alpha0 and beta, clipped at zero."""
-        return max(self.alpha0 - self.beta / 2, 0.0), max(self.alpha0 + self.beta / 2, 0.0)
+        """(alpha_L, alpha_R) from alpha0 and beta by the seed's split with its envelope
+        shift (:func:`fishjax.controller.split_bias`; no alpha_max in free swimming): a side
+        that would go below zero is set to 0 and the other to |beta| ([S] eq. 8, S7)."""
+        from .controller import split_bias
+
+        a_l, a_r = split_bias(self.alpha0, self.beta, 1.0)   # float32 unless x64 is on
+        return float(a_l), float(a_r)
 
 
 def build(setup: SwimSetup):
