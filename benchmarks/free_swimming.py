@@ -31,7 +31,7 @@ import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fishjax.gait import run_gait, turning  # noqa: E402
-from fishjax.swim import SwimSetup, run_swim, wake_metrics  # noqa: E402
+from fishjax.swim import MIN_CELLS_ACROSS, SwimSetup, run_swim, wake_metrics  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 # sweep name -> (SwimSetup field, values, fixed fields of that sweep)
@@ -51,12 +51,14 @@ def _setting(text):
 
 def _fields(sweep, value, fixed):
     """SwimSetup fields of one run; the thickness sweep keeps alpha / h (the active
-    curvature, 0.83 alpha / h) and h / h_E (3.2 cells across) of the seed's point."""
+    curvature, 0.83 alpha / h) of the seed's point unless alpha0 is set, and at least
+    MIN_CELLS_ACROSS cells across h (the h = 0.03 run of the report predates this rule and
+    used 106 cells per length, 3.18 across)."""
     name, _, base = SWEEPS[sweep]
     kw = {**base, name: value, **fixed}
     if sweep == "thickness":
         kw.setdefault("alpha0", 3.0 * value)
-        kw.setdefault("cells_per_length", int(round(64 * 0.05 / value / 2)) * 2)
+        kw.setdefault("cells_per_length", int(np.ceil(MIN_CELLS_ACROSS / value / 2)) * 2)
     return kw
 
 
@@ -108,11 +110,13 @@ def figures(recs, t_end: float):
         fig.tight_layout()
         fig.savefig(os.path.join(img, "alpha_sweep.png"), dpi=120)
         plt.close(fig)
-    shown = [r for r in recs if r["sweep"] == "G" and r["t_end"] == t_end]
+    shown = sorted((r for r in recs if r["sweep"] in ("G", "thickness") and r["t_end"] == t_end
+                    and (r["sweep"] == "thickness" or r["value"] in (250.0, 1000.0))),
+                   key=lambda r: (r["sweep"] != "G", -r["value"]))
     if shown:
         fig, axs = plt.subplots(1, len(shown) + 1, figsize=(3.6 * (len(shown) + 1), 3.2), sharey=True)
         xx = np.linspace(0, 1, 101)
-        for ax, r in zip(axs, sorted(shown, key=lambda r: -r["value"])):
+        for ax, r in zip(axs, shown):
             with h5py.File(os.path.join(HERE, r["h5"]), "r") as f:
                 cfg = json.loads(f.attrs["config_json"])
                 t, xs = f["snapshots/t"][...], f["snapshots/x"][...]
@@ -123,7 +127,8 @@ def figures(recs, t_end: float):
             ax.plot(x.T, y.T, color="C0", lw=0.7)
             ax.plot(xx, np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1, label="seed |envelope|")
             ax.plot(xx, -np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1)
-            ax.set(title=f"fishjax, G = {r['value']:g}", xlabel="x / L (from the head)")
+            ax.set(title=f"fishjax, G = {r.get('G', 1e3):g}, h = {r.get('thickness', 0.05):g}",
+                   xlabel="x / L (from the head)")
             ax.set_aspect("equal")
         ax = axs[-1]
         for tt in np.arange(20) / 20:

@@ -123,8 +123,10 @@ def run_gait(path: str, periods: float = 1.0) -> dict:
     """Eq. 15 fitted to the last ``periods`` actuation periods of a ``fishjax swim`` file
     (its midline snapshots; store them densely, e.g. ``snapshot_every = T / 20``).
 
-    Returns the fit (see :func:`fit_travelling_wave`) plus ``samples`` (snapshots used) and
-    the measured ``tail_amplitude`` (half the peak-to-peak lateral excursion of the tail).
+    Returns the fit (see :func:`fit_travelling_wave`) plus ``samples`` (snapshots used), the
+    measured ``tail_amplitude`` (half the peak-to-peak lateral excursion of the tail) and
+    ``amplitude``, the same at fractions of the body length from the head (compare with the
+    seed's envelope |a x^2 + b x + c|: 0.07, 0.22, 0.24, 0.21, 0.05, 0.28).
     """
     import json
 
@@ -148,6 +150,9 @@ def run_gait(path: str, periods: float = 1.0) -> dict:
     fit = fit_travelling_wave(x / config.mesh.geometry.length, (t[keep] / period)[:, None], y)
     fit["samples"] = int(mid.shape[0])
     fit["tail_amplitude"] = float(0.5 * np.ptp(y[:, -1]))
+    s = np.linspace(0, 1, y.shape[1])                 # the midline stations, head to tail
+    amp = 0.5 * np.ptp(y, axis=0)
+    fit["amplitude"] = {f"{q:g}": float(np.interp(q, s, amp)) for q in (0, 0.25, 0.36, 0.5, 0.75, 1)}
     return fit
 
 

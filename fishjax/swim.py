@@ -37,7 +37,8 @@ class SwimSetup:
     Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
     (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2 with the envelope shift of
     [S] eq. 8, see :meth:`alphas`),
-    `period` T (2 [S]), `delta` (0.4 [S]), `thickness` h (0.05 [R]).
+    `period` T (2 [S]), `delta` (0.4 [S]), `thickness` h (0.05 [R]; the seed's midline
+    implies about 0.03, docs/free_swimming.md; use 108 cells per length with it).
     Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
     docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `dt` (``None``: 0.8x the
     preflight estimate), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
@@ -116,8 +117,20 @@ def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: floa
     return dt
 
 
+#: Fewest grid cells across the thickness at which the coupled body reaches its solid-only
+#: curvature within 5% in quiescent fluid (both kernels; benchmarks/coupled_bending.py).
+MIN_CELLS_ACROSS = 3.2
+
+
 def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):
-    """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate."""
+    """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate; warn
+    when the grid has fewer than :data:`MIN_CELLS_ACROSS` cells across the thickness."""
+    across = setup.thickness * setup.cells_per_length
+    if across < MIN_CELLS_ACROSS - 1e-9:
+        need = int(np.ceil(MIN_CELLS_ACROSS / setup.thickness / 2)) * 2
+        warnings.warn(f"cells_per_length = {setup.cells_per_length} gives {across:.2g} cells across "
+                      f"the thickness h = {setup.thickness:g}; the body bends as the muscle model "
+                      f"says only from {MIN_CELLS_ACROSS} (cells_per_length >= {need})")
     limit = stable_dt(config, setup.re, setup.G, setup.K0)
     dt = float(params.dt)
     if dt > limit:

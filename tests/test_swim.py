@@ -108,3 +108,10 @@ def test_swim_setup_splits_the_bias_with_the_seeds_envelope_shift(alpha0, beta, 
     """alpha_{R,L} = alpha0 +- beta/2; a side below zero is set to 0 and the other to |beta|
     ([S] eq. 8, design/validation.md S7: bias alone drives one face)."""
     assert SwimSetup(alpha0=alpha0, beta=beta).alphas() == pytest.approx(want, abs=1e-7)
+
+
+def test_preflight_warns_when_the_thickness_is_under_resolved():
+    setup = SwimSetup(thickness=0.03, cells_per_length=64, box=(2.0, 1.0))
+    config, params = build(setup)
+    with pytest.warns(UserWarning, match=r"cells_per_length >= 108"):
+        preflight(setup, config, params)
