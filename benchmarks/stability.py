@@ -7,11 +7,13 @@ For each scene the largest stable time step is found by bisection on ``c = dt om
 (omega_max: the lumped-mass beam's highest frequency, the preflight's estimate): a probe
 runs the seed's swimmer from rest for ``t_run`` time units (the first contraction, the
 largest strain rate of a period) and counts as stable when the rollout's own health check
-(non-finite value, J <= 0, CFL > 0.5) never fires **and** the peak strain energy stays within
-25% of the reference probe's at c = 0.3. The second test is needed because the coupled
-instability can stay bounded: at c = 0.8 the seed's swimmer once ran with 70x the strain
-energy and J down to 0.53 without any value becoming non-finite (docs/method.md 3.4); at a
-stable dt the peak energy changes by far less than 1% with dt. Each extreme scene is then run for one
+(non-finite value, J <= 0, CFL > 0.5) never fires **and** the peak strain energy does not
+exceed the reference probe's (c = 0.3) by more than 25%. The second test is needed because
+the coupled instability can stay bounded: it shows as strain energy growing to 10-400x its
+value with J falling, without any value becoming non-finite. The test is one-sided: a
+*lower* peak energy at a larger dt is a time-step error (large for soft, nearly
+incompressible bodies: -11% to -64% at G = 100, K0 = 1e5 between c = 0.42 and 0.95), not an
+instability; the ratio is recorded for every probe. Each extreme scene is then run for one
 full period at 0.9x and 1.1x its measured limit, recording the flag and the time it was
 raised. Results go to ``benchmarks/results/stability.json`` and the table in
 ``benchmarks/README.md``.
@@ -36,7 +38,7 @@ from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_chec
 from fishjax.material import Material
 from fishjax.rollout import describe, rollout
 from fishjax.solid import max_frequency
-from fishjax.swim import ELASTIC_DT_OMEGA, SwimSetup, build
+from fishjax.swim import ELASTIC_DT_OMEGA, ELASTIC_G_REF, SwimSetup, build
 
 from fluid_step import write_readme_section  # noqa: E402
 
@@ -52,7 +54,7 @@ ENERGY_TOLERANCE = 0.25
 def probe(setup: SwimSetup, c: float, t_run: float, omega: float, ref_energy=None) -> dict:
     """Run ``setup`` at ``dt = c / omega`` for ``t_run``; returns the status record, stable
     when the health check passes and (given ``ref_energy``) the peak strain energy is within
-    ``ENERGY_TOLERANCE`` of it."""
+    ``(1 + ENERGY_TOLERANCE)`` times it (growth, not loss, is the instability's mark)."""
     dt = c / omega
     config, params = build(dataclasses.replace(setup, dt=dt))
     n = int(np.ceil(t_run / dt))
@@ -65,9 +67,10 @@ def probe(setup: SwimSetup, c: float, t_run: float, omega: float, ref_energy=Non
         init_swim_state(config, params, dtype=setup.dtype))
     healthy = not bool(status.failed)
     e_max = float(np.nanmax(np.asarray(obs["strain_energy"])))
-    energy_ok = ref_energy is None or abs(e_max / ref_energy - 1) <= ENERGY_TOLERANCE
+    energy_ok = ref_energy is None or e_max <= (1 + ENERGY_TOLERANCE) * ref_energy
     return {"c": c, "dt": dt, "stable": healthy and energy_ok, "status": describe(status, dt),
             "t_fail": None if healthy else float(status.step) * dt, "max_strain_energy": e_max,
+            "energy_ratio": None if ref_energy is None else e_max / ref_energy,
             "max_cfl": float(np.nanmax(np.asarray(obs["cfl"]))),
             "min_J": float(np.nanmin(np.asarray(obs["j_min"]))),
             "wall_s": time.time() - t0}
@@ -88,11 +91,12 @@ def limit(setup: SwimSetup, t_run: float, lo=0.3, hi=1.6, iterations=5) -> dict:
         probes.append(p)
         lo, hi = (mid, hi) if p["stable"] else (lo, mid)
     return {"omega_max": omega, "c_limit": lo, "c_unstable": hi, "dt_limit": lo / omega,
-            "preflight_dt": ELASTIC_DT_OMEGA / omega, "probes": probes}
+            "probes": probes}
 
 
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--table", action="store_true", help="only redraw the table")
     ap.add_argument("--t-run", type=float, default=1.0)
     ap.add_argument("--confirm-t", type=float, default=2.0)
     args = ap.parse_args()
@@ -100,6 +104,8 @@ def main():
     out = os.path.join(HERE, "results", "stability.json")
     recs = json.load(open(out)) if os.path.exists(out) else []
     done = {r["scene"] for r in recs}
+    if args.table:
+        return write_table(recs)
 
     def save(rec):
         recs.append(rec)
@@ -115,26 +121,27 @@ def main():
         setup = dataclasses.replace(BASE, **kw)
         rec = {"scene": name, **kw, "t_run": args.t_run, **limit(setup, args.t_run)}
         if confirm and rec["c_limit"]:
-            rec["confirm"] = {f"{f}x": probe(setup, f * rec["c_limit"], args.confirm_t,
-                                             rec["omega_max"]) for f in (0.9, 1.1)}
             ref = probe(setup, 0.3, args.confirm_t, rec["omega_max"])
-            for p in rec["confirm"].values():
-                p["energy_ratio"] = p["max_strain_energy"] / ref["max_strain_energy"]
+            rec["confirm"] = {f"{f}x": probe(setup, f * rec["c_limit"], args.confirm_t,
+                                             rec["omega_max"], ref["max_strain_energy"])
+                              for f in (0.9, 1.1)}
         save(rec)
     write_table(recs)
 
 
 def write_table(recs):
-    rows = ["| scene | omega_max | preflight dt (0.55/omega) | measured limit dt | "
-            "c = dt omega at the limit | 0.9x limit, one period (E_max / E_max at c = 0.3) "
-            "| 1.1x limit, one period |",
+    rows = ["| scene | omega_max | preflight dt limit | measured limit dt | "
+            "c = dt omega at the limit | 0.9x limit, t = 0-2 (E_max / E_max at c = 0.3) "
+            "| 1.1x limit, t = 0-2 |",
             "|---|---|---|---|---|---|---|"]
     for r in recs:
         conf = r.get("confirm", {})
-        cell = lambda k: (f"{conf[k]['status']} ({conf[k]['energy_ratio']:.3g})" if k in conf else "-")
+        cell = lambda k: (f"{'stable' if conf[k]['stable'] else 'UNSTABLE'}: {conf[k]['status']}, "
+                          f"E_max ratio {conf[k]['energy_ratio']:.3g}" if k in conf else "-")
         lim = (f"{r['dt_limit']:.3g} (unstable at {r['c_unstable'] / r['omega_max']:.3g})"
                if r.get("c_limit") else r.get("note", "-"))
-        rows.append(f"| {r['scene']} | {r['omega_max']:.4g} | {ELASTIC_DT_OMEGA / r['omega_max']:.3g} "
+        c_pre = ELASTIC_DT_OMEGA * min(1.0, ELASTIC_G_REF / r.get("G", BASE.G))
+        rows.append(f"| {r['scene']} | {r['omega_max']:.4g} | {c_pre / r['omega_max']:.3g} "
                     f"| {lim} | {r.get('c_limit') or '-'} | {cell('0.9x')} | {cell('1.1x')} |")
     write_readme_section("stability", "## Coupled-step stability (`benchmarks/stability.py`)\n\n"
                          + "\n".join(rows))

@@ -99,21 +99,28 @@ def build(setup: SwimSetup):
     return config, params
 
 
-#: Largest stable ``dt * omega_max`` of the explicit coupled step, measured: the seed's
-#: swimmer at h_E = 1/64 (80 x 4 mesh, G = 1e3, K0 = 1e4, alpha = 0.15, Re = 500) ran clean
-#: at 0.55 (dt = 3e-5) and went unstable at t = 1 with 0.8 (dt = 4.35e-5).
+#: Largest ``dt * omega_max`` the preflight allows for the explicit coupled step at
+#: ``G <= ELASTIC_G_REF``. Measured (benchmarks/stability.py, h_E = 1/64): the smallest limit
+#: over G in {1e2, 1e3} x K0 in {1e3, 1e4, 1e5} is 0.54 (G = 1e3, K0 = 1e3); the seed's
+#: G = 1e3, K0 = 1e4 is stable at 0.6 and unstable at 0.87 in float64; G = 1e2 reaches the
+#: solid-only limit sqrt(2).
 ELASTIC_DT_OMEGA = 0.55
+#: Above this shear modulus the coupled limit falls faster than 1/omega_max (G = 1e4 is
+#: unstable even at dt omega_max = 0.15); the preflight then scales its bound by
+#: ``ELASTIC_G_REF / G``, a conservative guess between the measured points.
+ELASTIC_G_REF = 1e3
 
 
 def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: float = 1.0) -> float:
     """Preflight estimate of the largest stable dt of the explicit coupled step: the
     smallest of the elastic limit ``ELASTIC_DT_OMEGA / omega_max`` (omega_max of the
-    lumped-mass beam by power iteration), the advective limit ``0.3 h / u_max`` and the
-    explicit-viscosity limit ``Re h^2 / 8``."""
+    lumped-mass beam by power iteration; times ``ELASTIC_G_REF / G`` when G is larger),
+    the advective limit ``0.3 h / u_max`` and the explicit-viscosity limit ``Re h^2 / 8``."""
     dt = fluid.stable_dt(config.flow, umax=u_max, re=re, cfl=0.3)
     if config.solid_update == "explicit":
         mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
-        dt = min(dt, ELASTIC_DT_OMEGA / max_frequency(config.mesh, mat))
+        c = ELASTIC_DT_OMEGA * min(1.0, ELASTIC_G_REF / G)
+        dt = min(dt, c / max_frequency(config.mesh, mat))
     return dt
 
 
