@@ -141,8 +141,10 @@ def figures(recs, t_end: float):
         fig.tight_layout()
         fig.savefig(os.path.join(img, "midlines.png"), dpi=120)
         plt.close(fig)
-    turns = sorted((r for r in recs if r["sweep"] in ("beta", "bias") and "turning" in r),
-                   key=lambda r: (r["alpha0"], r["beta"]))
+    # the alpha = 0.2 run of the alpha sweep is the beta = 0 point of the turning sweep
+    turns = sorted(({**r, "beta": r.get("beta", 0.0)} for r in recs if "turning" in r and (
+        r["sweep"] in ("beta", "bias") or (r["sweep"] == "alpha" and r["alpha0"] == 0.2))),
+        key=lambda r: (r["alpha0"], r["beta"]))
     if turns:
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))
         for r in turns:
@@ -152,7 +154,7 @@ def figures(recs, t_end: float):
                         label=f"alpha0 = {r['alpha0']:g}, beta = {r['beta']:+g}")
         axs[0].set(aspect="equal", xlabel="x / L", ylabel="y / L", title=f"CoM paths, t = 0-{t_end:g}")
         axs[0].legend(fontsize=6)
-        b = [r for r in turns if r["sweep"] == "beta"]
+        b = [r for r in turns if r["alpha0"] == 0.2]
         axs[1].plot([r["beta"] for r in b], [r["turning"]["curvature"] for r in b], "o-",
                     label="1/R = d(heading)/ds")
         axs[1].plot([r["beta"] for r in b], [r["turning"]["turn_rate"] for r in b], "s--",

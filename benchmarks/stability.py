@@ -38,7 +38,7 @@ from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_chec
 from fishjax.material import Material
 from fishjax.rollout import describe, rollout
 from fishjax.solid import max_frequency
-from fishjax.swim import ELASTIC_DT_OMEGA, ELASTIC_G_REF, SwimSetup, build
+from fishjax.swim import SwimSetup, build, elastic_dt_omega
 
 from fluid_step import write_readme_section  # noqa: E402
 
@@ -140,7 +140,7 @@ def write_table(recs):
                           f"E_max ratio {conf[k]['energy_ratio']:.3g}" if k in conf else "-")
         lim = (f"{r['dt_limit']:.3g} (unstable at {r['c_unstable'] / r['omega_max']:.3g})"
                if r.get("c_limit") else r.get("note", "-"))
-        c_pre = ELASTIC_DT_OMEGA * min(1.0, ELASTIC_G_REF / r.get("G", BASE.G))
+        c_pre = elastic_dt_omega(r.get("G", BASE.G), r.get("re", BASE.re))
         rows.append(f"| {r['scene']} | {r['omega_max']:.4g} | {c_pre / r['omega_max']:.3g} "
                     f"| {lim} | {r.get('c_limit') or '-'} | {cell('0.9x')} | {cell('1.1x')} |")
     write_readme_section("stability", "## Coupled-step stability (`benchmarks/stability.py`)\n\n"

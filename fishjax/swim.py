@@ -109,18 +109,28 @@ ELASTIC_DT_OMEGA = 0.55
 #: unstable even at dt omega_max = 0.15); the preflight then scales its bound by
 #: ``ELASTIC_G_REF / G``, a conservative guess between the measured points.
 ELASTIC_G_REF = 1e3
+#: Above this Reynolds number less viscous damping lowers the limit (measured over t <= 1:
+#: 1.36 at Re = 50, 0.87 at 500, 0.46 at 5000, where even 0.42 diverges by t = 1.8); the
+#: bound is scaled by ``sqrt(ELASTIC_RE_REF / Re)``, steeper than the measured trend.
+ELASTIC_RE_REF = 500.0
+
+
+def elastic_dt_omega(G: float, re: float) -> float:
+    """The preflight's largest ``dt * omega_max`` for shear modulus G and Reynolds number
+    Re (see ELASTIC_DT_OMEGA, ELASTIC_G_REF, ELASTIC_RE_REF; benchmarks/stability.py)."""
+    return (ELASTIC_DT_OMEGA * min(1.0, ELASTIC_G_REF / G)
+            * min(1.0, (ELASTIC_RE_REF / re) ** 0.5))
 
 
 def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: float = 1.0) -> float:
     """Preflight estimate of the largest stable dt of the explicit coupled step: the
-    smallest of the elastic limit ``ELASTIC_DT_OMEGA / omega_max`` (omega_max of the
-    lumped-mass beam by power iteration; times ``ELASTIC_G_REF / G`` when G is larger),
-    the advective limit ``0.3 h / u_max`` and the explicit-viscosity limit ``Re h^2 / 8``."""
+    smallest of the elastic limit ``elastic_dt_omega(G, Re) / omega_max`` (omega_max of
+    the lumped-mass beam by power iteration), the advective limit ``0.3 h / u_max`` and the
+    explicit-viscosity limit ``Re h^2 / 8``."""
     dt = fluid.stable_dt(config.flow, umax=u_max, re=re, cfl=0.3)
     if config.solid_update == "explicit":
         mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
-        c = ELASTIC_DT_OMEGA * min(1.0, ELASTIC_G_REF / G)
-        dt = min(dt, c / max_frequency(config.mesh, mat))
+        dt = min(dt, elastic_dt_omega(G, re) / max_frequency(config.mesh, mat))
     return dt
 
 

@@ -115,3 +115,16 @@ def test_preflight_warns_when_the_thickness_is_under_resolved():
     config, params = build(setup)
     with pytest.warns(UserWarning, match=r"cells_per_length >= 108"):
         preflight(setup, config, params)
+
+
+def test_preflight_bound_follows_the_measured_stability_map():
+    """0.55 / omega_max at the seed's G = 1e3, Re = 500 (every measured limit at G <= 1e3 is
+    >= 0.54); scaled down where the map found lower limits: G = 1e4 (< 0.15) and Re = 5000
+    (0.42 diverged by t = 1.8); never above the seed's value for softer or more viscous
+    scenes."""
+    from fishjax.swim import elastic_dt_omega
+
+    assert elastic_dt_omega(1e3, 500.0) == pytest.approx(0.55)
+    assert elastic_dt_omega(1e2, 50.0) == pytest.approx(0.55)
+    assert elastic_dt_omega(1e4, 500.0) < 0.15
+    assert elastic_dt_omega(1e3, 5000.0) < 0.42 * 0.8
