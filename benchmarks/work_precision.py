@@ -1,12 +1,12 @@
 """Error against run time for the seed's alpha = 0.15 swimmer (issue 4, section 5).
 
-    python benchmarks/work_precision.py           # all runs (about 25 min on 2 cores), resumable
+    python benchmarks/work_precision.py           # all runs (about 30 min on 2 cores), resumable
     python benchmarks/work_precision.py --table   # redo the analysis and table only
 
 Runs the free swimmer (Re = 500, G = 1e3, K0 = 1e4, T = 2, delta = 0.4, h = 0.05, Peskin-4
 kernel, explicit solid update, float32, box 3 x 1.5 with fringe) to t = 4 at
 h_E = 1/48, 1/64, 1/80, 1/96 at dt = the preflight default (0.44/omega_max, which scales
-with h_E), and at half of it at 1/64 and 1/80. Measured quantities over the
+with h_E), and at half of it at 1/64. Measured quantities over the
 second period (t in [2, 4]): the mean CoM speed U and the mean strain energy E.
 
 Reference: Richardson extrapolation of the 64/80/96 sequence at the default dt (dt ~ h_E,
@@ -37,7 +37,7 @@ from fluid_step import write_readme_section  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "results", "work_precision.json")
-RUNS = [(48, 1.0), (64, 1.0), (64, 0.5), (80, 1.0), (80, 0.5), (96, 1.0)]
+RUNS = [(48, 1.0), (64, 1.0), (64, 0.5), (80, 1.0), (96, 1.0)]
 T_END, WINDOW = 4.0, (2.0, 4.0)
 QUANTITIES = ("U", "E")
 
