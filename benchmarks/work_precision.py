@@ -52,15 +52,17 @@ def measure(path: str) -> dict:
             "E": float((strain[j] - strain[i]) / (t[j] - t[i]))}
 
 
-def run(n: int, dt_factor: float) -> dict:
-    setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, t_end=T_END, snapshot_every=0.5)
+def run(n: int, dt_factor: float, dtype: str = "float32") -> dict:
+    setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, t_end=T_END, snapshot_every=0.5,
+                      dtype=dtype)
     config, _ = build(setup)
     dt = 0.8 * stable_dt(config, setup.re, setup.G, setup.K0) * dt_factor
-    h5 = os.path.join(HERE, "results", "swim", f"wp_{n}_{dt_factor:g}.h5")
+    h5 = os.path.join(HERE, "results", "swim", f"wp_{n}_{dt_factor:g}_{dtype}.h5")
     t0 = time.time()
     summary = run_swim(dataclasses.replace(setup, dt=dt, out=h5), progress=False)
     wall = time.time() - t0
-    return {"cells_per_length": n, "dt_factor": dt_factor, "dt": dt, "status": summary["status"],
+    return {"cells_per_length": n, "dt_factor": dt_factor, "dtype": dtype, "dt": dt,
+            "status": summary["status"],
             "wall_s": wall, "wall_per_time": wall / T_END, **measure(h5)}
 
 
@@ -83,32 +85,36 @@ def richardson(h, f):
 
 
 def analyse(recs):
-    base = sorted((r for r in recs if r["dt_factor"] == 1.0 and r["cells_per_length"] >= 64),
-                  key=lambda r: r["cells_per_length"])
+    base = sorted((r for r in recs if r["dt_factor"] == 1.0 and r["cells_per_length"] >= 64
+                   and r["dtype"] == "float32"), key=lambda r: r["cells_per_length"])
     ref = {}
     for q in QUANTITIES:
-        if len(base) == 3:
-            f0, p = richardson([1 / r["cells_per_length"] for r in base], [r[q] for r in base])
-        else:
-            f0, p = float("nan"), float("nan")
-        ref[q] = {"value": f0, "order": p}
+        f0, p = (richardson([1 / r["cells_per_length"] for r in base], [r[q] for r in base])
+                 if len(base) == 3 else (float("nan"), float("nan")))
+        kind = "richardson"
+        if not np.isfinite(f0) and base:       # no monotone 3-grid sequence: finest run
+            f0, kind = base[-1][q], f"finest run (1/{base[-1]['cells_per_length']}), not converged"
+        ref[q] = {"value": f0, "order": p, "kind": kind}
     for r in recs:
         r["error"] = {q: abs(r[q] / ref[q]["value"] - 1) for q in QUANTITIES}
     cheapest = {}
+    # against a finest-run reference, that run's zero error proves nothing: leave it out
+    own = base[-1] if base and ref["U"]["kind"] != "richardson" else None
     for tol in (0.05, 0.01):
-        ok = [r for r in recs if max(r["error"].values()) <= tol]
+        ok = [r for r in recs if max(r["error"].values()) <= tol and r is not own]
         cheapest[f"{tol:g}"] = (min(ok, key=lambda r: r["wall_per_time"]) if ok else None)
     return ref, cheapest
 
 
 def report(recs):
     ref, cheapest = analyse(recs)
-    rows = ["| h_E | dt | U (t 2-4) | E (t 2-4) | error U | error E | wall s / time unit |",
-            "|---|---|---|---|---|---|---|"]
-    for r in sorted(recs, key=lambda r: (r["cells_per_length"], -r["dt_factor"])):
-        rows.append(f"| 1/{r['cells_per_length']} | {r['dt']:.3g} | {r['U']:.5f} | {r['E']:.5f} "
+    rows = ["| h_E | dt | dtype | U (t 2-4) | E (t 2-4) | error U | error E | wall s / time unit |",
+            "|---|---|---|---|---|---|---|---|"]
+    for r in sorted(recs, key=lambda r: (r["cells_per_length"], -r["dt_factor"], r["dtype"])):
+        rows.append(f"| 1/{r['cells_per_length']} | {r['dt']:.3g} | {r['dtype']} | {r['U']:.5f} | {r['E']:.5f} "
                     f"| {r['error']['U']:.1%} | {r['error']['E']:.1%} | {r['wall_per_time']:.1f} |")
-    rows.append(f"| Richardson (64/80/96) | | {ref['U']['value']:.5f} (p = {ref['U']['order']:.2f}) "
+    rows.append(f"| reference: {ref['U']['kind']} / {ref['E']['kind']} | | float32 | "
+                f"{ref['U']['value']:.5f} (p = {ref['U']['order']:.2f}) "
                 f"| {ref['E']['value']:.5f} (p = {ref['E']['order']:.2f}) | | | |")
     lines = []
     for tol, r in cheapest.items():
@@ -116,7 +122,9 @@ def report(recs):
                      + (f"h_E = 1/{r['cells_per_length']}, dt = {r['dt']:.3g} "
                         f"({r['wall_per_time']:.1f} s per time unit)" if r else "none of these runs"))
     body = ("## Error against run time, alpha = 0.15 swimmer (`benchmarks/work_precision.py`)\n\n"
-            "Box 3 x 1.5, t = 4, U and E over t in [2, 4]; 2 CPU cores.\n\n"
+            "Box 3 x 1.5, t = 4, U and E over t in [2, 4]; 2 CPU cores; errors against the "
+            "reference row (Richardson over 1/64, 1/80, 1/96 at the default dt when the three "
+            "form a monotone sequence, else the finest run).\n\n"
             + "\n".join(rows) + "\n\n" + "\n".join(lines))
     write_readme_section("work_precision", body)
     json.dump({"runs": recs, "reference": ref,
@@ -136,7 +144,8 @@ def plot(recs, ref):
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for q, m in zip(QUANTITIES, "os"):
         for fac, col in ((1.0, "C0"), (0.5, "C1"), (0.25, "C2")):
-            rs = sorted((r for r in recs if r["dt_factor"] == fac), key=lambda r: r["wall_per_time"])
+            rs = sorted((r for r in recs if r["dt_factor"] == fac and r["dtype"] == "float32"),
+                        key=lambda r: r["wall_per_time"])
             if rs:
                 ax.loglog([r["wall_per_time"] for r in rs], [max(r["error"][q], 1e-5) for r in rs],
                           m + "-", color=col, label=f"{q}, dt = {fac:g} x default")
@@ -156,14 +165,23 @@ def plot(recs, ref):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--table", action="store_true")
+    ap.add_argument("--dtype", default="float32",
+                    help="float64 runs check the float32 rounding of small-dt runs")
+    ap.add_argument("--only", nargs="*", default=None, metavar="N:FACTOR",
+                    help="runs to do, e.g. 64:1 64:0.5 (default: all of RUNS)")
     args = ap.parse_args()
     recs = json.load(open(OUT))["runs"] if os.path.exists(OUT) else []
+    for r in recs:
+        r.setdefault("dtype", "float32")
     os.makedirs(os.path.join(HERE, "results", "swim"), exist_ok=True)
+    todo = RUNS if args.only is None else [(int(a), float(b)) for a, b in
+                                           (x.split(":") for x in args.only)]
     if not args.table:
-        for n, fac in RUNS:
-            if any(r["cells_per_length"] == n and r["dt_factor"] == fac for r in recs):
+        for n, fac in todo:
+            if any(r["cells_per_length"] == n and r["dt_factor"] == fac and r["dtype"] == args.dtype
+                   for r in recs):
                 continue
-            recs.append(run(n, fac))
+            recs.append(run(n, fac, args.dtype))
             json.dump({"runs": recs}, open(OUT, "w"), indent=1)
             print(json.dumps(recs[-1]), flush=True)
     report(recs)
