@@ -144,7 +144,8 @@ def plot(recs, ref):
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for q, m in zip(QUANTITIES, "os"):
         for fac, col in ((1.0, "C0"), (0.5, "C1"), (0.25, "C2")):
-            rs = sorted((r for r in recs if r["dt_factor"] == fac and r["dtype"] == "float32"),
+            rs = sorted((r for r in recs if r["dt_factor"] == fac and r["dtype"] == "float32"
+                         and max(r["error"].values()) > 0),        # not the reference itself
                         key=lambda r: r["wall_per_time"])
             if rs:
                 ax.loglog([r["wall_per_time"] for r in rs], [max(r["error"][q], 1e-5) for r in rs],
@@ -155,7 +156,8 @@ def plot(recs, ref):
     for tol in (0.05, 0.01):
         ax.axhline(tol, color="0.6", lw=0.8, ls="--")
     ax.set_xlabel("wall seconds per simulated time unit (2 CPU cores)")
-    ax.set_ylabel("relative error vs Richardson reference")
+    ax.set_ylabel(f"relative error vs the {ref['U']['kind']}", fontsize=8)
+    ax.set_title("float32 runs, alpha = 0.15, t = 2-4", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     path = os.path.join(HERE, "..", "docs", "img", "work_precision.png")

@@ -26,6 +26,7 @@ from .coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state,
 from .diagnostics import vorticity
 from .grid import Grid, _require
 from .material import Material
+from .params import check_positive
 from .rollout import Status, describe, rollout
 from .solid import max_frequency
 
@@ -81,6 +82,8 @@ def build(setup: SwimSetup):
     """``(config, params)`` of a setup; raises ``ValueError`` on bad input."""
     n = setup.cells_per_length
     _require(isinstance(n, int) and n >= 8, "cells_per_length", "an integer >= 8", n)
+    for name in ("re", "G", "K0"):             # before the preflight dt divides by them
+        check_positive(name, getattr(setup, name))
     lx, ly = setup.box
     grid = Grid(int(round(lx * n / 2)) * 2, int(round(ly * n / 2)) * 2, float(lx), float(ly))
     geom = BeamGeometry(thickness=setup.thickness, delta=setup.delta)
