@@ -62,13 +62,6 @@ def _fields(sweep, value, fixed):
     return kw
 
 
-def _normalise(rec: dict) -> dict:
-    """Records keep the requested ``t_end`` (the key) and the simulated end ``t_sim``."""
-    if "t_sim" not in rec:
-        rec["t_sim"], rec["t_end"] = rec["t_end"], round(rec["t_end"], 1)
-    return rec
-
-
 def _shape_and_path(h5: str, t_end: float) -> dict:
     """The eq. 15 fit and the wake type over the last period, and the turning figures, of
     a finished run."""
@@ -94,7 +87,7 @@ def figures(recs, t_end: float):
     import matplotlib.pyplot as plt
 
     from fishjax.gait import SEED_FIT, envelope_curve, swimming_frame
-    from fishjax.swim import build
+    from fishjax.swim import last_snapshots
 
     img = os.path.join(HERE, "..", "docs", "img")
     at = [r for r in recs if r["t_end"] == t_end and r.get("beta", 0.0) == 0.0
@@ -117,13 +110,8 @@ def figures(recs, t_end: float):
         fig, axs = plt.subplots(1, len(shown) + 1, figsize=(3.6 * (len(shown) + 1), 3.2), sharey=True)
         xx = np.linspace(0, 1, 101)
         for ax, r in zip(axs, shown):
-            with h5py.File(os.path.join(HERE, r["h5"]), "r") as f:
-                cfg = json.loads(f.attrs["config_json"])
-                t, xs = f["snapshots/t"][...], f["snapshots/x"][...]
-            cfg["box"] = tuple(cfg["box"])
-            mesh = build(SwimSetup(**cfg))[0].mesh
-            keep = t > t[-1] - cfg["period"] + 1e-9
-            x, y = swimming_frame(mesh.midline(xs[keep]))
+            _, config, snaps = last_snapshots(os.path.join(HERE, r["h5"]))
+            x, y = swimming_frame(config.mesh.midline(snaps["x"]))
             ax.plot(x.T, y.T, color="C0", lw=0.7)
             ax.plot(xx, np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1, label="seed |envelope|")
             ax.plot(xx, -np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1)
@@ -145,7 +133,7 @@ def figures(recs, t_end: float):
     turns = sorted(({**r, "beta": r.get("beta", 0.0)} for r in recs if "turning" in r and (
         r["sweep"] in ("beta", "bias") or (r["sweep"] == "alpha" and r["alpha0"] == 0.2))),
         key=lambda r: (r["alpha0"], r["beta"]))
-    if turns:
+    if len(turns) >= 2:                        # the straight run alone is no turning sweep
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))
         for r in turns:
             with h5py.File(os.path.join(HERE, r["h5"]), "r") as f:
@@ -181,7 +169,7 @@ def main():
                     help="recompute the gait fit and turning figures of the finished runs")
     args = ap.parse_args()
     out = os.path.join(HERE, "results", "free_swimming.json")
-    recs = [_normalise(r) for r in json.load(open(out))] if os.path.exists(out) else []
+    recs = json.load(open(out)) if os.path.exists(out) else []
     if args.figures:
         figures(recs, args.t_end)
         return

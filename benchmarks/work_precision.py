@@ -173,8 +173,6 @@ def main():
                     help="runs to do, e.g. 64:1 64:0.5 (default: all of RUNS)")
     args = ap.parse_args()
     recs = json.load(open(OUT))["runs"] if os.path.exists(OUT) else []
-    for r in recs:
-        r.setdefault("dtype", "float32")
     os.makedirs(os.path.join(HERE, "results", "swim"), exist_ok=True)
     todo = RUNS if args.only is None else [(int(a), float(b)) for a, b in
                                            (x.split(":") for x in args.only)]

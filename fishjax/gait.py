@@ -128,26 +128,16 @@ def run_gait(path: str, periods: float = 1.0) -> dict:
     ``amplitude``, the same at fractions of the body length from the head (compare with the
     seed's envelope |a x^2 + b x + c|: 0.07, 0.22, 0.24, 0.21, 0.05, 0.28).
     """
-    import json
+    from .swim import last_snapshots
 
-    import h5py
-
-    from .swim import SwimSetup, build
-
-    with h5py.File(path, "r") as f:
-        cfg = json.loads(f.attrs["config_json"])
-        t = f["snapshots/t"][...]
-        xs = f["snapshots/x"][...]
-    cfg["box"] = tuple(cfg["box"])
-    config, _ = build(SwimSetup(**cfg))
-    period = cfg["period"]
-    keep = t > t[-1] - periods * period + 1e-9
-    mid = config.mesh.midline(xs[keep])
+    setup, config, snaps = last_snapshots(path, periods)
+    period = setup.period
+    mid = config.mesh.midline(snaps["x"])
     if mid.shape[0] < 8:
         raise ValueError(f"run_gait: {mid.shape[0]} snapshots in the last {periods} periods; "
                          "rerun with a smaller snapshot_every (at most T/8)")
     x, y = swimming_frame(mid)
-    fit = fit_travelling_wave(x / config.mesh.geometry.length, (t[keep] / period)[:, None], y)
+    fit = fit_travelling_wave(x / config.mesh.geometry.length, (snaps["t"] / period)[:, None], y)
     fit["samples"] = int(mid.shape[0])
     fit["tail_amplitude"] = float(0.5 * np.ptp(y[:, -1]))
     s = np.linspace(0, 1, y.shape[1])                 # the midline stations, head to tail

@@ -301,6 +301,21 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
     return out
 
 
+def last_snapshots(path: str, periods: float = 1.0, fields=("t", "x")):
+    """``(setup, config, snapshots)`` of a run file: its :class:`SwimSetup`, the scene
+    rebuilt from it, and the snapshot datasets ``fields`` (``t``, ``x``, ``vorticity``,
+    ``frame_x0``) of the last ``periods`` actuation periods."""
+    with h5py.File(path, "r") as f:
+        cfg = json.loads(f.attrs["config_json"])
+        t = f["snapshots/t"][...]
+        keep = np.nonzero(t > t[-1] - periods * cfg["period"] + 1e-9)[0]
+        window = slice(keep[0], keep[-1] + 1)
+        snaps = {k: f["snapshots"][k][window] for k in fields}
+    cfg["box"] = tuple(cfg["box"])
+    setup = SwimSetup(**cfg)
+    return setup, build(setup)[0], snaps
+
+
 def wake_metrics(path: str, periods: float = 1.0, behind=(0.2, 1.2), half_width: float = 0.2) -> dict:
     """Wake type of a run ([S] Fig. 3a, design/validation.md S1), from the vorticity
     snapshots of the last ``periods`` periods.
@@ -318,15 +333,8 @@ def wake_metrics(path: str, periods: float = 1.0, behind=(0.2, 1.2), half_width:
     """
     from .diagnostics import velocity_from_vorticity
 
-    with h5py.File(path, "r") as f:
-        cfg = json.loads(f.attrs["config_json"])
-        t = f["snapshots/t"][...]
-        keep = np.nonzero(t > t[-1] - periods * cfg["period"] + 1e-9)[0]
-        w = f["snapshots/vorticity"][keep[0]:keep[-1] + 1]
-        xs = f["snapshots/x"][keep[0]:keep[-1] + 1]
-        x0 = f["snapshots/frame_x0"][keep[0]:keep[-1] + 1]
-    cfg["box"] = tuple(cfg["box"])
-    config, _ = build(SwimSetup(**cfg))
+    _, config, snaps = last_snapshots(path, periods, ("t", "x", "vorticity", "frame_x0"))
+    t, xs, w, x0 = snaps["t"], snaps["x"], snaps["vorticity"], snaps["frame_x0"]
     grid, mesh = config.flow.grid, config.mesh
     head = xs[:, mesh.head_face].mean(1)
     tail = xs[:, mesh.tail_face].mean(1)
@@ -345,7 +353,7 @@ def wake_metrics(path: str, periods: float = 1.0, behind=(0.2, 1.2), half_width:
         left.append(om[:, lat > 0].mean())
         right.append(om[:, lat < 0].mean())
     com = np.einsum("tnd,n->td", xs, mesh.area) / mesh.area.sum()
-    dt_w = t[keep[-1]] - t[keep[0]]
+    dt_w = t[-1] - t[0]
     speed = float(np.linalg.norm(com[-1] - com[0]) / dt_w) if dt_w > 0 else float("nan")
     return {"axial_velocity": float(np.mean(axial)), "vorticity_left": float(np.mean(left)),
             "vorticity_right": float(np.mean(right)), "speed": speed,
