@@ -10,7 +10,8 @@
     python benchmarks/free_swimming.py alpha --figures        # docs/img/ figures of all sweeps
 
 Each run is a `fishjax swim` scene (Re = 500, G = 1e3, K0 = 1e4, T = 2, delta = 0.4,
-h = 0.05, h_E = 1/64, explicit solid update at the preflight dt) whose HDF5 file goes to
+h = 0.05, h_E = 1/64, implicit solid update at its default dt; the records marked
+``"solid_update": "explicit"`` are the runs of the previous default) whose HDF5 file goes to
 ``benchmarks/results/swim/``; the summary (U, E_mean, P_mean, C_ot, path length) is
 appended to ``benchmarks/results/free_swimming.json`` as soon as a run ends, so an
 interrupted sweep loses at most the run in progress.
@@ -90,15 +91,20 @@ def figures(recs, t_end: float):
     from fishjax.swim import last_snapshots
 
     img = os.path.join(HERE, "..", "docs", "img")
-    at = [r for r in recs if r["t_end"] == t_end and r.get("beta", 0.0) == 0.0
-          and (r["sweep"] == "alpha" or (r["sweep"] == "G" and r["value"] == 1000.0))]
-    at = sorted({r["alpha0"]: r for r in at}.values(), key=lambda r: r["alpha0"])
-    if at:
+    sweep = {}
+    for r in recs:
+        if r["t_end"] == t_end and r.get("beta", 0.0) == 0.0 and r.get("thickness", 0.05) == 0.05 and (
+                r["sweep"] == "alpha" or (r["sweep"] == "G" and r["value"] == 1000.0)):
+            sweep.setdefault(r["solid_update"], {})[r["alpha0"]] = r
+    if sweep:
         fig, axs = plt.subplots(1, 3, figsize=(11, 3.2))
-        a = [r["alpha0"] for r in at]
-        for ax, key, lab in zip(axs, ("U", "E_mean", "C_ot"), ("U (last 2 periods)", "mean E", "C_ot")):
-            ax.plot(a, [r[key] for r in at], "o-")
-            ax.set(xlabel="alpha", title=lab)
+        for update, style in (("implicit", "o-"), ("explicit", "s--")):
+            at = sorted(sweep.get(update, {}).values(), key=lambda r: r["alpha0"])
+            for ax, key, lab in zip(axs, ("U", "E_mean", "C_ot"), ("U (last 2 periods)", "mean E", "C_ot")):
+                ax.plot([r["alpha0"] for r in at], [r[key] for r in at], style,
+                        label=f"{update} solid update")
+                ax.set(xlabel="alpha", title=lab)
+        axs[0].legend(fontsize=7)
         fig.suptitle(f"fishjax free swimming, Re = 500, G = 1e3, T = 2, t = {t_end:g}", fontsize=9)
         fig.tight_layout()
         fig.savefig(os.path.join(img, "alpha_sweep.png"), dpi=120)
@@ -115,7 +121,7 @@ def figures(recs, t_end: float):
             ax.plot(x.T, y.T, color="C0", lw=0.7)
             ax.plot(xx, np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1, label="seed |envelope|")
             ax.plot(xx, -np.abs(envelope_curve(SEED_FIT, xx)), "k--", lw=1)
-            ax.set(title=f"fishjax, G = {r.get('G', 1e3):g}, h = {r.get('thickness', 0.05):g}",
+            ax.set(title=f"G = {r.get('G', 1e3):g}, h = {r.get('thickness', 0.05):g} ({r['solid_update']})",
                    xlabel="x / L (from the head)")
             ax.set_aspect("equal")
         ax = axs[-1]
@@ -130,7 +136,8 @@ def figures(recs, t_end: float):
         fig.savefig(os.path.join(img, "midlines.png"), dpi=120)
         plt.close(fig)
     # the alpha = 0.2 run of the alpha sweep is the beta = 0 point of the turning sweep
-    turns = sorted(({**r, "beta": r.get("beta", 0.0)} for r in recs if "turning" in r and (
+    turns = sorted(({**r, "beta": r.get("beta", 0.0)} for r in recs if "turning" in r
+                    and r["solid_update"] == "implicit" and r["t_end"] == t_end and (
         r["sweep"] in ("beta", "bias") or (r["sweep"] == "alpha" and r["alpha0"] == 0.2))),
         key=lambda r: (r["alpha0"], r["beta"]))
     if len(turns) >= 2:                        # the straight run alone is no turning sweep
@@ -183,13 +190,14 @@ def main():
     fixed = dict(args.set)
     for value in args.only or SWEEPS[args.sweep][1]:
         kw = _fields(args.sweep, value, fixed)
+        update = fixed.get("solid_update", SwimSetup.solid_update)
         key = json.loads(json.dumps({"sweep": args.sweep, "value": value, "t_end": args.t_end,
-                                     **fixed}))
+                                     "solid_update": update, **fixed}))
         if any(all(r.get(k) == v for k, v in key.items()) for r in recs):
             continue
         tag = "".join(f"_{k}" + "x".join(f"{x:g}" for x in np.atleast_1d(v))
                       for k, v in sorted(fixed.items()))
-        h5 = os.path.join(HERE, "results", "swim", f"{args.sweep}_{value:+.3f}{tag}.h5")
+        h5 = os.path.join(HERE, "results", "swim", f"{args.sweep}_{value:+.3f}{tag}_{update}.h5")
         t0 = time.time()
         summary = run_swim(SwimSetup(t_end=args.t_end, out=h5, snapshot_every=args.snapshot_every,
                                      **kw), progress=False)

@@ -4,10 +4,10 @@ genome against population size, compile time and peak memory, batched vs sequent
     python benchmarks/population.py                 # about 10 minutes on 2 cores
     python benchmarks/population.py --devices 2     # population split over 2 CPU devices
 
-Scene: the quick preset's swimmer (h_E = 1/64, box 3 x 1.5, explicit solid update at the
-preflight dt) tracking a straight target, run for ``--t-end`` (default 0.1, i.e. about
-4,200 coupled steps) so that every size fits in a few minutes; costs scale linearly with
-the run length. Sequential = the same jitted single-genome rollout called once per
+Scene: the quick preset's swimmer (h_E = 1/64, box 3 x 1.5) tracking a straight target,
+run for ``--t-end`` (default 0.1) so that every size fits in a few minutes; costs scale
+linearly with the run length. The committed results were measured with the explicit
+solid update (4,200 steps for t = 0.1); the implicit default takes 18x fewer, dearer steps. Sequential = the same jitted single-genome rollout called once per
 genome. Writes ``benchmarks/results/population.json`` and a table in ``benchmarks/README.md``.
 """
 

@@ -1,7 +1,17 @@
-"""Stability of the explicit coupled step on stiff and extreme scenes (issue 4, section 6).
+"""Stability of the coupled step on stiff and extreme scenes (issue 4, section 6).
 
-    python benchmarks/stability.py            # the G x K0 map, then alpha = 0.4, Re = 50, 5000
+    python benchmarks/stability.py            # explicit update: the G x K0 map, then alpha = 0.4, Re = 50, 5000
     python benchmarks/stability.py --t-run 1  # shorter probe runs
+    python benchmarks/stability.py --implicit # the implicit update (the default) on the same scenes
+
+**Implicit update** (``--implicit``, ``results/stability_implicit.json``, its own table):
+every scene is run from rest for two periods (t = 0-4) at its default ``c = 8`` and at 4x
+that, ``c = 32``; the scene counts as stable when the health check never fires in either
+run and their peak strain energies agree within 25% in each period (an instability grows
+at a rate that depends on dt; the start-up from rest, during which the peak energy of a
+soft body still grows from the first period to the second, does not).
+
+**Explicit update:**
 
 For each scene the largest stable time step is found by bisection on ``c = dt omega_max``
 (omega_max: the lumped-mass beam's highest frequency, the preflight's estimate): a probe
@@ -43,7 +53,8 @@ from fishjax.swim import SwimSetup, build, elastic_dt_omega
 from fluid_step import write_readme_section  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-BASE = SwimSetup(box=(3.0, 1.5), cells_per_length=64)
+BASE = SwimSetup(box=(3.0, 1.5), cells_per_length=64, solid_update="explicit")
+IMPLICIT_CS, IMPLICIT_T = (8.0, 32.0), 4.0
 MAP_G, MAP_K0 = (1e2, 1e3, 1e4), (1e3, 1e4, 1e5)
 EXTREMES = {"alpha = 0.4": {"alpha0": 0.4}, "Re = 50": {"re": 50.0}, "Re = 5000": {"re": 5000.0}}
 
@@ -53,12 +64,14 @@ ENERGY_TOLERANCE = 0.25
 
 def probe(setup: SwimSetup, c: float, t_run: float, omega: float, ref_energy=None) -> dict:
     """Run ``setup`` at ``dt = c / omega`` for ``t_run``; returns the status record, stable
-    when the health check passes and (given ``ref_energy``) the peak strain energy is within
-    ``(1 + ENERGY_TOLERANCE)`` times it (growth, not loss, is the instability's mark)."""
+    when the health check passes and the peak strain energy is within ``(1 +
+    ENERGY_TOLERANCE)`` times ``ref_energy`` when given (growth, not loss, is the
+    instability's mark); ``period_max_energy`` holds the peak of each period."""
     dt = c / omega
     config, params = build(dataclasses.replace(setup, dt=dt))
     n = int(np.ceil(t_run / dt))
-    chunks = 20
+    periods = max(1, int(round(t_run / setup.period)))
+    chunks = 20 * periods
     every = int(np.ceil(n / chunks))
     step = make_swim_step(config)
     t0 = time.time()
@@ -66,9 +79,13 @@ def probe(setup: SwimSetup, c: float, t_run: float, omega: float, ref_energy=Non
                                                    swim_check(config)))(
         init_swim_state(config, params, dtype=setup.dtype))
     healthy = not bool(status.failed)
-    e_max = float(np.nanmax(np.asarray(obs["strain_energy"])))
+    energy = np.asarray(obs["strain_energy"])
+    e_max = float(np.nanmax(energy))
+    per_period = [float(np.nanmax(e)) for e in np.array_split(energy, periods)]
     energy_ok = ref_energy is None or e_max <= (1 + ENERGY_TOLERANCE) * ref_energy
     return {"c": c, "dt": dt, "stable": healthy and energy_ok, "status": describe(status, dt),
+            "period_max_energy": per_period,
+            "cg_iterations": config.cg_iterations if setup.solid_update == "implicit" else 0,
             "t_fail": None if healthy else float(status.step) * dt, "max_strain_energy": e_max,
             "energy_ratio": None if ref_energy is None else e_max / ref_energy,
             "max_cfl": float(np.nanmax(np.asarray(obs["cfl"]))),
@@ -99,8 +116,11 @@ def main():
     ap.add_argument("--table", action="store_true", help="only redraw the table")
     ap.add_argument("--t-run", type=float, default=1.0)
     ap.add_argument("--confirm-t", type=float, default=2.0)
+    ap.add_argument("--implicit", action="store_true", help="the implicit solid update")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
+    if args.implicit:
+        return implicit_main(args.table)
     out = os.path.join(HERE, "results", "stability.json")
     recs = json.load(open(out)) if os.path.exists(out) else []
     done = {r["scene"] for r in recs}
@@ -112,10 +132,8 @@ def main():
         json.dump(recs, open(out, "w"), indent=1)
         print(json.dumps({k: v for k, v in rec.items() if k != "probes"}), flush=True)
 
-    scenes = [(f"G = {G:g}, K0 = {K0:g}", {"G": G, "K0": K0}, False)
-              for G in MAP_G for K0 in MAP_K0]
-    scenes += [(name, kw, True) for name, kw in EXTREMES.items()]
-    for name, kw, confirm in scenes:
+    for name, kw in _scenes():
+        confirm = name in EXTREMES
         if name in done:
             continue
         setup = dataclasses.replace(BASE, **kw)
@@ -127,6 +145,51 @@ def main():
                               for f in (0.9, 1.1)}
         save(rec)
     write_table(recs)
+
+
+def _scenes():
+    return ([(f"G = {G:g}, K0 = {K0:g}", {"G": G, "K0": K0}) for G in MAP_G for K0 in MAP_K0]
+            + list(EXTREMES.items()))
+
+
+def implicit_main(table_only: bool):
+    out = os.path.join(HERE, "results", "stability_implicit.json")
+    recs = json.load(open(out)) if os.path.exists(out) else []
+    done = {r["scene"] for r in recs}
+    for name, kw in ([] if table_only else _scenes()):
+        if name in done:
+            continue
+        setup = dataclasses.replace(BASE, solid_update="implicit", **kw)
+        omega = float(max_frequency(build(setup)[0].mesh,
+                                    Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0))))
+        recs.append({"scene": name, **kw, "omega_max": omega, "t_run": IMPLICIT_T,
+                     "probes": [probe(setup, c, IMPLICIT_T, omega) for c in IMPLICIT_CS]})
+        json.dump(recs, open(out, "w"), indent=1)
+        print(json.dumps(recs[-1]), flush=True)
+    rows = ["| scene | omega_max | " + " | ".join(
+                f"c = {c:g}: dt, CG its, status, E_max t = 0-2 / 2-4, min J" for c in IMPLICIT_CS)
+            + " | E_max ratio c = 32 / 8 per period | verdict |",
+            "|---|---|" + "---|" * (len(IMPLICIT_CS) + 2)]
+    for r in recs:
+        a, b = r["probes"]
+        for p in r["probes"]:
+            p["stable"] = p["status"] == "ok"        # the probe's own verdict: health only
+        ratios = [y / x for x, y in zip(a["period_max_energy"], b["period_max_energy"])]
+        healthy = a["status"] == b["status"] == "ok"
+        r["stable"] = healthy and all(abs(q - 1) <= ENERGY_TOLERANCE for q in ratios)
+        cells = [f"{p['dt']:.3g}, {p['cg_iterations']}, {p['status']}, "
+                 f"{' / '.join(f'{e:.3g}' for e in p['period_max_energy'])}, {p['min_J']:.3f}"
+                 for p in r["probes"]]
+        rows.append(f"| {r['scene']} | {r['omega_max']:.4g} | " + " | ".join(cells)
+                    + f" | {' / '.join(f'{q:.2f}' for q in ratios)} | "
+                    + ("stable" if r["stable"] else "**UNSTABLE**") + " |")
+    json.dump(recs, open(out, "w"), indent=1)
+    write_readme_section("stability_implicit",
+                         "## Implicit-update stability (`benchmarks/stability.py --implicit`)\n\n"
+                         "Seed's swimmer, box 3 x 1.5, h_E = 1/64, float32, from rest to t = 4 "
+                         "at c = dt omega_max = 8 (the default) and 32; stable = no health flag "
+                         "in either run and their peak strain energies within 25% of each other "
+                         "in each period.\n\n" + "\n".join(rows))
 
 
 def write_table(recs):

@@ -116,7 +116,8 @@ def _optimize(args, extra) -> int:
     for name, typ in (("pop_size", int), ("n_gen", int), ("seed", int), ("t_end", float),
                       ("re", float), ("target_speed", float), ("cells_per_length", int),
                       ("target", str), ("dt", float), ("G", float), ("K0", float),
-                      ("delta", float), ("alpha_max", float), ("dtype", str)):
+                      ("delta", float), ("alpha_max", float), ("dtype", str),
+                      ("solid_update", str)):
         p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
     p.add_argument("--box", type=float, nargs=2)
     ns = p.parse_args(extra)

@@ -54,12 +54,18 @@ class SwimmerConfig(eqx.Module):
     - `frame`: ``"follow"`` (default) or ``"fixed"``; `frame_tau`: the follow filter's
       time constant (default: the actuation period).
     - `cfl_max`: the CFL number above which a rollout is flagged as failed.
-    - `solid_update`: ``"explicit"`` (default, the scheme above) or ``"implicit"``: the
+    - `solid_update`: ``"explicit"`` (the scheme above; the default of this low-level
+      config) or ``"implicit"`` (the default of :class:`~fishjax.swim.SwimSetup`): the
       elastic force is taken at ``X^{n+1} = X^n + dt V^{n+1}``, linearised, which gives
       ``(I + dt^2 K) V^{n+1} = u*_l + dt (f_e(X^n) - lam^n)`` (``K = -df_e/dX`` per unit
       mass), solved by `cg_iterations` steps of conjugate gradients in the mass inner
       product with Hessian-vector products from ``jax.jvp``; then
-      ``lam^{n+1} = f_e(X^n) - dt K V^{n+1}`` (neutral buoyancy only).
+      ``lam^{n+1} = f_e(X^n) - dt K V^{n+1}`` and the body moves to that ``X^{n+1}``
+      (neutral buoyancy only). It damps the body's modes with ``dt omega >> 1``, the
+      sub-kernel modes that the fluid cannot see and that slowly grow under the explicit
+      update (docs/method.md 3.4), at the price of an interface loss: the body-side work
+      exceeds the work done on the fluid (13%, 10%, 8% at h_E = 1/32, 1/48, 1/64 in the
+      power-balance case).
     """
 
     flow: fluid.FlowConfig
@@ -121,10 +127,13 @@ class SwimParams(eqx.Module):
 
 class Accumulators(eqx.Module):
     """Running time integrals: ``work = int P dt`` (P = sum lam . V dV, the power of the
-    multiplier on the fluid), ``work_pos`` (its positive part), ``strain = int E dt``."""
+    multiplier at the body's velocity), ``work_pos`` (its positive part), ``work_fluid =
+    int P_f dt`` (``P_f = sum lam^{n+1} . I[(u^n + u^{n+1})/2] dV``, the power the fluid
+    receives, which equals P when the body moves with the fluid) and ``strain = int E dt``."""
 
     work: jax.Array
     work_pos: jax.Array
+    work_fluid: jax.Array
     strain: jax.Array
 
 
@@ -163,7 +172,7 @@ def init_swim_state(config: SwimmerConfig, params: SwimParams, x0=None, u0=None,
     fs = fluid.init_flow_state(config.flow, u0, params.flow_params())
     zero = jnp.zeros((), dtype)
     return SwimState(flow=fs, x=x0, v=jnp.zeros_like(x0), lam=jnp.zeros_like(x0),
-                     acc=Accumulators(work=zero, work_pos=zero, strain=zero))
+                     acc=Accumulators(work=zero, work_pos=zero, work_fluid=zero, strain=zero))
 
 
 def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
@@ -207,7 +216,10 @@ def make_swim_step(config: SwimmerConfig):
             lam = (v - us) / dt + state.lam
         # 3. fluid correction with the same weights
         u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
-        x = state.x + 0.5 * dt * (state.v + v)
+        if config.solid_update == "implicit":    # where the force was taken: energy-stable
+            x = state.x + dt * v
+        else:
+            x = state.x + 0.5 * dt * (state.v + v)
         # 4. frame
         if config.frame == "follow":
             u_com = jnp.sum(dv[:, None] * v, axis=0) / jnp.sum(dv)
@@ -215,9 +227,11 @@ def make_swim_step(config: SwimmerConfig):
         else:
             frame_u = fs.frame_u
         power = jnp.sum(dv[:, None] * lam * v)
+        power_fluid = jnp.sum(dv[:, None] * lam * interpolate(st, 0.5 * (fs.u + u_new)))
         energy = strain_energy(mesh, x, p.material, lam_a)
         acc = Accumulators(work=state.acc.work + dt * power,
                            work_pos=state.acc.work_pos + dt * jnp.maximum(power, 0.0),
+                           work_fluid=state.acc.work_fluid + dt * power_fluid,
                            strain=state.acc.strain + dt * energy)
         return SwimState(flow=fluid.advance(fs, u_new, g, dt, frame_u), x=x, v=v, lam=lam, acc=acc)
 
@@ -276,6 +290,7 @@ def observe(config: SwimmerConfig):
                 "strain_energy": strain_energy(mesh, state.x, p.material, lam_a),
                 "power": jnp.sum(dv[:, None] * state.lam * state.v),
                 "work": state.acc.work, "work_pos": state.acc.work_pos,
+                "work_fluid": state.acc.work_fluid,
                 "strain_integral": state.acc.strain,
                 "fluid_momentum": jnp.sum(state.flow.u, axis=(1, 2)) * grid.cell_area,
                 "kinetic_energy": kinetic_energy(state.flow.u, grid),

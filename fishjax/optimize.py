@@ -162,7 +162,7 @@ PRESETS = {
     # end to end on 2 CPU cores in minutes: a smoke-scale optimisation at the coarsest
     # resolution that passes the quasi-static bending check (h_E = 1/64), short runs with
     # the start-up gates scaled down, a small box
-    "quick": dict(pop_size=4, n_gen=2, t_end=1.5, t_forward=0.5, t_heading=1.0,
+    "quick": dict(pop_size=8, n_gen=2, t_end=3.0, t_forward=1.0, t_heading=2.0,
                   box=(3.0, 1.5), cells_per_length=64),
     # the seed's scale [S]: population 64, 50 generations, t = 80, gates at 2 and 4
     "paper": dict(pop_size=64, n_gen=50, t_end=80.0, t_forward=2.0, t_heading=4.0,
@@ -176,8 +176,8 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {preset!r}")
     cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
-               target="straight", target_speed=0.2, kernel="peskin4", dtype="float32",
-               dt=None, seed=0, preset=preset)
+               target="straight", target_speed=0.2, kernel="peskin4", solid_update="implicit",
+               dtype="float32", dt=None, seed=0, preset=preset)
     cfg.update(PRESETS[preset])
     unknown = set(overrides) - set(cfg)
     if unknown:
@@ -203,23 +203,23 @@ def make_population_evaluator(cfg: dict):
 
     Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
     `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
-    `box`, `cells_per_length`, `kernel`, `dtype`, `dt` (None: the preflight estimate x 0.8,
-    rounded so that a control interval is a whole number of steps).
+    `box`, `cells_per_length`, `kernel`, `solid_update`, `dtype`, `dt` (None:
+    :func:`fishjax.swim.default_dt`),
+    lowered so that a control interval is a whole number of steps.
     """
     import jax
     import jax.numpy as jnp
 
     from .controller import ControllerConfig
     from .population import TrackingScene, make_tracking_rollout
-    from .swim import SwimSetup, build, stable_dt
+    from .swim import SwimSetup, build
 
     setup = SwimSetup(re=cfg["re"], G=cfg["G"], K0=cfg["K0"], period=cfg["period"],
                       delta=cfg["delta"], cells_per_length=cfg["cells_per_length"],
                       box=tuple(cfg["box"]), kernel=cfg["kernel"], dtype=cfg["dtype"],
-                      dt=cfg["dt"], alpha0=0.0)
+                      solid_update=cfg["solid_update"], dt=cfg["dt"], alpha0=0.0)
     swimmer, params = build(setup)
-    dt = float(params.dt) if cfg["dt"] is not None else 0.8 * stable_dt(
-        swimmer, cfg["re"], cfg["G"], cfg["K0"])
+    dt = float(params.dt)
     steps = max(1, int(math.ceil(cfg["dt_c"] / dt)))
     dt = cfg["dt_c"] / steps
     ctrl = ControllerConfig(alpha_max=cfg["alpha_max"], period=cfg["period"], dt_c=cfg["dt_c"],

@@ -11,7 +11,8 @@ infeasible; the other members of its batch are untouched.
 Objectives, minimised:
 
 - tracking error ``e = |e1|_mean + |e2|_mean`` (length and radians mixed, as in [S]);
-- cost of transport ``C_ot = E_f / d``, ``E_f = int P dt``, ``d = int |<u>_T| dt`` with
+- cost of transport ``C_ot = E_f / d``, ``E_f = int P_f dt`` (the work of the multiplier
+  on the fluid, :class:`~fishjax.coupling.Accumulators`), ``d = int |<u>_T| dt`` with
   ``<u>_T`` the one-period moving average of the mass-weighted body velocity;
 - mean strain energy ``E = (1/t) int E dt``.
 """
@@ -112,11 +113,11 @@ def make_tracking_rollout(scene: TrackingScene):
             interval, carry0, jnp.arange(scene.n_control))
         t_end = scene.n_control * ctrl.dt_c
         obj = jnp.stack([(cs.abs_e1 + cs.abs_e2) / t_end,
-                         s.acc.work / jnp.maximum(d, jnp.finfo(d.dtype).tiny),
+                         s.acc.work_fluid / jnp.maximum(d, jnp.finfo(d.dtype).tiny),
                          s.acc.strain / t_end])
         obj = jnp.where(st.failed | ~jnp.all(jnp.isfinite(obj)), PENALTY, obj)
         diag = {"com": com, "target": xt, "alpha_l": al, "alpha_r": ar, "path_length": d,
-                "work": s.acc.work}
+                "work": s.acc.work_fluid, "work_body": s.acc.work}
         return obj, diag, st
 
     return run

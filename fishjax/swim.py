@@ -41,8 +41,10 @@ class SwimSetup:
     `period` T (2 [S]), `delta` (0.4 [S]), `thickness` h (0.05 [R]; the seed's midline
     implies about 0.03, docs/free_swimming.md; use 108 cells per length with it).
     Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
-    docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `dt` (``None``: 0.8x the
-    preflight estimate), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
+    docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `solid_update`
+    (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
+    `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `dt` (``None``:
+    :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
     Run: `t_end`, `snapshot_every` (time between vorticity snapshots), `chunk` (time per
     rollout chunk, the resolution of the time series), `out` (HDF5 path).
     """
@@ -58,7 +60,8 @@ class SwimSetup:
     cells_per_length: int = 64
     box: tuple = (4.0, 2.0)
     kernel: str = "peskin4"
-    solid_update: str = "explicit"
+    solid_update: str = "implicit"
+    cg_iterations: int | None = None
     dt: float | None = None
     dtype: str = "float32"
     fringe_width: float = 0.1
@@ -94,8 +97,15 @@ def build(setup: SwimSetup):
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                            mesh=mesh, actuation=Actuation("sinusoidal", setup.period),
                            kernel=setup.kernel, solid_update=setup.solid_update)
+    omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
+    dt = setup.dt if setup.dt is not None else default_dt(config, setup.re, setup.G, omega)
+    if setup.solid_update == "implicit":
+        n_cg = setup.cg_iterations
+        if n_cg is None:
+            n_cg = cg_iterations_for(dt * omega)
+        _require(isinstance(n_cg, int) and n_cg >= 1, "cg_iterations", "an integer >= 1", n_cg)
+        config = dataclasses.replace(config, cg_iterations=n_cg)
     al, ar = setup.alphas()
-    dt = setup.dt if setup.dt is not None else 0.8 * stable_dt(config, setup.re, setup.G, setup.K0)
     params = SwimParams(re=jnp.asarray(setup.re), dt=jnp.asarray(dt),
                         material=Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)),
                         alpha_l=jnp.asarray(al), alpha_r=jnp.asarray(ar))
@@ -125,16 +135,48 @@ def elastic_dt_omega(G: float, re: float) -> float:
             * min(1.0, (ELASTIC_RE_REF / re) ** 0.5))
 
 
-def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: float = 1.0) -> float:
-    """Preflight estimate of the largest stable dt of the explicit coupled step: the
-    smallest of the elastic limit ``elastic_dt_omega(G, Re) / omega_max`` (omega_max of
-    the lumped-mass beam by power iteration), the advective limit ``0.3 h / u_max`` and the
-    explicit-viscosity limit ``Re h^2 / 8``."""
+#: ``dt * omega_max`` of the default time step with the implicit solid update. Measured
+#: (benchmarks/work_precision.py, seed's swimmer, h_E = 1/64, float64): the mean strain
+#: energy is within 2% of its plateau for dt omega_max in [7.4, 14.7] and rises 5% at 29;
+#: below it the body's sub-kernel modes are no longer damped (+7% at 3.7, +14% at 1.8).
+IMPLICIT_DT_OMEGA = 8.0
+#: Below this ``dt * omega_max`` the implicit update leaves sub-kernel modes alive; the
+#: preflight warns.
+IMPLICIT_MIN_DT_OMEGA = 4.0
+#: Conjugate-gradient iterations per unit of ``dt * omega_max`` (the system
+#: ``I + dt^2 K`` has condition number ``1 + (dt omega_max)^2``). Measured: at 7.4, 12
+#: iterations agree with 25 to 0.2% in E and 6 are 45% off; at 14.7, 25 agree with 50 to
+#: 0.1% in E but not in U (19%), so 3 per unit.
+CG_PER_DT_OMEGA = 3.0
+
+
+def cg_iterations_for(dt_omega: float) -> int:
+    """Conjugate-gradient iterations for the implicit solid update at ``dt * omega_max``:
+    ``max(8, ceil(CG_PER_DT_OMEGA * dt omega_max))``."""
+    return max(8, int(np.ceil(CG_PER_DT_OMEGA * dt_omega)))
+
+
+def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: float = 1.0,
+              omega: float | None = None) -> float:
+    """Preflight estimate of the largest stable dt of the coupled step: the smallest of
+    the advective limit ``0.3 h / u_max``, the explicit-viscosity limit ``Re h^2 / 8`` and,
+    for the explicit solid update only, the elastic limit ``elastic_dt_omega(G, Re) /
+    omega_max`` (``omega``: the lumped-mass beam's highest frequency, found by power
+    iteration when not given)."""
     dt = fluid.stable_dt(config.flow, umax=u_max, re=re, cfl=0.3)
     if config.solid_update == "explicit":
-        mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
-        dt = min(dt, elastic_dt_omega(G, re) / max_frequency(config.mesh, mat))
+        if omega is None:
+            omega = max_frequency(config.mesh, Material(G=jnp.asarray(G), K0=jnp.asarray(K0)))
+        dt = min(dt, elastic_dt_omega(G, re) / omega)
     return dt
+
+
+def default_dt(config: SwimmerConfig, re: float, G: float, omega: float) -> float:
+    """The time step a run gets when none is given: ``0.8 x`` :func:`stable_dt` for the
+    explicit solid update; for the implicit one ``IMPLICIT_DT_OMEGA / omega_max``, at most
+    ``0.8 x`` the flow's limits."""
+    limit = 0.8 * stable_dt(config, re, G, 0.0, omega=omega)
+    return limit if config.solid_update == "explicit" else min(limit, IMPLICIT_DT_OMEGA / omega)
 
 
 #: Fewest grid cells across the thickness at which the coupled body reaches its solid-only
@@ -144,18 +186,33 @@ MIN_CELLS_ACROSS = 3.2
 
 def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):
     """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate; warn
-    when the grid has fewer than :data:`MIN_CELLS_ACROSS` cells across the thickness."""
+    when the grid has fewer than :data:`MIN_CELLS_ACROSS` cells across the thickness, and,
+    with the implicit solid update, when ``dt omega_max < IMPLICIT_MIN_DT_OMEGA`` or
+    `cg_iterations` is below :func:`cg_iterations_for` it."""
     across = setup.thickness * setup.cells_per_length
     if across < MIN_CELLS_ACROSS - 1e-9:
         need = int(np.ceil(MIN_CELLS_ACROSS / setup.thickness / 2)) * 2
         warnings.warn(f"cells_per_length = {setup.cells_per_length} gives {across:.2g} cells across "
                       f"the thickness h = {setup.thickness:g}; the body bends as the muscle model "
                       f"says only from {MIN_CELLS_ACROSS} (cells_per_length >= {need})")
-    limit = stable_dt(config, setup.re, setup.G, setup.K0)
+    omega = max_frequency(config.mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
+    limit = stable_dt(config, setup.re, setup.G, setup.K0, omega=omega)
     dt = float(params.dt)
+    if config.solid_update == "implicit":
+        if dt * omega < IMPLICIT_MIN_DT_OMEGA:
+            warnings.warn(f"dt = {dt:.3g} gives dt omega_max = {dt * omega:.2g} < "
+                          f"{IMPLICIT_MIN_DT_OMEGA:g}: the implicit solid update no longer damps "
+                          f"the body's sub-kernel modes and the strain energy carries them "
+                          f"(+7% at 3.7, docs/method.md 3.4); dt >= {IMPLICIT_MIN_DT_OMEGA / omega:.3g} "
+                          f"is better")
+        need = cg_iterations_for(dt * omega)
+        if config.cg_iterations < need:
+            warnings.warn(f"cg_iterations = {config.cg_iterations} is below the {need} that "
+                          f"dt omega_max = {dt * omega:.2g} needs; the solid update is not converged")
     if dt > limit:
         msg = (f"dt = {dt:.3g} is above the estimated stable limit {limit:.3g} of this scene "
-               f"(elastic 1/omega_max, CFL and viscous limits); lower dt or pass "
+               f"(CFL and viscous limits, and elastic 1/omega_max for the explicit solid "
+               f"update); lower dt or pass "
                f"--allow-unstable-dt to run anyway")
         if strict:
             raise ValueError(msg)
@@ -168,7 +225,7 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
 # --------------------------------------------------------------------------------------
 
 SERIES = ("t", "com", "u_com", "head", "tail", "strain_energy", "power", "work", "work_pos",
-          "strain_integral", "fluid_momentum", "kinetic_energy", "j_min", "cfl")
+          "work_fluid", "strain_integral", "fluid_momentum", "kinetic_energy", "j_min", "cfl")
 
 
 def _append(group, name, arr):
@@ -274,15 +331,25 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
     """Swimming figures from time series (method.md 3.4, [S] eqs. 13-14):
 
     - `U`: mean CoM speed over the last ``last_periods`` periods (net displacement / time);
-    - `E_mean`: ``(1/t) int E dt``; `P_mean`: ``E_f / t`` with ``E_f = int P dt``;
+    - `E_mean`: ``(1/t) int E dt``; `P_mean`: ``E_f / t`` with ``E_f = int P_f dt`` the work
+      of the multiplier on the fluid; `E_f_body` the same at the body's velocity and
+      `interface_loss` ``1 - E_f / E_f_body`` (:class:`~fishjax.coupling.Accumulators`);
     - `path_length` ``d = int |<u>_T| dt`` of the one-period moving average of the CoM
-      velocity, and `C_ot = E_f / d`;
-    - `U_chord`: the mean speed of the period-averaged CoM over the whole run.
+      velocity, and `C_ot = E_f / d`.
+
+    A failed run's frozen tail (repeated times) is ignored; with fewer than two samples
+    every figure is NaN.
     """
     t = np.asarray(series["t"])
-    com, ucom = np.asarray(series["com"]), np.asarray(series["u_com"])
+    n = len(t) if len(t) < 2 or np.all(np.diff(t) > 0) else int(np.argmax(np.diff(t) <= 0)) + 1
+    series = {k: np.asarray(v)[:n] for k, v in series.items()}   # drop a failed run's frozen tail
+    t, com, ucom = series["t"], series["com"], series["u_com"]
     t_end = float(t[-1])
-    dt_s = float(np.median(np.diff(t))) if len(t) > 1 else t_end
+    if n < 2 or t_end <= 0:
+        return {"t_end": t_end, **{k: float("nan") for k in (
+            "U", "E_mean", "E_f", "E_f_body", "interface_loss", "P_mean", "path_length", "C_ot",
+            "work_positive")}}
+    dt_s = float(np.median(np.diff(t)))
     w = max(1, int(round(period / dt_s)))
     out = {"t_end": t_end}
     k = min(len(t) - 1, w * last_periods)
@@ -293,8 +360,9 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
         d = float(np.sum(np.linalg.norm(avg, axis=1)) * dt_s)
     else:
         d = float("nan")
-    ef = float(series["work"][-1])
+    ef, ef_body = float(series["work_fluid"][-1]), float(series["work"][-1])
     out.update({"E_mean": float(series["strain_integral"][-1]) / t_end, "E_f": ef,
+                "E_f_body": ef_body, "interface_loss": 1 - ef / ef_body if ef_body else float("nan"),
                 "P_mean": ef / t_end, "path_length": d,
                 "C_ot": ef / d if d and d > 0 else float("nan"),
                 "work_positive": float(series["work_pos"][-1])})

@@ -47,13 +47,31 @@ def test_power_balance_converges_with_dt():
     fine = run_case("power-balance")
     coarse = run_case("power-balance", dt=2e-5)
     assert fine["passed"], fine["metrics"]
-    assert fine["metrics"]["relative_mismatch"] < 0.005
-    # the mismatch is the splitting error of the step: it falls faster than dt
-    assert coarse["metrics"]["relative_mismatch"] > 2 * fine["metrics"]["relative_mismatch"]
+    assert fine["metrics"]["fluid_mismatch"] < 1e-4          # measured 1.4e-5
+    assert 0 < fine["metrics"]["interface_loss"] < 0.005
+    # the body-side loss is the splitting error of the step: it falls faster than dt
+    assert coarse["metrics"]["interface_loss"] > 2 * fine["metrics"]["interface_loss"]
 
 
-def test_relaxation_energy_decreases():
-    r = run_case("relaxation")
+def test_implicit_power_balance_and_its_interface_loss_falls_with_h():
+    """Implicit update at its default dt omega_max = 8: the fluid still receives exactly
+    the multiplier's work; the body-side surplus (13% at 1/32) is first order in h_E."""
+    from fishjax.material import Material
+    from fishjax.solid import max_frequency
+
+    loss = {}
+    for n in (32, 48):
+        omega = max_frequency(small_scene(n_per=n).mesh, Material(G=1e3, K0=1e4))
+        r = run_case("power-balance", n_per=n, dt=8 / omega, solid_update="implicit",
+                     cg_iterations=24)
+        assert r["passed"] and r["metrics"]["fluid_mismatch"] < 0.005, r["metrics"]
+        loss[n] = r["metrics"]["interface_loss"]
+    assert 0.05 < loss[48] < 0.85 * loss[32], loss
+
+
+@pytest.mark.parametrize("update,dt", [("explicit", 2e-5), ("implicit", 2e-4)])
+def test_relaxation_energy_decreases(update, dt):
+    r = run_case("relaxation", dt=dt, solid_update=update)
     assert r["passed"], r["metrics"]
     assert r["metrics"]["elastic_left"] < 0.5
 
@@ -97,14 +115,16 @@ def test_vmap_over_actuation_and_material():
         np.testing.assert_allclose(batched[i], jax.jit(run)(alphas[i]), atol=1e-12)
 
 
-def test_grad_of_swimming_speed_matches_finite_differences():
-    """d(mean CoM x-velocity over a short rollout)/d(alpha), reverse mode vs central FD."""
-    cfg = small_scene(n_per=16, period=0.02)
+@pytest.mark.parametrize("update,dt,n", [("explicit", 2e-5, 300), ("implicit", 6e-4, 100)])
+def test_grad_of_swimming_speed_matches_finite_differences(update, dt, n):
+    """d(mean CoM x-velocity over a short rollout)/d(alpha), reverse mode vs central FD
+    (the implicit update at its default dt omega_max = 8, through 24 CG iterations)."""
+    cfg = small_scene(n_per=16, period=0.02, solid_update=update, cg_iterations=24)
     mesh = cfg.mesh
     dv = jnp.asarray(mesh.area)
 
     def speed(alpha):
-        p = _params(alpha=(0.15, 0.15))
+        p = _params(alpha=(0.15, 0.15), dt=dt)
         p = SwimParams(re=p.re, dt=p.dt, material=p.material, alpha_l=alpha, alpha_r=alpha)
         step = make_swim_step(cfg)
 
@@ -112,7 +132,7 @@ def test_grad_of_swimming_speed_matches_finite_differences():
             s = step(s, p)
             return s, jnp.sum(dv * s.v[:, 0]) / jnp.sum(dv)
 
-        _, u = jax.lax.scan(body, init_swim_state(cfg, p), None, length=300)
+        _, u = jax.lax.scan(body, init_swim_state(cfg, p), None, length=n)
         return jnp.mean(u)
 
     g = jax.grad(speed)(0.15)

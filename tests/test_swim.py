@@ -42,19 +42,40 @@ def test_restart_continues_exactly(tmp_path):
 
 
 def test_preflight_rejects_an_unstable_dt():
-    setup = SwimSetup(dt=1e-3, **TINY)
+    setup = SwimSetup(dt=1e-3, solid_update="explicit", **TINY)    # the elastic limit
     config, params = build(setup)
     with pytest.raises(ValueError, match=r"^dt = 0.001 is above the estimated stable limit"):
         preflight(setup, config, params)
     with pytest.warns(UserWarning):
         limit = preflight(setup, config, params, strict=False)
     assert 1e-5 < limit < 1e-3
+    setup = SwimSetup(dt=0.02, **TINY)            # implicit: the advective limit 0.3 h_E / 1
+    config, params = build(setup)
+    with pytest.raises(ValueError, match=r"^dt = 0.02 is above the estimated stable limit 0.0187"):
+        preflight(setup, config, params)
+
+
+def test_implicit_default_dt_and_its_preflight_warnings():
+    from fishjax.material import Material
+    from fishjax.solid import max_frequency
+    from fishjax.swim import IMPLICIT_DT_OMEGA
+
+    setup = SwimSetup(**TINY)
+    config, params = build(setup)
+    omega = max_frequency(config.mesh, Material(G=1e3, K0=1e4))
+    assert config.solid_update == "implicit"
+    assert abs(float(params.dt) * omega - IMPLICIT_DT_OMEGA) < 1e-9 and config.cg_iterations == 24
+    for kwargs, match in ((dict(dt=1e-5), "no longer damps"), (dict(cg_iterations=3), "cg_iterations = 3 is below")):
+        setup = SwimSetup(**TINY, **kwargs)
+        with pytest.warns(UserWarning, match=match):
+            preflight(setup, *build(setup))
 
 
 @pytest.mark.parametrize("kwargs,name", [(dict(re=0.0), "re"), (dict(G=-1.0), "G"),
                                          (dict(alpha0=1.2), "alpha_L"), (dict(delta=1.5), "delta"),
                                          (dict(thickness=-0.1), r"thickness \(h\)"),
-                                         (dict(cells_per_length=7), "cells_per_length")])
+                                         (dict(cells_per_length=7), "cells_per_length"),
+                                         (dict(cg_iterations=0), "cg_iterations")])
 def test_bad_swim_input(kwargs, name):
     with pytest.raises(ValueError, match=rf"^{name} must be"):
         build(SwimSetup(**{**TINY, **kwargs}))
@@ -65,13 +86,25 @@ def test_swim_metrics_on_synthetic_series():
     u = np.stack([0.2 + 0.05 * np.sin(2 * np.pi * t / 2), 0.1 * np.cos(np.pi * t)], 1)
     com = np.stack([0.2 * t - 0.05 * 2 / (2 * np.pi) * np.cos(2 * np.pi * t / 2),
                     0.1 / np.pi * np.sin(np.pi * t)], 1)
-    s = {"t": t, "com": com, "u_com": u, "work": 0.3 * t, "work_pos": 0.3 * t,
+    s = {"t": t, "com": com, "u_com": u, "work": 0.3 * t, "work_pos": 0.3 * t, "work_fluid": 0.27 * t,
          "strain_integral": 0.5 * t}
     m = swim_metrics(s, period=2.0)
     assert abs(m["U"] - 0.2) < 1e-3                 # net speed over whole periods
-    assert abs(m["E_mean"] - 0.5) < 1e-12 and abs(m["P_mean"] - 0.3) < 1e-12
+    assert abs(m["E_mean"] - 0.5) < 1e-12 and abs(m["P_mean"] - 0.27) < 1e-12
+    assert abs(m["E_f_body"] - 0.3 * 8.0) < 1e-12 and abs(m["interface_loss"] - 0.1) < 1e-12
     # the period average removes the oscillation: d = 0.2 * (t_end - T) over the valid window
     assert abs(m["path_length"] - 0.2 * (8.0 - 2.0)) < 0.02
+
+
+def test_swim_metrics_ignore_a_failed_runs_frozen_tail():
+    t = np.concatenate([np.linspace(0.01, 4.0, 400), np.full(50, 4.0)])
+    ones = np.ones((len(t), 2))
+    s = {"t": t, "com": ones * t[:, None], "u_com": ones, "work": t, "work_pos": t,
+         "work_fluid": t, "strain_integral": t}
+    m = swim_metrics(s, period=2.0)
+    assert m["t_end"] == 4.0 and abs(m["U"] - np.sqrt(2)) < 1e-9 and abs(m["P_mean"] - 1) < 1e-12
+    early = swim_metrics({k: v[-2:] for k, v in s.items()}, period=2.0)     # failed at once
+    assert early["t_end"] == 4.0 and np.isnan(early["U"]) and np.isnan(early["C_ot"])
 
 
 @pytest.mark.parametrize("jet", [1.0, -1.0])

@@ -20,13 +20,14 @@ from .registry import case, result
 
 def small_scene(n_per: int = 32, box=(2.0, 1.0), kernel: str = "peskin4", n_across: int = 3,
                 period: float = 0.5, advection: str = "conservative", fringe=None,
-                kind: str = "sinusoidal", frame: str = "follow", delta: float = 0.4):
+                kind: str = "sinusoidal", frame: str = "follow", delta: float = 0.4,
+                solid_update: str = "explicit", cg_iterations: int = 25):
     """A small coupled scene for invariant checks (the beam of the seed, coarse grid)."""
     grid = Grid(int(box[0] * n_per), int(box[1] * n_per), *box)
     mesh = make_beam_mesh(BeamGeometry(delta=delta), int(1.25 * n_per), n_across)
     flow = fluid.FlowConfig(grid, viscous="explicit", advection=advection, fringe=fringe)
     return SwimmerConfig(flow=flow, mesh=mesh, actuation=Actuation(kind, period), kernel=kernel,
-                         frame=frame)
+                         frame=frame, solid_update=solid_update, cg_iterations=cg_iterations)
 
 
 def _params(re=500.0, dt=2e-5, alpha=(0.15, 0.15), G=1e3, K0=1e4):
@@ -60,12 +61,17 @@ def swim_momentum(n_steps: int = 2000, dt: float = 2e-5):
 
 @case("power-balance", "Power of the multiplier on the fluid = dK/dt + viscous dissipation, "
       "period-averaged")
-def power_balance(periods: float = 1.0, dt: float = 1e-5, n_per: int = 32):
+def power_balance(periods: float = 1.0, dt: float = 1e-5, n_per: int = 32,
+                  solid_update: str = "explicit", cg_iterations: int = 25):
     """Skew-symmetric advection (energy-neutral), no fringe, rho_r = 1, from rest. Over the
-    run, ``W = int P dt`` with ``P = sum lam . V dV`` (accumulated every step) must equal
-    ``K(t) - K(0) + int eps dt``, ``eps = -(1/Re) sum u . L u h^2`` (the dissipation of the
-    discrete Laplacian), sampled every chunk and integrated by the trapezoid rule."""
-    config = small_scene(n_per=n_per, advection="skew")
+    run, the work the multiplier does on the fluid, ``W_f = int P_f dt`` with ``P_f = sum
+    lam . I[u] dV`` (accumulated every step), must equal ``K(t) - K(0) + int eps dt``,
+    ``eps = -(1/Re) sum u . L u h^2`` (the dissipation of the discrete Laplacian), sampled
+    every chunk and integrated by the trapezoid rule. Also reported: the interface loss
+    ``(W - W_f) / W`` with ``W = int sum lam . V dV`` taken at the body's velocity, the
+    energy the step dissipates where the body does not move with the fluid."""
+    config = small_scene(n_per=n_per, advection="skew", solid_update=solid_update,
+                         cg_iterations=cg_iterations)
     params = _params(dt=dt)
     grid = config.flow.grid
     n_chunks = 100
@@ -85,22 +91,25 @@ def power_balance(periods: float = 1.0, dt: float = 1e-5, n_per: int = 32):
     t = np.concatenate([[0.0], o["t"]])
     eps = np.concatenate([[0.0], o["dissipation"]])
     dissipated = float(np.sum(0.5 * (eps[1:] + eps[:-1]) * np.diff(t)))
-    work = float(o["work"][-1])
+    work, work_fluid = float(o["work"][-1]), float(o["work_fluid"][-1])
     gained = float(o["kinetic_energy"][-1]) + dissipated
-    metrics = {"work": work, "kinetic_plus_dissipated": gained,
-               "relative_mismatch": abs(work - gained) / abs(work), "status": describe(status, dt)}
-    return result("power-balance", metrics, {"relative_mismatch": [0.0, 0.01]},
+    metrics = {"work_body": work, "work_fluid": work_fluid, "kinetic_plus_dissipated": gained,
+               "fluid_mismatch": abs(work_fluid - gained) / abs(work_fluid),
+               "interface_loss": (work - work_fluid) / abs(work), "status": describe(status, dt)}
+    return result("power-balance", metrics, {"fluid_mismatch": [0.0, 0.01]},
                   {"periods": periods, "dt": dt, "n_per": n_per, "advection": "skew",
-                   "kernel": config.kernel})
+                   "kernel": config.kernel, "solid_update": solid_update})
 
 
 @case("relaxation", "An elastic body released from a bent shape in still fluid: total energy "
       "decreases monotonically")
-def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32):
+def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32,
+               solid_update: str = "explicit", cg_iterations: int = 25):
     """The beam is bent by a constant contraction (Newton, solid only), then released with
     no actuation in fluid at rest. Total energy = fluid kinetic energy (the fictitious fluid
     inside the body included) + elastic energy, sampled every chunk."""
-    config = small_scene(n_per=n_per, kind="constant")
+    config = small_scene(n_per=n_per, kind="constant", solid_update=solid_update,
+                         cg_iterations=cg_iterations)
     mesh, geom = config.mesh, config.mesh.geometry
     params = _params(dt=dt, alpha=(0.0, 0.0))
     lam = active_stretch(Actuation("constant"), geom, mesh.iso.s, mesh.iso.Y, 0.0, 0.1, 0.0)
@@ -126,7 +135,7 @@ def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32):
                "status": describe(status, dt)}
     bands = {"largest_rise": [0.0, 1e-9], "energy_left": [0.0, 0.99]}
     return result("relaxation", metrics, bands, {"dt": dt, "t_end": t_end, "n_per": n_per,
-                                                 "alpha_bent": 0.1})
+                                                 "alpha_bent": 0.1, "solid_update": solid_update})
 
 
 @case("cylinder-re100", "Flow past a fixed cylinder at Re = 100 held by the multiplier: "
