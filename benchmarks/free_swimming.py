@@ -109,9 +109,11 @@ def figures(recs, t_end: float):
         fig.tight_layout()
         fig.savefig(os.path.join(img, "alpha_sweep.png"), dpi=120)
         plt.close(fig)
-    shown = sorted((r for r in recs if r["sweep"] in ("G", "thickness") and r["t_end"] == t_end
-                    and (r["sweep"] == "thickness" or r["value"] in (250.0, 1000.0))),
-                   key=lambda r: (r["sweep"] != "G", -r["value"]))
+    # the alpha = 0.15 swimmer at both thicknesses, implicit update
+    shown = sorted((r for r in recs if r["solid_update"] == "implicit" and r["t_end"] == t_end
+                    and r.get("alpha0") == 0.15 and r.get("beta", 0.0) == 0.0
+                    and r["sweep"] in ("alpha", "thickness")),
+                   key=lambda r: -r.get("thickness", 0.05))
     if shown:
         fig, axs = plt.subplots(1, len(shown) + 1, figsize=(3.6 * (len(shown) + 1), 3.2), sharey=True)
         xx = np.linspace(0, 1, 101)
@@ -135,11 +137,10 @@ def figures(recs, t_end: float):
         fig.tight_layout()
         fig.savefig(os.path.join(img, "midlines.png"), dpi=120)
         plt.close(fig)
-    # the alpha = 0.2 run of the alpha sweep is the beta = 0 point of the turning sweep
-    turns = sorted(({**r, "beta": r.get("beta", 0.0)} for r in recs if "turning" in r
-                    and r["solid_update"] == "implicit" and r["t_end"] == t_end and (
-        r["sweep"] in ("beta", "bias") or (r["sweep"] == "alpha" and r["alpha0"] == 0.2))),
-        key=lambda r: (r["alpha0"], r["beta"]))
+    turns = {(r["alpha0"], r.get("beta", 0.0)): {**r, "beta": r.get("beta", 0.0)} for r in recs
+             if "turning" in r and r["solid_update"] == "implicit" and r["t_end"] == t_end
+             and r["sweep"] in ("beta", "bias")}
+    turns = sorted(turns.values(), key=lambda r: (r["alpha0"], r["beta"]))
     if len(turns) >= 2:                        # the straight run alone is no turning sweep
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))
         for r in turns:

@@ -9,8 +9,9 @@ measured from the R face)::
 
 on the active segment ``head <= s <= head + delta`` and 1 elsewhere. One face contracts at
 a time: the left (Y = h) face in the first half of each period, the right face in the
-second. ``alpha_L`` and ``alpha_R`` are traced, so a controller may change them every
-control interval.
+second ([S]; ``first="right"`` swaps the order, the mirror image of the seed's start).
+``alpha_L`` and ``alpha_R`` are traced, so a controller may change them every control
+interval.
 
 Constant law (static tests): ``lambda_a = 1 - alpha_L exp(-(h-Y)/d0) - alpha_R exp(-Y/d0)``
 on the active segment (with one of the two amplitudes zero it is the one-face profile).
@@ -30,14 +31,17 @@ KINDS = ("sinusoidal", "constant")
 
 class Actuation(eqx.Module):
     """Static description of the actuation law: ``kind`` (``"sinusoidal"`` or
-    ``"constant"``) and the ``period`` T (> 0; [S]: T = 2)."""
+    ``"constant"``), the ``period`` T (> 0; [S]: T = 2) and the face that contracts
+    ``first`` (``"left"`` [S] or ``"right"``)."""
 
     kind: str = eqx.field(static=True, default="sinusoidal")
     period: float = eqx.field(static=True, default=2.0)
+    first: str = eqx.field(static=True, default="left")
 
     def __check_init__(self):
         _require(self.kind in KINDS, "actuation kind", f"one of {KINDS}", self.kind)
         _require(self.period > 0, "period (T)", "> 0", self.period)
+        _require(self.first in ("left", "right"), "first", "'left' or 'right'", self.first)
 
 
 def check_amplitudes(alpha_l, alpha_r) -> None:
@@ -61,4 +65,6 @@ def active_stretch(actuation: Actuation, geometry: BeamGeometry, s, Y, t, alpha_
     if actuation.kind == "constant":
         return 1 - alpha_l * f_l - alpha_r * f_r
     phase = jnp.sin(2 * jnp.pi * t / actuation.period)
+    if actuation.first == "right":
+        phase = -phase
     return 1 - alpha_l * jnp.maximum(phase, 0) * f_l - alpha_r * jnp.maximum(-phase, 0) * f_r

@@ -162,7 +162,7 @@ PRESETS = {
     # end to end on 2 CPU cores in minutes: a smoke-scale optimisation at the coarsest
     # resolution that passes the quasi-static bending check (h_E = 1/64), short runs with
     # the start-up gates scaled down, a small box
-    "quick": dict(pop_size=8, n_gen=2, t_end=3.0, t_forward=1.0, t_heading=2.0,
+    "quick": dict(pop_size=8, n_gen=3, t_end=3.0, t_forward=1.0, t_heading=2.0,
                   box=(3.0, 1.5), cells_per_length=64),
     # the seed's scale [S]: population 64, 50 generations, t = 80, gates at 2 and 4
     "paper": dict(pop_size=64, n_gen=50, t_end=80.0, t_forward=2.0, t_heading=4.0,

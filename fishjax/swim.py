@@ -38,7 +38,8 @@ class SwimSetup:
     Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
     (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2 with the envelope shift of
     [S] eq. 8, see :meth:`alphas`),
-    `period` T (2 [S]), `delta` (0.4 [S]), `thickness` h (0.05 [R]; the seed's midline
+    `period` T (2 [S]), `first_face` that contracts (``"left"`` [S], or ``"right"``: the
+    mirror start), `delta` (0.4 [S]), `thickness` h (0.05 [R]; the seed's midline
     implies about 0.03, docs/free_swimming.md; use 108 cells per length with it).
     Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
     docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `solid_update`
@@ -55,6 +56,7 @@ class SwimSetup:
     alpha0: float = 0.15
     beta: float = 0.0
     period: float = 2.0
+    first_face: str = "left"
     delta: float = 0.4
     thickness: float = 0.05
     cells_per_length: int = 64
@@ -95,7 +97,8 @@ def build(setup: SwimSetup):
     mesh = make_beam_mesh(geom, int(round(1.25 * n)), n_across)
     fringe = fluid.Fringe(width=setup.fringe_width, strength=setup.fringe_strength)
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
-                           mesh=mesh, actuation=Actuation("sinusoidal", setup.period),
+                           mesh=mesh, actuation=Actuation("sinusoidal", setup.period,
+                                                          setup.first_face),
                            kernel=setup.kernel, solid_update=setup.solid_update)
     omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
     dt = setup.dt if setup.dt is not None else default_dt(config, setup.re, setup.G, omega)

@@ -205,3 +205,29 @@ def test_frame_choice_is_within_discretisation_error():
     resolution_diff = np.max(np.abs(paths[48, "fixed"] - paths[32, "fixed"]))
     moved = np.max(np.abs(paths[48, "fixed"] - paths[48, "fixed"][0]))
     assert frame_diff < 0.5 * resolution_diff and resolution_diff < 0.5 * moved
+
+
+@pytest.mark.parametrize("update", ["explicit", "implicit"])
+def test_mirrored_actuation_gives_the_mirrored_swimmer(update):
+    """(alpha_L, alpha_R) = (0.1, 0.2) with the left face first, and (0.2, 0.1) with the
+    right face first, on a grid symmetric about the body's centreline: the node paths are
+    mirror images to round-off (the exact form of the seed's turning symmetry, S6)."""
+    import dataclasses
+
+    from fishjax.actuation import Actuation
+
+    base = small_scene(n_per=16, period=0.05, solid_update=update, cg_iterations=24)
+    dt = 2e-5 if update == "explicit" else 5e-4
+    mirror = dataclasses.replace(base, actuation=Actuation("sinusoidal", base.actuation.period, "right"))
+    runs = []
+    for cfg, alpha in ((base, (0.1, 0.2)), (mirror, (0.2, 0.1))):
+        p = _params(dt=dt, alpha=alpha)
+        step = make_swim_step(cfg)
+        s = jax.jit(lambda s: jax.lax.fori_loop(0, 200, lambda i, s: step(s, p), s))(init_swim_state(cfg, p))
+        runs.append(np.asarray(s.x).reshape(-1, cfg.mesh.n_across + 1, 2))
+    a, b = runs
+    ly = base.flow.grid.ly
+    mirrored = np.stack([a[:, ::-1, 0], ly - a[:, ::-1, 1]], -1)
+    moved = np.max(np.abs(a - np.asarray(base.mesh.X).reshape(a.shape) - a[0, 0] + base.mesh.X[0]))
+    assert moved > 1e-4                                   # it did bend
+    assert np.max(np.abs(b - mirrored)) < 1e-11, np.max(np.abs(b - mirrored))
