@@ -93,19 +93,22 @@ def figures(recs, t_end: float):
     img = os.path.join(HERE, "..", "docs", "img")
     sweep = {}
     for r in recs:
-        if r["t_end"] == t_end and r.get("beta", 0.0) == 0.0 and r.get("thickness", 0.05) == 0.05 and (
+        if r["t_end"] == t_end and r.get("beta", 0.0) == 0.0 and (
                 r["sweep"] == "alpha" or (r["sweep"] == "G" and r["value"] == 1000.0)):
-            sweep.setdefault(r["solid_update"], {})[r["alpha0"]] = r
+            sweep.setdefault((r["solid_update"], r.get("thickness", 0.05)), {})[r["alpha0"]] = r
     if sweep:
         fig, axs = plt.subplots(1, 3, figsize=(11, 3.2))
-        for update, style in (("implicit", "o-"), ("explicit", "s--")):
-            at = sorted(sweep.get(update, {}).values(), key=lambda r: r["alpha0"])
+        for (update, h), style in ((("implicit", 0.05), "o-"), (("implicit", 0.03), "^-"),
+                                   (("explicit", 0.05), "s--")):
+            at = sorted(sweep.get((update, h), {}).values(), key=lambda r: r["alpha0"])
             for ax, key, lab in zip(axs, ("U", "E_mean", "C_ot"), ("U (last 2 periods)", "mean E", "C_ot")):
-                ax.plot([r["alpha0"] for r in at], [r[key] for r in at], style,
-                        label=f"{update} solid update")
+                if at:
+                    ax.plot([r["alpha0"] for r in at], [r[key] for r in at], style,
+                            label=f"h = {h:g}, {update} solid update")
                 ax.set(xlabel="alpha", title=lab)
         axs[0].legend(fontsize=7)
-        fig.suptitle(f"fishjax free swimming, Re = 500, G = 1e3, T = 2, t = {t_end:g}", fontsize=9)
+        fig.suptitle(f"fishjax free swimming, Re = 500, G = 1e3, T = 2, t = {t_end:g} "
+                     "(h = 0.03: h_E = 1/108, box 3 x 1.5)", fontsize=9)
         fig.tight_layout()
         fig.savefig(os.path.join(img, "alpha_sweep.png"), dpi=120)
         plt.close(fig)
@@ -137,24 +140,27 @@ def figures(recs, t_end: float):
         fig.tight_layout()
         fig.savefig(os.path.join(img, "midlines.png"), dpi=120)
         plt.close(fig)
-    turns = {(r["alpha0"], r.get("beta", 0.0)): {**r, "beta": r.get("beta", 0.0)} for r in recs
-             if "turning" in r and r["solid_update"] == "implicit" and r["t_end"] == t_end
-             and r["sweep"] in ("beta", "bias")}
+    turns = {(r.get("thickness", 0.05), r["alpha0"], r.get("beta", 0.0)): {**r, "beta": r.get("beta", 0.0)}
+             for r in recs if "turning" in r and r["solid_update"] == "implicit"
+             and r["t_end"] == t_end and r["sweep"] in ("beta", "bias")}
     turns = sorted(turns.values(), key=lambda r: (r["alpha0"], r["beta"]))
     if len(turns) >= 2:                        # the straight run alone is no turning sweep
         fig, axs = plt.subplots(1, 2, figsize=(10, 4))
-        for r in turns:
+        for r in (r for r in turns if r.get("thickness", 0.05) == 0.05):
             with h5py.File(os.path.join(HERE, r["h5"]), "r") as f:
                 com = f["series/com"][...]
             axs[0].plot(com[:, 0] - com[0, 0], com[:, 1] - com[0, 1],
                         label=f"alpha0 = {r['alpha0']:g}, beta = {r['beta']:+g}")
-        axs[0].set(aspect="equal", xlabel="x / L", ylabel="y / L", title=f"CoM paths, t = 0-{t_end:g}")
+        axs[0].set(aspect="equal", xlabel="x / L", ylabel="y / L",
+                   title=f"CoM paths, h = 0.05, t = 0-{t_end:g}")
         axs[0].legend(fontsize=6)
-        b = [r for r in turns if r["alpha0"] == 0.2]
-        axs[1].plot([r["beta"] for r in b], [r["turning"]["curvature"] for r in b], "o-",
-                    label="1/R = d(heading)/ds")
-        axs[1].plot([r["beta"] for r in b], [r["turning"]["turn_rate"] for r in b], "s--",
-                    label="turn rate d(heading)/dt")
+        for h, m in ((0.05, "o"), (0.03, "^")):
+            b = [r for r in turns if r["alpha0"] == 0.2 and r.get("thickness", 0.05) == h]
+            if b:
+                axs[1].plot([r["beta"] for r in b], [r["turning"]["curvature"] for r in b], m + "-",
+                            label=f"h = {h:g}: 1/R = d(heading)/ds")
+                axs[1].plot([r["beta"] for r in b], [r["turning"]["turn_rate"] for r in b], m + "--",
+                            label=f"h = {h:g}: turn rate d(heading)/dt")
         axs[1].axhline(0, color="0.7", lw=0.8)
         axs[1].set(xlabel="beta (alpha0 = 0.2)", title="turning (positive = right)")
         axs[1].legend(fontsize=7)
