@@ -172,8 +172,6 @@ def implicit_main(table_only: bool):
             "|---|---|" + "---|" * (len(IMPLICIT_CS) + 2)]
     for r in recs:
         a, b = r["probes"]
-        for p in r["probes"]:
-            p["stable"] = p["status"] == "ok"        # the probe's own verdict: health only
         ratios = [y / x for x, y in zip(a["period_max_energy"], b["period_max_energy"])]
         healthy = a["status"] == b["status"] == "ok"
         r["stable"] = healthy and all(abs(q - 1) <= ENERGY_TOLERANCE for q in ratios)

@@ -35,7 +35,7 @@ jax.config.update("jax_enable_x64", True)
 
 from fishjax.material import Material  # noqa: E402
 from fishjax.solid import max_frequency  # noqa: E402
-from fishjax.swim import SwimSetup, build, run_swim  # noqa: E402
+from fishjax.swim import SwimSetup, build, cg_iterations_for, run_swim  # noqa: E402
 
 from fluid_step import write_readme_section  # noqa: E402
 
@@ -64,16 +64,14 @@ def measure(path: str) -> dict:
 def run(update: str, n: int, c: float, dtype: str) -> dict:
     setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, t_end=T_END, snapshot_every=0.5,
                       dtype=dtype, solid_update=update)
-    config, _ = build(setup)
-    omega = max_frequency(config.mesh, Material(G=setup.G, K0=setup.K0))
+    omega = max_frequency(build(setup)[0].mesh, Material(G=setup.G, K0=setup.K0))
     setup = dataclasses.replace(setup, dt=c / omega,
                                 out=os.path.join(HERE, "results", "swim", f"wp_{update}_{n}_{c:g}_{dtype}.h5"))
-    config, _ = build(setup)
     t0 = time.time()
     summary = run_swim(setup, progress=False)
     wall = time.time() - t0
     return {"solid_update": update, "cells_per_length": n, "dt_omega": c, "dtype": dtype,
-            "dt": c / omega, "cg_iterations": config.cg_iterations if update == "implicit" else 0,
+            "dt": c / omega, "cg_iterations": cg_iterations_for(c) if update == "implicit" else 0,
             "status": summary["status"], "wall_s": wall, "wall_per_time": wall / T_END,
             **measure(setup.out)}
 
@@ -163,7 +161,7 @@ def plot(recs, ref):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    families = {"implicit, dt omega = 8, float64": lambda r: _is_ref(r) or (
+    families = {"implicit, dt omega = 8, float64": lambda r: (
                     r["solid_update"] == "implicit" and r["dt_omega"] == 8.0 and r["dtype"] == "float64"),
                 "implicit, dt omega = 8, float32": lambda r: (
                     r["solid_update"] == "implicit" and r["dt_omega"] == 8.0 and r["dtype"] == "float32"),

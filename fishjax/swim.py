@@ -101,7 +101,9 @@ def build(setup: SwimSetup):
                                                           setup.first_face),
                            kernel=setup.kernel, solid_update=setup.solid_update)
     omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
-    dt = setup.dt if setup.dt is not None else default_dt(config, setup.re, setup.G, omega)
+    dt = setup.dt
+    if dt is None:
+        dt = default_dt(config, setup.re, setup.G, setup.K0, omega)
     if setup.solid_update == "implicit":
         n_cg = setup.cg_iterations
         if n_cg is None:
@@ -174,11 +176,11 @@ def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: floa
     return dt
 
 
-def default_dt(config: SwimmerConfig, re: float, G: float, omega: float) -> float:
+def default_dt(config: SwimmerConfig, re: float, G: float, K0: float, omega: float) -> float:
     """The time step a run gets when none is given: ``0.8 x`` :func:`stable_dt` for the
     explicit solid update; for the implicit one ``IMPLICIT_DT_OMEGA / omega_max``, at most
     ``0.8 x`` the flow's limits."""
-    limit = 0.8 * stable_dt(config, re, G, 0.0, omega=omega)
+    limit = 0.8 * stable_dt(config, re, G, K0, omega=omega)
     return limit if config.solid_update == "explicit" else min(limit, IMPLICIT_DT_OMEGA / omega)
 
 
