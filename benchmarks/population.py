@@ -1,14 +1,17 @@
 """Throughput of the batched closed-loop rollout: genome-rollouts per hour and cost per
-genome against population size, compile time and peak memory, batched vs sequential.
+genome against population size, compile time and peak memory, batched vs sequential, for
+each way fishjax runs a population on a CPU.
 
-    python benchmarks/population.py                 # about 10 minutes on 2 cores
-    python benchmarks/population.py --devices 2     # population split over 2 CPU devices
+    python benchmarks/population.py                 # about 12 minutes on 2 cores
+    python benchmarks/population.py --devices 2     # one process, 2 forced CPU devices
 
-Scene: the quick preset's swimmer (h_E = 1/64, box 3 x 1.5) tracking a straight target,
-run for ``--t-end`` (default 0.1) so that every size fits in a few minutes; costs scale
-linearly with the run length. The committed results were measured with the explicit
-solid update (4,200 steps for t = 0.1); the implicit default takes 18x fewer, dearer steps. Sequential = the same jitted single-genome rollout called once per
-genome. Writes ``benchmarks/results/population.json`` and a table in ``benchmarks/README.md``.
+Scene: the quick preset's swimmer (h_E = 1/64, box 3 x 1.5, float32, implicit solid
+update) tracking a straight target, run for ``--t-end`` (default 0.3) so that every size
+fits in minutes; costs scale linearly with the run length. Modes, side by side in one run:
+one process (the population one vmapped call) and one worker process pinned per core
+(``make_population_evaluator(processes=N)``, each vmapping its share). Sequential = the
+same jitted single-genome rollout called once per genome, in this process. Writes
+``benchmarks/results/population.json`` and a table in ``benchmarks/README.md``.
 """
 
 from __future__ import annotations
@@ -23,9 +26,19 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
+def _worker_peak_mb(ev) -> float:
+    """Sum of the workers' peak resident memory (VmHWM), MB."""
+    total = 0.0
+    for pid in ev.pids:
+        for line in open(f"/proc/{pid}/status"):
+            if line.startswith("VmHWM:"):
+                total += float(line.split()[1]) / 1024
+    return total
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--t-end", type=float, default=0.1)
+    ap.add_argument("--t-end", type=float, default=0.3)
     ap.add_argument("--sizes", type=int, nargs="*", default=[1, 8, 16, 64])
     ap.add_argument("--devices", type=int, default=1)
     args = ap.parse_args()
@@ -35,19 +48,19 @@ def main():
     import jax.numpy as jnp
     import numpy as np
 
-    from fishjax.optimize import make_population_evaluator, tracking_setup
+    from fishjax.optimize import make_population_evaluator, tracking_scene, tracking_setup
     from fishjax.population import make_tracking_rollout
+    from fishjax.workers import usable_cores
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
 
     cfg = tracking_setup("quick", t_end=args.t_end)
     rng = np.random.default_rng(0)
     hi = np.array([0.5, 0.05, 2.0, 0.2, 0.02, 1.0])
-    records = []
-    ev = make_population_evaluator(cfg)
-    run = jax.jit(make_tracking_rollout(ev.scene))
+    scene, dt = tracking_scene(cfg)
+    run = jax.jit(make_tracking_rollout(scene))
     dtype = jnp.dtype(cfg["dtype"])
-    scalars = [jnp.asarray(v, dtype) for v in (cfg["re"], ev.dt, cfg["G"], cfg["K0"])]
+    scalars = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
     g0 = jnp.asarray(rng.uniform(0, hi), dtype)
     t0 = time.time()
     jax.block_until_ready(run(g0, *scalars))
@@ -55,37 +68,47 @@ def main():
     t0 = time.time()
     jax.block_until_ready(run(g0, *scalars))
     seq = time.time() - t0
-    for n in args.sizes:
-        X = rng.uniform(0, hi, (n, 6))
-        t0 = time.time()
-        ev(X)
-        first = time.time() - t0
-        t0 = time.time()
-        ev(X)
-        wall = time.time() - t0
-        rec = {"population": n, "devices": jax.device_count(), "t_end": args.t_end,
-               "steps": ev.scene.n_control * ev.scene.steps_per_control,
-               "wall_s": wall, "compile_s": first - wall, "s_per_genome": wall / n,
-               "sequential_s_per_genome": seq, "batched_over_sequential": (wall / n) / seq,
-               "genome_rollouts_per_hour_at_t80": 3600 / (wall / n * 80 / args.t_end),
-               "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-        records.append(rec)
-        print(json.dumps(rec), flush=True)
+    modes = [1] if args.devices > 1 else [1, len(usable_cores())]
+    records = []
+    for processes in modes:
+        ev = make_population_evaluator(cfg, processes=processes)
+        for n in args.sizes:
+            X = rng.uniform(0, hi, (n, 6))
+            t0 = time.time()
+            ev(X)
+            first = time.time() - t0
+            t0 = time.time()
+            ev(X)
+            wall = time.time() - t0
+            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            rec = {"population": n, "devices": jax.device_count(), "processes": processes,
+                   "t_end": args.t_end, "steps": scene.n_control * scene.steps_per_control,
+                   "wall_s": wall, "compile_s": first - wall, "s_per_genome": wall / n,
+                   "sequential_s_per_genome": seq, "batched_over_sequential": (wall / n) / seq,
+                   "genome_rollouts_per_hour_at_t80": 3600 / (wall / n * 80 / args.t_end),
+                   "peak_rss_mb": rss + (_worker_peak_mb(ev) if processes > 1 else 0.0)}
+            records.append(rec)
+            print(json.dumps(rec), flush=True)
+        ev.close()
     out = os.path.join(HERE, "results", "population.json")
     old = json.load(open(out)) if os.path.exists(out) else []
-    old = [r for r in old if r.get("devices") != jax.device_count()]
-    json.dump(old + records, open(out, "w"), indent=1)
-    rows = old + records
+    key = lambda r: (r["devices"], r.get("processes", 1))
+    new_keys = {key(r) for r in records}
+    rows = [r for r in old if key(r) not in new_keys and "processes" in r] + records
+    json.dump(rows, open(out, "w"), indent=1)
     lines = ["## Batched closed-loop rollouts (`benchmarks/population.py`)", "",
-             f"Quick-preset swimmer (h_E = 1/64, box 3 x 1.5, float32), t = {args.t_end} per genome "
-             f"({records[0]['steps']} coupled steps); the single-genome jitted rollout took "
-             f"{seq:.1f} s after a {compile_single:.0f} s compile. Peak RSS is the process maximum.",
-             "", "| devices | population | s per genome | batched / sequential | compile s | "
-             "genome-rollouts per hour at t = 80 | peak RSS MB |", "|---|---|---|---|---|---|---|"]
+             f"Quick-preset swimmer (h_E = 1/64, box 3 x 1.5, float32, implicit solid update), "
+             f"t = {args.t_end} per genome ({records[0]['steps']} coupled steps); the "
+             f"single-genome jitted rollout took {seq:.1f} s after a {compile_single:.0f} s "
+             "compile. Peak RSS: this process plus its workers.",
+             "", "| devices | processes | population | s per genome | batched / sequential | "
+             "compile s | genome-rollouts per hour at t = 80 | peak RSS MB |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['devices']} | {r['population']} | {r['s_per_genome']:.2f} | "
-                     f"{r['batched_over_sequential']:.2f} | {r['compile_s']:.0f} | "
-                     f"{r['genome_rollouts_per_hour_at_t80']:.2f} | {r['peak_rss_mb']:.0f} |")
+        lines.append(f"| {r['devices']} | {r['processes']} | {r['population']} | "
+                     f"{r['s_per_genome']:.2f} | {r['batched_over_sequential']:.2f} | "
+                     f"{r['compile_s']:.0f} | {r['genome_rollouts_per_hour_at_t80']:.2f} | "
+                     f"{r['peak_rss_mb']:.0f} |")
     write_readme_section("population", "\n".join(lines))
     print("\n".join(lines))
 

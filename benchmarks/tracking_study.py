@@ -1,13 +1,15 @@
 """The seed's optimisation study (section 4.2, Figs. 6-9; issue 5 section 6), at a stated
 reduced scale, resumable.
 
-    python benchmarks/tracking_study.py                       # quick preset, all scenes
+    python benchmarks/tracking_study.py                       # the reduced CPU study, all scenes
     python benchmarks/tracking_study.py --preset paper        # the seed's scale (a GPU)
     python benchmarks/tracking_study.py --only straight-v0.1 re250
     python benchmarks/tracking_study.py --table               # only redo the report
 
-Scenes: straight and sinusoidal targets at v = 0.1, 0.2, 0.3 (Re = 500), and Re = 250,
-1000 at v = 0.2 (straight). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
+Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
+Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
+amplitude) scaled by ``SPEED_SCALE`` = 1/5 to fishjax's slower swimmer, and one straight
+scene at the seed's unscaled v = 0.2 (``seed-speed``). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
 gains, the population evaluated by one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
 interrupted resumes from its last complete generation. The report (``docs/tracking_study.md``
@@ -28,9 +30,18 @@ from fishjax.optimize import make_population_evaluator, optimize, tracking_setup
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SCENES = {f"{path}-v{v}": {"target": path, "target_speed": v}
+#: The seed's target speeds scaled by 1/5 (and the sinusoid's amplitude with them):
+#: fishjax's h = 0.05 swimmer peaks at U of about 0.05 (alpha_max = 0.25,
+#: docs/free_swimming.md), a fifth of what the seed's targets need, so at the seed's
+#: speeds every controller saturates at alpha_max and the front collapses (the
+#: ``seed-speed`` scene shows it); scaled, the three speeds are 0.4, 0.8 and 1.2 times
+#: the top speed: one the swimmer catches, one it barely can, one out of its reach.
+SPEED_SCALE = 0.2
+SCENES = {f"{path}-v{v}": {"target": path, "target_speed": round(SPEED_SCALE * v, 6),
+                           "target_amplitude": SPEED_SCALE * 2.0}
           for path in ("straight", "sinusoidal") for v in (0.1, 0.2, 0.3)}
-SCENES.update({"re250": {"re": 250.0}, "re1000": {"re": 1000.0}})
+SCENES.update({f"re{re:.0f}": {**SCENES["straight-v0.2"], "re": re} for re in (250.0, 1000.0)})
+SCENES["seed-speed"] = {"target_speed": 0.2}     # straight, v = 0.2 unscaled
 
 
 def run_scene(name: str, preset: str, overrides: dict) -> str:
@@ -40,8 +51,9 @@ def run_scene(name: str, preset: str, overrides: dict) -> str:
     evaluate = make_population_evaluator(cfg)
     t0 = time.time()
     optimize(evaluate, out, pop_size=cfg["pop_size"], n_gen=cfg["n_gen"], seed=cfg["seed"],
-             config=cfg, progress=False)
-    print(f"{name}: {time.time() - t0:.0f} s", flush=True)
+             config={**cfg, "dt": evaluate.dt}, progress=False)
+    evaluate.close()
+    print(f"{name}: {time.time() - t0:.0f} s on {evaluate.processes} processes", flush=True)
     return out
 
 
@@ -105,7 +117,7 @@ def table(preset: str):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--preset", default="quick")
+    ap.add_argument("--preset", default="study")
     ap.add_argument("--only", nargs="*", choices=sorted(SCENES))
     ap.add_argument("--table", action="store_true")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",

@@ -12,6 +12,9 @@ The public API is flat; each module holds one physical concept:
   step; :mod:`fishjax.rigid`: bodies with prescribed motion;
 - :mod:`fishjax.swim`: user-level swimming scenes; :mod:`fishjax.gait`: midline fit and
   turning figures; :mod:`fishjax.controller`: PID control;
+- :mod:`fishjax.population`, :mod:`fishjax.optimize`, :mod:`fishjax.workers`,
+  :mod:`fishjax.report`: batched closed-loop rollouts of PID genomes, U-NSGA-III with a
+  resumable log, one worker process per CPU core, the seed's figures from a run;
 - :mod:`fishjax.rollout`: chunked scans with blow-up detection;
 - :mod:`fishjax.validation`: exact-solution and invariant checks.
 """

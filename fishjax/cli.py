@@ -110,11 +110,14 @@ def _optimize(args, extra) -> int:
     p.add_argument("--out", default="fishjax-out/run.h5", help="HDF5 run file (resumed if it exists)")
     p.add_argument("--config", help="TOML file of settings (keys as the flags below)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--processes", type=int, default=None,
+                   help="worker processes, one pinned per core (default: every usable core "
+                        "on a CPU-only host, 1 on a GPU host)")
     p.add_argument("--cpu-devices", type=int, default=None,
                    help="split the population over N CPU devices (threads); set before JAX "
                         "starts, ignored on GPU hosts, where all GPUs are used")
     for name, typ in (("pop_size", int), ("n_gen", int), ("seed", int), ("t_end", float),
-                      ("re", float), ("target_speed", float), ("cells_per_length", int),
+                      ("re", float), ("target_speed", float), ("target_amplitude", float), ("cells_per_length", int),
                       ("target", str), ("dt", float), ("G", float), ("K0", float),
                       ("delta", float), ("alpha_max", float), ("dtype", str),
                       ("solid_update", str)):
@@ -128,10 +131,10 @@ def _optimize(args, extra) -> int:
     over = _toml(ns.config)
     over.update({k: v for k, v in vars(ns).items()
                  if v is not None and k not in ("preset", "out", "config", "no_progress",
-                                                "cpu_devices")})
+                                                "cpu_devices", "processes")})
     try:
         cfg = tracking_setup(ns.preset, **over)
-        evaluate = make_population_evaluator(cfg)
+        evaluate = make_population_evaluator(cfg, processes=ns.processes)
         import os
         os.makedirs(os.path.dirname(os.path.abspath(ns.out)), exist_ok=True)
         X, F, infeasible = optimize(evaluate, ns.out, pop_size=cfg["pop_size"], n_gen=cfg["n_gen"],

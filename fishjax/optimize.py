@@ -164,6 +164,10 @@ PRESETS = {
     # the start-up gates scaled down, a small box
     "quick": dict(pop_size=8, n_gen=3, t_end=3.0, t_forward=1.0, t_heading=2.0,
                   box=(3.0, 1.5), cells_per_length=64),
+    # the reduced study this CPU runs in about 10 minutes a scene
+    # (benchmarks/tracking_study.py): the seed's gates at 2 and 4, five periods of control
+    "study": dict(pop_size=8, n_gen=3, t_end=12.0, t_forward=2.0, t_heading=4.0,
+                  box=(3.0, 1.5), cells_per_length=64),
     # the seed's scale [S]: population 64, 50 generations, t = 80, gates at 2 and 4
     "paper": dict(pop_size=64, n_gen=50, t_end=80.0, t_forward=2.0, t_heading=4.0,
                   box=(6.0, 6.0), cells_per_length=64),
@@ -176,8 +180,8 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {preset!r}")
     cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
-               target="straight", target_speed=0.2, kernel="peskin4", solid_update="implicit",
-               dtype="float32", dt=None, seed=0, preset=preset)
+               target="straight", target_speed=0.2, target_amplitude=2.0, kernel="peskin4",
+               solid_update="implicit", dtype="float32", dt=None, seed=0, preset=preset)
     cfg.update(PRESETS[preset])
     unknown = set(overrides) - set(cfg)
     if unknown:
@@ -197,21 +201,19 @@ def population_sharding():
     return NamedSharding(Mesh(np.asarray(jax.devices()), ("pop",)), PartitionSpec("pop"))
 
 
-def make_population_evaluator(cfg: dict):
-    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))``: one jitted, vmapped closed-loop
-    rollout per call (compiled once per scene and batch size).
+def tracking_scene(cfg: dict):
+    """The closed-loop scene of a run configuration and its time step: ``(TrackingScene,
+    dt)``, dt lowered so that a control interval is a whole number of steps. Builds the
+    mesh and operators; compiles nothing.
 
     Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
     `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
+    `target_amplitude`,
     `box`, `cells_per_length`, `kernel`, `solid_update`, `dtype`, `dt` (None:
-    :func:`fishjax.swim.default_dt`),
-    lowered so that a control interval is a whole number of steps.
+    :func:`fishjax.swim.default_dt`).
     """
-    import jax
-    import jax.numpy as jnp
-
     from .controller import ControllerConfig
-    from .population import TrackingScene, make_tracking_rollout
+    from .population import TrackingScene
     from .swim import SwimSetup, build
 
     setup = SwimSetup(re=cfg["re"], G=cfg["G"], K0=cfg["K0"], period=cfg["period"],
@@ -219,21 +221,32 @@ def make_population_evaluator(cfg: dict):
                       box=tuple(cfg["box"]), kernel=cfg["kernel"], dtype=cfg["dtype"],
                       solid_update=cfg["solid_update"], dt=cfg["dt"], alpha0=0.0)
     swimmer, params = build(setup)
-    dt = float(params.dt)
-    steps = max(1, int(math.ceil(cfg["dt_c"] / dt)))
-    dt = cfg["dt_c"] / steps
+    steps = max(1, int(math.ceil(cfg["dt_c"] / float(params.dt))))
     ctrl = ControllerConfig(alpha_max=cfg["alpha_max"], period=cfg["period"], dt_c=cfg["dt_c"],
                             t_forward=cfg["t_forward"], t_heading=cfg["t_heading"])
     scene = TrackingScene(swimmer=swimmer, controller=ctrl, target=cfg["target"],
-                          target_speed=cfg["target_speed"], t_end=cfg["t_end"],
+                          target_speed=cfg["target_speed"],
+                          target_amplitude=cfg["target_amplitude"], t_end=cfg["t_end"],
                           steps_per_control=steps)
-    run = make_tracking_rollout(scene)
-    dtype = jnp.dtype(cfg["dtype"])
-    batched = jax.jit(jax.vmap(run, in_axes=(0, None, None, None, None)))
+    return scene, cfg["dt_c"] / steps
+
+
+def local_evaluator(cfg: dict):
+    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))`` in this process: one jitted,
+    vmapped call per population, sharded over every device (:func:`population_sharding`),
+    compiled once per scene and N."""
+    import jax
+    import jax.numpy as jnp
+
+    from .controller import check_gains
+    from .population import make_tracking_rollout
+
+    scene, dt = tracking_scene(cfg)
+    batched = jax.jit(jax.vmap(make_tracking_rollout(scene), in_axes=(0, None, None, None, None)))
     shard = population_sharding()
+    dtype = jnp.dtype(cfg["dtype"])
 
     def evaluate(X):
-        from .controller import check_gains
         check_gains(X, np.zeros(6), np.full(6, np.inf))
         n = len(X)
         pad = (-n) % shard.mesh.size
@@ -245,4 +258,53 @@ def make_population_evaluator(cfg: dict):
 
     evaluate.dt = dt
     evaluate.scene = scene
+    evaluate.processes = 1
+    evaluate.close = lambda: None
+    return evaluate
+
+
+def default_processes() -> int:
+    """Worker processes for a population: one per usable core on a CPU-only host with a
+    single JAX device, else 1 (one vmapped call, sharded over the GPUs or forced host
+    devices)."""
+    import jax
+
+    from .workers import usable_cores
+
+    if jax.default_backend() != "cpu" or jax.device_count() > 1:
+        return 1
+    return len(usable_cores())
+
+
+def make_population_evaluator(cfg: dict, processes: int | None = None):
+    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))`` for a run configuration (keys in
+    :func:`tracking_scene`), with ``evaluate.dt``, ``.scene``, ``.processes``,
+    ``.close()`` (stops the workers) and, with workers, ``.pids``.
+
+    `processes`: None picks :func:`default_processes` (both cores on this CPU); 1 is one
+    vmapped call in this process (:func:`local_evaluator`); N > 1 starts N worker
+    processes pinned one per core (:class:`fishjax.workers.CorePool`), each running its
+    share as one vmapped call. Every form gives the same objectives.
+    """
+    from .controller import check_gains
+    from .workers import CorePool, usable_cores
+
+    n = default_processes() if processes is None else processes
+    if not isinstance(n, int) or n < 1:
+        raise ValueError(f"processes must be an integer >= 1 (or None for one per core); got {n!r}")
+    if n == 1:
+        return local_evaluator(cfg)
+    scene, dt = tracking_scene(cfg)
+    cores = usable_cores()
+    pool = CorePool(cfg, [cores[i % len(cores)] for i in range(n)])
+
+    def evaluate(X):
+        check_gains(X, np.zeros(6), np.full(6, np.inf))
+        return pool(X)
+
+    evaluate.dt = dt
+    evaluate.scene = scene
+    evaluate.processes = n
+    evaluate.pids = pool.pids
+    evaluate.close = pool.close
     return evaluate

@@ -39,7 +39,8 @@ class TrackingScene(eqx.Module):
 
     - `swimmer`: the coupled :class:`~fishjax.coupling.SwimmerConfig`.
     - `controller`: :class:`~fishjax.controller.ControllerConfig`.
-    - `target`: ``"straight"`` or ``"sinusoidal"``; `target_speed` v.
+    - `target`: ``"straight"`` or ``"sinusoidal"``; `target_speed` v;
+      `target_amplitude` A of the sinusoid ([S] eq. 17: 2).
     - `target_offset`: start of the target relative to the swimmer's initial CoM
       (**[R]** (1, 0): [S] only implies that the target starts ahead).
     - `t_end`: run length; `steps_per_control`: coupled steps per control interval.
@@ -49,6 +50,7 @@ class TrackingScene(eqx.Module):
     controller: ControllerConfig
     target: str = eqx.field(static=True, default="straight")
     target_speed: float = eqx.field(static=True, default=0.2)
+    target_amplitude: float = eqx.field(static=True, default=2.0)
     target_offset: tuple = eqx.field(static=True, default=(1.0, 0.0))
     t_end: float = eqx.field(static=True, default=80.0)
     steps_per_control: int = eqx.field(static=True, default=400)
@@ -95,7 +97,8 @@ def make_tracking_rollout(scene: TrackingScene):
             if scene.target == "straight":
                 xt, vt = straight_target(t, scene.target_speed, start)
             else:
-                xt, vt = sinusoidal_target(t, scene.target_speed, start)
+                xt, vt = sinusoidal_target(t, scene.target_speed, start,
+                                           scene.target_amplitude)
             cs, (al, ar) = control_update(ctrl, gains, cs, t, com, head, tail, xt, vt)
             p = SwimParams(re=re, dt=dt, material=base.material, alpha_l=al, alpha_r=ar)
             s, st, _ = rollout(step, s, p, 1, scene.steps_per_control, None, check, st)

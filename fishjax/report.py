@@ -119,23 +119,24 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
 
 def _trajectories(s, out_dir):
     """Re-simulate the two controllers of [S] Fig. 5 and plot their CoM paths."""
+    import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
-    from .optimize import make_population_evaluator
+    from .optimize import tracking_scene
     from .population import make_tracking_rollout
 
     cfg, F, X, triv = s["config"], s["F"], s["X"], s["trivial_mask"]
     best = int(np.argmin(F[:, 0]))
     moderate = np.where(~triv)[0]
     calm = int(moderate[np.argmin(F[moderate, 2])]) if len(moderate) else best
-    evaluate = make_population_evaluator(cfg)
-    run = make_tracking_rollout(evaluate.scene)
+    scene, dt = tracking_scene(cfg)
+    run = jax.jit(make_tracking_rollout(scene))
     dtype = jnp.dtype(cfg["dtype"])
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for idx, label in ((best, "min error"), (calm, "min strain energy, moderate error")):
         _, diag, _ = run(jnp.asarray(X[idx], dtype), jnp.asarray(cfg["re"], dtype),
-                         jnp.asarray(evaluate.dt, dtype), jnp.asarray(cfg["G"], dtype),
+                         jnp.asarray(dt, dtype), jnp.asarray(cfg["G"], dtype),
                          jnp.asarray(cfg["K0"], dtype))
         com = np.asarray(diag["com"])
         ax.plot(com[:, 0], com[:, 1], label=f"{label} (e = {F[idx, 0]:.2f})")

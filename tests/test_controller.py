@@ -117,6 +117,9 @@ def test_targets():
     x, v = sinusoidal_target(10.0, 0.2, jnp.zeros(2))
     np.testing.assert_allclose(x, [2.0, 2 * np.sin(0.5 * np.pi)], atol=1e-15)
     np.testing.assert_allclose(v, [0.2, 2 * 0.05 * np.pi * np.cos(0.5 * np.pi)], atol=1e-15)
+    x, v = sinusoidal_target(5.0, 0.04, jnp.zeros(2), amplitude=0.4)
+    np.testing.assert_allclose(x, [0.2, 0.4 * np.sin(0.25 * np.pi)], atol=1e-15)
+    np.testing.assert_allclose(v, [0.04, 0.4 * 0.05 * np.pi * np.cos(0.25 * np.pi)], atol=1e-15)
 
 
 def test_bad_genomes():

@@ -1,5 +1,7 @@
 """Closed-loop tracking rollouts of PID genomes, batched."""
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -54,31 +56,71 @@ def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
 
 SHARD_SCRIPT = """
 import os, sys, json
-os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=" + sys.argv[1]
+devices, processes = int(sys.argv[1]), int(sys.argv[2])
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=" + str(devices)
 import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 from fishjax.optimize import make_population_evaluator, tracking_setup
 cfg = tracking_setup("quick", t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64",
                      pop_size=3)
-ev = make_population_evaluator(cfg)
+ev = make_population_evaluator(cfg, processes=processes)
 X = np.array([[0.1, 0, 0, 0.1, 0, 0], [0.3, 0.01, 0.5, 0.05, 0, 0.2], [0.2, 0, 1, 0, 0, 0.5]])
 F, flags = ev(X)
-print(json.dumps({"devices": jax.device_count(), "F": F.tolist(), "flags": flags.tolist()}))
+print(json.dumps({"devices": jax.device_count(), "processes": ev.processes, "F": F.tolist(),
+                  "flags": flags.tolist()}), flush=True)
+if len(sys.argv) > 3:                  # hang with the workers alive, to be killed
+    import time
+    time.sleep(600)
 """
 
 
-def test_population_sharded_over_two_devices_matches_one(tmp_path):
+def _shard_run(tmp_path, *args):
     import json
     import subprocess
     import sys
     script = tmp_path / "shard.py"
     script.write_text(SHARD_SCRIPT)
-    out = {}
-    for n in (1, 2):
-        res = subprocess.run([sys.executable, str(script), str(n)], capture_output=True, text=True,
-                             check=True, timeout=300)
-        out[n] = json.loads(res.stdout.strip().splitlines()[-1])
-    assert out[1]["devices"] == 1 and out[2]["devices"] == 2
-    np.testing.assert_allclose(out[2]["F"], out[1]["F"], rtol=1e-9)
-    assert out[2]["flags"] == [0, 0, 0]
+    res = subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True,
+                         text=True, check=True, timeout=300)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_population_sharded_over_two_devices_or_two_processes_matches_one(tmp_path):
+    one = _shard_run(tmp_path, 1, 1)
+    two_devices = _shard_run(tmp_path, 2, 1)
+    two_processes = _shard_run(tmp_path, 1, 2)
+    assert one["devices"] == 1 and two_devices["devices"] == 2
+    assert two_processes["processes"] == 2
+    np.testing.assert_allclose(two_devices["F"], one["F"], rtol=1e-9)
+    np.testing.assert_allclose(two_processes["F"], one["F"], rtol=1e-9)
+    assert two_devices["flags"] == two_processes["flags"] == [0, 0, 0]
+
+
+def test_population_workers_die_with_a_killed_parent(tmp_path):
+    import subprocess
+    import sys
+    import time
+    script = tmp_path / "shard.py"
+    script.write_text(SHARD_SCRIPT)
+    proc = subprocess.Popen([sys.executable, str(script), "1", "2", "hang"],
+                            stdout=subprocess.PIPE, text=True)
+    assert '"processes": 2' in proc.stdout.readline()      # evaluated on 2 live workers
+    children = [int(p) for p in open(f"/proc/{proc.pid}/task/{proc.pid}/children").read().split()]
+    assert len(children) == 2
+    proc.kill()
+    proc.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(os.path.exists(f"/proc/{c}") for c in children):
+        time.sleep(0.1)
+    alive = [c for c in children if os.path.exists(f"/proc/{c}")
+             and open(f"/proc/{c}/stat").read().split()[2] != "Z"]
+    assert alive == []
+
+
+def test_population_processes_must_be_a_positive_integer():
+    import pytest
+
+    from fishjax.optimize import make_population_evaluator, tracking_setup
+    with pytest.raises(ValueError, match="processes must be an integer >= 1"):
+        make_population_evaluator(tracking_setup("quick"), processes=0)

@@ -1,0 +1,150 @@
+"""A population evaluated over the CPU's cores: one worker process pinned to each core,
+each running its share of the genomes as one jitted, vmapped rollout.
+
+Why not one process: in JAX 0.10 the CPU FFT runs on one thread even for a batched
+transform, and XLA's forced host devices share one thread pool, so a vmapped population
+in one process keeps about one core busy (benchmarks/README.md, population table).
+design/performance.md measured 2.3x the vmap(16) throughput of the flow step from two
+processes pinned to one core each. For the quick-preset swimmer two pinned workers
+evaluate 8 genomes in 0.47x the time of one process (6.7 s against 14.2 s for t = 0.5);
+on one core, vmap beat ``lax.map`` for this scene (7.1 s against 9.0 s for 4 genomes),
+unlike the flow step alone, so each worker vmaps its share. On a GPU host none of this applies: the population is one
+vmapped call, sharded over the devices (:func:`fishjax.optimize.population_sharding`).
+
+A worker is started with its parent's thread pinned to the worker's core, so the child
+inherits the mask before JAX sizes its thread pool; it dies with its parent (Linux
+``PR_SET_PDEATHSIG``, and end of file on its pipe elsewhere), so a killed optimisation
+leaves no orphans computing.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+
+
+def usable_cores() -> list[int]:
+    """The cores this process may run on (its affinity mask), sorted."""
+    return sorted(os.sched_getaffinity(0))
+
+
+def _die_with_parent() -> None:
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def serve(requests, replies) -> None:
+    """Worker loop (``python -m fishjax.workers FD``): read the run configuration, build
+    its evaluator, then answer each pickled ``X`` with ``("ok", (F, flags))`` until
+    ``None`` or end of file; a failure is answered ``("error", message)``."""
+    _die_with_parent()
+    import jax
+
+    def reply(obj):
+        pickle.dump(obj, replies)
+        replies.flush()
+
+    try:
+        cfg = pickle.load(requests)
+        if cfg["dtype"] == "float64":
+            jax.config.update("jax_enable_x64", True)
+        from .optimize import local_evaluator
+
+        evaluate = local_evaluator(cfg)
+        reply(("ready", None))
+        while (X := pickle.load(requests)) is not None:
+            reply(("ok", evaluate(X)))
+    except (EOFError, BrokenPipeError):
+        return
+    except Exception as e:  # reported to the parent, which raises it
+        reply(("error", f"{type(e).__name__}: {e}"))
+
+
+class CorePool:
+    """``pool(X (N, 6)) -> (F (N, 3), flags (N,))`` over one worker process per core.
+
+    Workers are plain subprocesses (``python -m fishjax.workers``), so a script or a
+    notebook needs no ``if __name__ == "__main__"`` guard. The genomes are split into
+    contiguous shares (``numpy.array_split``), one per worker; calls with the same N
+    compile nothing new after the first. ``close()``, garbage collection or the parent's
+    exit stops the workers.
+    """
+
+    def __init__(self, cfg: dict, cores: list[int]):
+        if len(cores) < 1:
+            raise ValueError(f"cores must name at least one core; got {cores}")
+        own = os.sched_getaffinity(0)
+        self._procs, self._replies = [], []
+        try:
+            for core in cores:
+                os.sched_setaffinity(0, {core})  # this thread's mask, inherited by the child
+                r, w = os.pipe()
+                proc = subprocess.Popen([sys.executable, "-m", "fishjax.workers", str(w)],
+                                        stdin=subprocess.PIPE, pass_fds=(w,))
+                os.close(w)
+                self._procs.append(proc)
+                self._replies.append(os.fdopen(r, "rb"))
+                pickle.dump(cfg, proc.stdin)
+                proc.stdin.flush()
+        finally:
+            os.sched_setaffinity(0, own)
+        for k in range(len(self._procs)):
+            self._receive(k)
+
+    def _receive(self, k: int):
+        try:
+            kind, value = pickle.load(self._replies[k])
+        except EOFError:
+            self.close()
+            raise RuntimeError("a population worker process died (out of memory?)") from None
+        if kind == "error":
+            self.close()
+            raise RuntimeError(f"a population worker failed: {value}")
+        return value
+
+    def __len__(self) -> int:
+        return len(self._procs)
+
+    @property
+    def pids(self) -> list[int]:
+        """The workers' process ids."""
+        return [p.pid for p in self._procs]
+
+    def __call__(self, X):
+        X = np.asarray(X, float)
+        shares = [s for s in np.array_split(X, len(self._procs)) if len(s)]
+        for proc, share in zip(self._procs, shares):
+            pickle.dump(share, proc.stdin)
+            proc.stdin.flush()
+        out = [self._receive(k) for k in range(len(shares))]
+        return (np.concatenate([F for F, _ in out]), np.concatenate([f for _, f in out]))
+
+    def close(self) -> None:
+        for proc, replies in zip(self._procs, self._replies):
+            try:
+                pickle.dump(None, proc.stdin)
+                proc.stdin.close()
+            except (OSError, ValueError):
+                pass
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            replies.close()
+        self._procs, self._replies = [], []
+
+    def __del__(self):
+        self.close()
+
+
+if __name__ == "__main__":
+    serve(sys.stdin.buffer, os.fdopen(int(sys.argv[1]), "wb"))
