@@ -8,6 +8,8 @@ Implementations, all float32, grids 128^2, 256^2, 512x256, batch 1 and 16 (vmap)
 - ``fishjax-cn``: fishjax's default step (AB2 + Crank-Nicolson, projection in Fourier
   space, two FFT pairs);
 - ``fishjax-explicit``: fishjax with explicit viscosity (one FFT pair);
+- ``*-processes`` (batch 16): the batch split over one process pinned per core, each
+  running its share with ``lax.map``, as fishjax runs a population on a CPU;
 - ``numpy-cn`` / ``numpy-explicit``: the same two steps in NumPy + scipy.fft;
 - ``jax-cfd``: jax-cfd 0.2.1's ``semi_implicit_navier_stokes`` (staggered FVM, van Leer,
   ``solve_fast_diag``), in its own virtual environment with the JAX it supports (0.4.28);
@@ -70,6 +72,47 @@ def fishjax_step(nx, ny, batch, viscous, n_steps, repeats):
         state = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), state)
         run = jax.vmap(run)
     return _best(jax.jit(run), state, repeats) / (n_steps * nx * ny * batch) * 1e9
+
+
+def fishjax_step_processes(nx, ny, batch, viscous, n_steps, repeats):
+    """Per-simulation cost of ``batch`` simulations split over one process pinned per core
+    (fishjax's CPU population layout, :mod:`fishjax.workers`), each running its share with
+    ``lax.map``; all start together, the slowest sets the time."""
+    from fishjax.workers import pinned_popen, usable_cores
+
+    cores = usable_cores()
+    share = batch // len(cores)
+    procs = [pinned_popen([sys.executable, __file__, "--worker", str(nx), str(ny), str(share),
+                           viscous, str(n_steps), str(repeats)], core,
+                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+             for core in cores]
+    for p in procs:
+        assert p.stdout.readline().strip() == "ready"
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    elapsed = max(float(p.communicate()[0]) for p in procs)
+    return elapsed / (repeats * n_steps * nx * ny * share * len(cores)) * 1e9
+
+
+def _worker(nx, ny, share, viscous, n_steps, repeats):
+    """Child of :func:`fishjax_step_processes`: compile, wait for "go", time the runs."""
+    grid = Grid(nx, ny, 2 * np.pi * nx / ny, 2 * np.pi)
+    config = fluid.FlowConfig(grid, viscous=viscous)
+    params = fluid.FlowParams(re=jnp.asarray(1e3, jnp.float32),
+                              dt=jnp.asarray(0.2 * grid.hx, jnp.float32))
+    state = fluid.init_flow_state(config, random_solenoidal(grid, dtype="float32"), params)
+    state = jax.tree.map(lambda a: jnp.broadcast_to(a, (share,) + a.shape), state)
+    step = fluid.make_flow_step(config)
+    one = lambda s: jax.lax.scan(lambda s, _: (step(s, params), None), s, None, length=n_steps)[0]
+    run = jax.jit(lambda s: jax.lax.map(one, s))
+    jax.block_until_ready(run(state))
+    print("ready", flush=True)
+    sys.stdin.readline()
+    t = time.perf_counter()
+    for _ in range(repeats):
+        jax.block_until_ready(run(state))
+    print(time.perf_counter() - t, flush=True)
 
 
 def fft_pair(nx, ny, batch, n_steps, repeats):
@@ -157,8 +200,9 @@ def jaxcfd_records(cases):
 
 
 def table(records) -> str:
-    impls = ["fishjax-explicit", "fishjax-cn", "jax-cfd", "numpy-explicit", "numpy-cn",
-             "fft-pair", "limit-fishjax-explicit", "limit-fishjax-cn"]
+    impls = ["fishjax-explicit", "fishjax-explicit-processes", "fishjax-cn",
+             "fishjax-cn-processes", "jax-cfd", "numpy-explicit", "numpy-cn", "fft-pair",
+             "limit-fishjax-explicit", "limit-fishjax-cn"]
     cols = [(nx, ny, b) for nx, ny in GRIDS for b in BATCHES]
     idx = {(r["impl"], r["nx"], r["ny"], r["batch"]): r["ns_per_cell_step"] for r in records}
     head = "| implementation | " + " | ".join(f"{nx}x{ny} B={b}" for nx, ny, b in cols) + " |"
@@ -168,18 +212,24 @@ def table(records) -> str:
         if any(v is not None for v in vals):
             lines.append(f"| {impl} | " + " | ".join("-" if v is None else f"{v:.2f}" for v in vals)
                          + " |")
+    def ratio_row(label, num, den):
+        vals = [idx[(num, *c)] / idx[(den, *c)] if (num, *c) in idx and (den, *c) in idx
+                else None for c in cols]
+        if any(v is not None for v in vals):
+            lines.append(f"| {label} | " + " | ".join("-" if v is None else f"{v:.2f}" for v in vals)
+                         + " |")
+
     for impl in ("fishjax-explicit", "fishjax-cn"):
-        r_cfd = [idx[(impl, *c)] / idx[("jax-cfd", *c)] for c in cols if ("jax-cfd", *c) in idx]
-        r_lim = [idx[(impl, *c)] / idx[(f"limit-{impl}", *c)] for c in cols]
-        if r_cfd:
-            lines.append(f"| {impl} / jax-cfd | " + " | ".join(f"{v:.2f}" for v in r_cfd) + " |")
-        lines.append(f"| {impl} / its limit | " + " | ".join(f"{v:.2f}" for v in r_lim) + " |")
+        ratio_row(f"{impl} / jax-cfd", impl, "jax-cfd")
+        ratio_row(f"{impl}-processes / jax-cfd", f"{impl}-processes", "jax-cfd")
+        ratio_row(f"{impl} / its limit", impl, f"limit-{impl}")
     return "\n".join(lines)
 
 
-def write_readme_section(name: str, body: str) -> None:
-    """Replace the section between ``<!-- name -->`` markers in benchmarks/README.md."""
-    path = os.path.join(HERE, "README.md")
+def write_readme_section(name: str, body: str, path: str | None = None) -> None:
+    """Replace the section between ``<!-- name -->`` markers in ``path`` (default
+    benchmarks/README.md), or append it."""
+    path = path or os.path.join(HERE, "README.md")
     text = open(path).read() if os.path.exists(path) else "# fishjax benchmarks\n"
     start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
     block = f"{start}\n{body}\n{end}"
@@ -191,6 +241,9 @@ def write_readme_section(name: str, body: str) -> None:
 
 
 def main():
+    if sys.argv[1:2] == ["--worker"]:
+        nx, ny, share, viscous, n, reps = sys.argv[2:]
+        return _worker(int(nx), int(ny), int(share), viscous, int(n), int(reps))
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-jaxcfd", action="store_true")
@@ -210,6 +263,9 @@ def main():
             n = max(5, int(4e6 // (nx * ny * b)))
             for viscous, impl in (("explicit", "fishjax-explicit"), ("crank-nicolson", "fishjax-cn")):
                 add(impl, nx, ny, b, fishjax_step(nx, ny, b, viscous, n, reps), jax=jax.__version__)
+                if b > 1:
+                    add(f"{impl}-processes", nx, ny, b,
+                        fishjax_step_processes(nx, ny, b, viscous, n, reps), jax=jax.__version__)
             pair = fft_pair(nx, ny, b, n, reps)
             add("fft-pair", nx, ny, b, pair)
             for impl in ("fishjax-explicit", "fishjax-cn"):

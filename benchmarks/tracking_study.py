@@ -8,7 +8,8 @@ reduced scale, resumable.
 
 Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
 Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
-amplitude) scaled by ``SPEED_SCALE`` = 1/5 to fishjax's slower swimmer, and one straight
+amplitude and start distance) scaled by ``SPEED_SCALE`` = 1/5 to fishjax's slower
+swimmer, and one straight
 scene at the seed's unscaled v = 0.2 (``seed-speed``). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
 gains, the population evaluated by one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
@@ -30,15 +31,17 @@ from fishjax.optimize import make_population_evaluator, optimize, tracking_setup
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-#: The seed's target speeds scaled by 1/5 (and the sinusoid's amplitude with them):
+#: The target's path scaled by 1/5 (speed, the sinusoid's amplitude, the start distance):
 #: fishjax's h = 0.05 swimmer peaks at U of about 0.05 (alpha_max = 0.25,
 #: docs/free_swimming.md), a fifth of what the seed's targets need, so at the seed's
 #: speeds every controller saturates at alpha_max and the front collapses (the
 #: ``seed-speed`` scene shows it); scaled, the three speeds are 0.4, 0.8 and 1.2 times
-#: the top speed: one the swimmer catches, one it barely can, one out of its reach.
+#: the top speed (one the swimmer catches, one it barely can, one out of its reach), and
+#: the 0.2 L start gap is one the swimmer can close within the run.
 SPEED_SCALE = 0.2
 SCENES = {f"{path}-v{v}": {"target": path, "target_speed": round(SPEED_SCALE * v, 6),
-                           "target_amplitude": SPEED_SCALE * 2.0}
+                           "target_amplitude": SPEED_SCALE * 2.0,
+                           "target_offset": [SPEED_SCALE * 1.0, 0.0]}
           for path in ("straight", "sinusoidal") for v in (0.1, 0.2, 0.3)}
 SCENES.update({f"re{re:.0f}": {**SCENES["straight-v0.2"], "re": re} for re in (250.0, 1000.0)})
 SCENES["seed-speed"] = {"target_speed": 0.2}     # straight, v = 0.2 unscaled
@@ -75,6 +78,17 @@ def claims(summaries: dict) -> dict:
         out["S12 C_ot and E decrease with Re (medians of the fronts, Re 250/500/1000)"] = {
             "C_ot": (cot, bool(np.all(np.diff(cot) < 0))),
             "E": (energy, bool(np.all(np.diff(energy) < 0)))}
+    shift, flat = {}, {}
+    for path in ("straight", "sinusoidal"):
+        keys = [f"{path}-v{v}" for v in (0.1, 0.2, 0.3)]
+        if all(k in summaries for k in keys):
+            e, energy, cot = ([med(k, j) for k in keys] for j in (0, 2, 1))
+            shift[path] = ({"e": e, "E": energy},
+                           bool(np.all(np.diff(e) > 0) and np.all(np.diff(energy) > 0)))
+            flat[path] = (cot, bool(np.max(np.abs(np.asarray(cot) / np.mean(cot) - 1)) <= 0.25))
+    if shift:
+        out["S12 the E(e) front shifts up and right with v (medians of e and E rise)"] = shift
+        out["S12 C_ot nearly independent of v (medians within 25% of their mean)"] = flat
     s13 = {}
     for k, s in summaries.items():
         F, X, triv = s["F"], s["X"], s["trivial_mask"]
@@ -85,34 +99,66 @@ def claims(summaries: dict) -> dict:
     return out
 
 
+#: Scenes whose two controllers of [S] Fig. 5 are re-simulated for the report.
+FIG5 = ("straight-v0.2", "sinusoidal-v0.2")
+
+
+def _fmt(x) -> str:
+    return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.3g}"
+
+
 def table(preset: str):
-    files = sorted(f for f in os.listdir(os.path.join(HERE, "results", "tracking"))
-                   if f.startswith(preset + "_") and f.endswith(".h5"))
-    summaries = {}
-    for f in files:
-        name = f[len(preset) + 1:-3]
-        path = os.path.join(HERE, "results", "tracking", f)
+    """Summaries, figures, claims; ``benchmarks/results/tracking_study.json`` and the
+    generated section of ``docs/tracking_study.md``."""
+    import h5py
+    import sys
+
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+
+    folder = os.path.join(HERE, "results", "tracking")
+    names = [n for n in SCENES if os.path.exists(os.path.join(folder, f"{preset}_{n}.h5"))]
+    summaries, wall = {}, {}
+    for name in names:
+        path = os.path.join(folder, f"{preset}_{name}.h5")
         summaries[name] = summarize(path)
-        make_report(path, out_dir=os.path.join(HERE, "results", "tracking", f"{preset}_{name}_report"))
+        with h5py.File(path, "r") as f:
+            wall[name] = float(np.sum(f["seconds"][: int(f.attrs["complete"])]))
+        make_report(path, out_dir=os.path.join(folder, f"{preset}_{name}_report"),
+                    trajectories=name in FIG5)
     checks = claims(summaries)
-    cfg = next(iter(summaries.values()))["config"] if summaries else {}
+    cfg = summaries[names[0]]["config"] if names else {}
     scale = {k: cfg.get(k) for k in ("pop_size", "n_gen", "t_end", "t_forward", "t_heading", "box",
-                                     "cells_per_length", "alpha_max", "delta")}
-    rows = ["| scene | evaluated | infeasible | non-dominated | trivial | rho(e,C_ot) | rho(e,E) | "
-            "rho(C_ot,E) | min e | min C_ot | min E |", "|---" * 11 + "|"]
+                                     "cells_per_length", "alpha_max", "delta", "dt")}
+    rows = ["| scene | target | v | Re | evaluated | infeasible | non-dominated | trivial | "
+            "rho(e,C_ot) | rho(e,E) | rho(C_ot,E) | min e | min C_ot | min E | wall s |",
+            "|---" * 15 + "|"]
     for k, s in summaries.items():
-        p, F = s["pearson"], s["F"]
-        rows.append(f"| {k} | {s['evaluated']} | {s['infeasible']} | {s['non_dominated']} | "
-                    f"{s['trivial']} | {p['error_cot']:.2f} | {p['error_energy']:.2f} | "
-                    f"{p['cot_energy']:.2f} | {F[:, 0].min():.3g} | {F[:, 1].min():.3g} | "
-                    f"{F[:, 2].min():.3g} |")
-    json.dump({"preset": preset, "scale": scale, "claims": checks,
+        p, F, c = s["pearson"], s["F"], s["config"]
+        rows.append(f"| {k} | {c['target']} | {c['target_speed']:g} | {c['re']:g} | "
+                    f"{s['evaluated']} | {s['infeasible']} | {s['non_dominated']} | "
+                    f"{s['trivial']} | {_fmt(p['error_cot'])} | {_fmt(p['error_energy'])} | "
+                    f"{_fmt(p['cot_energy'])} | {F[:, 0].min():.3g} | {F[:, 1].min():.3g} | "
+                    f"{F[:, 2].min():.3g} | {wall[k]:.0f} |")
+    verdicts = ["| claim | scene | value | holds |", "|---|---|---|---|"]
+    for claim, res in checks.items():
+        for scene, (value, ok) in res.items():
+            verdicts.append(f"| {claim} | {scene} | {json.dumps(value, default=_fmt)} | "
+                            f"{'yes' if ok else '**no**'} |")
+    json.dump({"preset": preset, "scale": scale, "speed_scale": SPEED_SCALE, "claims": checks,
+               "wall_s": wall,
                "scenes": {k: {kk: vv for kk, vv in s.items() if kk not in ("X", "F", "trivial_mask", "config")}
                           for k, s in summaries.items()}},
               open(os.path.join(HERE, "results", "tracking_study.json"), "w"), indent=1, default=float)
-    print(f"scale: {scale}\n" + "\n".join(rows))
-    for claim, res in checks.items():
-        print(f"\n{claim}:\n  " + json.dumps(res, default=float))
+    body = "\n".join([
+        f"Preset `{preset}`: " + ", ".join(f"{k} = {v}" for k, v in scale.items()) +
+        f"; the target's speed, the sinusoid's amplitude (2 -> {2 * SPEED_SCALE:g}) and its "
+        f"start distance (1 -> {SPEED_SCALE:g}) scaled by {SPEED_SCALE:g} except in "
+        "`seed-speed`. Correlations over each scene's non-trivial "
+        "non-dominated set of all logged generations. Generated by "
+        "`python benchmarks/tracking_study.py --table`.", "", *rows, "", *verdicts])
+    write_readme_section("tracking", body, os.path.join(HERE, "..", "docs", "tracking_study.md"))
+    print(body)
 
 
 def main():

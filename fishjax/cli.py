@@ -123,6 +123,8 @@ def _optimize(args, extra) -> int:
                       ("solid_update", str)):
         p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
     p.add_argument("--box", type=float, nargs=2)
+    p.add_argument("--target-offset", type=float, nargs=2, dest="target_offset",
+                   help="the target's start relative to the swimmer's CoM (default 1 0)")
     ns = p.parse_args(extra)
     if ns.cpu_devices:
         import os

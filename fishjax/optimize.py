@@ -180,7 +180,8 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {preset!r}")
     cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
-               target="straight", target_speed=0.2, target_amplitude=2.0, kernel="peskin4",
+               target="straight", target_speed=0.2, target_amplitude=2.0,
+               target_offset=(1.0, 0.0), kernel="peskin4",
                solid_update="implicit", dtype="float32", dt=None, seed=0, preset=preset)
     cfg.update(PRESETS[preset])
     unknown = set(overrides) - set(cfg)
@@ -188,6 +189,7 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
         raise ValueError(f"unknown optimisation settings {sorted(unknown)}")
     cfg.update(overrides)
     cfg["box"] = list(cfg["box"])
+    cfg["target_offset"] = list(cfg["target_offset"])
     return cfg
 
 
@@ -208,7 +210,7 @@ def tracking_scene(cfg: dict):
 
     Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
     `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
-    `target_amplitude`,
+    `target_amplitude`, `target_offset`,
     `box`, `cells_per_length`, `kernel`, `solid_update`, `dtype`, `dt` (None:
     :func:`fishjax.swim.default_dt`).
     """
@@ -226,7 +228,8 @@ def tracking_scene(cfg: dict):
                             t_forward=cfg["t_forward"], t_heading=cfg["t_heading"])
     scene = TrackingScene(swimmer=swimmer, controller=ctrl, target=cfg["target"],
                           target_speed=cfg["target_speed"],
-                          target_amplitude=cfg["target_amplitude"], t_end=cfg["t_end"],
+                          target_amplitude=cfg["target_amplitude"],
+                          target_offset=tuple(cfg["target_offset"]), t_end=cfg["t_end"],
                           steps_per_control=steps)
     return scene, cfg["dt_c"] / steps
 

@@ -5,7 +5,8 @@
 - ``correlations.png`` and the JSON summary: Pearson correlations of the three objectives
   over the non-trivial non-dominated set (Fig. 8);
 - ``kp_vs_error.png``: k_p,position against the tracking error, with trivial non-swimmers
-  (error above half the largest error, [S] 4.2.3) marked (Fig. 9);
+  (error above half the largest error, [S] 4.2.3, and no better than staying still:
+  :func:`summarize`) marked (Fig. 9);
 - ``trajectories.png`` (with ``trajectories=True``): the CoM paths of the minimum-error
   controller and of the minimum-strain-energy controller among those with moderate error,
   against the target, re-simulated with the run's own configuration (Fig. 5).
@@ -41,21 +42,53 @@ def load_run(path):
     return cfg, X.reshape(-1, 6), F.reshape(-1, 3), flags.reshape(-1)
 
 
+def still_error(cfg: dict) -> float | None:
+    """The tracking error ``e`` ([S] eq. 12) of a swimmer that stays at its start facing
+    +x: a controller that does no better does not swim toward the target. None for a run
+    whose configuration names no tracking scene (a custom evaluator)."""
+    if "target" not in cfg:
+        return None
+    import jax
+    import jax.numpy as jnp
+
+    from .controller import heading_error, position_error, sinusoidal_target, straight_target
+
+    n = max(1, int(round(cfg["t_end"] / cfg["dt_c"])))
+    start = jnp.asarray(cfg["target_offset"], jnp.float64 if jax.config.x64_enabled else jnp.float32)
+
+    def e(t):
+        if cfg["target"] == "straight":
+            x, v = straight_target(t, cfg["target_speed"], start)
+        else:
+            x, v = sinusoidal_target(t, cfg["target_speed"], start, cfg["target_amplitude"])
+        return (jnp.abs(position_error(x, v))
+                + jnp.abs(heading_error(x, jnp.asarray([1.0, 0.0], x.dtype))))
+
+    return float(jnp.mean(jax.vmap(e)(jnp.arange(n) * cfg["dt_c"])))
+
+
 def summarize(path) -> dict:
-    """The non-dominated set, the trivial-solution cut and the Pearson correlations."""
+    """The non-dominated set, the trivial-solution cut and the Pearson correlations.
+
+    Trivial (non-swimmers, [S] 4.2.3): an error above half the front's largest, as the
+    seed cuts, *and* not below :func:`still_error`; the second condition keeps the
+    seed's cut from discarding a whole front whose errors span a narrow range."""
     cfg, X, F, flags = load_run(path)
     ok = flags == 0
     X, F = X[ok], F[ok]
     nd = non_dominated(F)
     Xn, Fn = X[nd], F[nd]
+    e_still = still_error(cfg)
     trivial = Fn[:, 0] > 0.5 * Fn[:, 0].max()
+    if e_still is not None:
+        trivial &= Fn[:, 0] >= e_still
     sel = Fn[~trivial] if (~trivial).sum() >= 3 else Fn
 
     def pearson(a, b):
         return float(np.corrcoef(a, b)[0, 1]) if len(a) >= 3 and np.std(a) > 0 and np.std(b) > 0 else float("nan")
 
     return {"config": cfg, "evaluated": int(len(flags)), "infeasible": int((~ok).sum()),
-            "non_dominated": int(nd.sum()), "trivial": int(trivial.sum()),
+            "non_dominated": int(nd.sum()), "trivial": int(trivial.sum()), "still_error": e_still,
             "pearson": {"error_cot": pearson(sel[:, 0], sel[:, 1]),
                         "error_energy": pearson(sel[:, 0], sel[:, 2]),
                         "cot_energy": pearson(sel[:, 1], sel[:, 2])},

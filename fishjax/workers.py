@@ -32,6 +32,18 @@ def usable_cores() -> list[int]:
     return sorted(os.sched_getaffinity(0))
 
 
+def pinned_popen(args: list[str], core: int, **kwargs) -> subprocess.Popen:
+    """``subprocess.Popen(args)`` with the child pinned to ``core``: this thread's
+    affinity mask is set for the fork and restored, so the child holds the mask before
+    its first instruction (before JAX sizes its thread pool)."""
+    own = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {core})
+    try:
+        return subprocess.Popen(args, **kwargs)
+    finally:
+        os.sched_setaffinity(0, own)
+
+
 def _die_with_parent() -> None:
     try:
         import ctypes
@@ -82,21 +94,16 @@ class CorePool:
     def __init__(self, cfg: dict, cores: list[int]):
         if len(cores) < 1:
             raise ValueError(f"cores must name at least one core; got {cores}")
-        own = os.sched_getaffinity(0)
         self._procs, self._replies = [], []
-        try:
-            for core in cores:
-                os.sched_setaffinity(0, {core})  # this thread's mask, inherited by the child
-                r, w = os.pipe()
-                proc = subprocess.Popen([sys.executable, "-m", "fishjax.workers", str(w)],
-                                        stdin=subprocess.PIPE, pass_fds=(w,))
-                os.close(w)
-                self._procs.append(proc)
-                self._replies.append(os.fdopen(r, "rb"))
-                pickle.dump(cfg, proc.stdin)
-                proc.stdin.flush()
-        finally:
-            os.sched_setaffinity(0, own)
+        for core in cores:
+            r, w = os.pipe()
+            proc = pinned_popen([sys.executable, "-m", "fishjax.workers", str(w)], core,
+                                stdin=subprocess.PIPE, pass_fds=(w,))
+            os.close(w)
+            self._procs.append(proc)
+            self._replies.append(os.fdopen(r, "rb"))
+            pickle.dump(cfg, proc.stdin)
+            proc.stdin.flush()
         for k in range(len(self._procs)):
             self._receive(k)
 

@@ -160,3 +160,17 @@ def test_report_figures_and_correlations(tmp_path, capsys):
     F = np.array([[1, 2, 3], [2, 1, 3], [2, 2, 4], [1, 2, 3.5]])
     assert list(non_dominated(F)) == [True, True, False, False]
     assert main(["report", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
+    from fishjax.optimize import tracking_setup
+    from fishjax.report import still_error
+    t = np.arange(100) * 0.01
+    cfg = tracking_setup("quick", t_end=1.0, target_speed=0.2)
+    assert still_error(cfg) == pytest.approx(np.mean(1 + 0.2 * t), rel=1e-12)
+    cfg = tracking_setup("quick", t_end=1.0, target="sinusoidal", target_speed=0.04,
+                         target_amplitude=0.4, target_offset=[0.2, 0.0])
+    r = np.stack([0.2 + 0.04 * t, 0.4 * np.sin(0.05 * np.pi * t)], 1)
+    ref = np.mean(np.linalg.norm(r, axis=1) + np.abs(np.arctan2(r[:, 1], r[:, 0])))
+    assert still_error(cfg) == pytest.approx(ref, rel=1e-12)
+    assert still_error({"pop_size": 8}) is None
