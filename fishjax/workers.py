@@ -8,8 +8,9 @@ design/performance.md measured 2.3x the vmap(16) throughput of the flow step fro
 processes pinned to one core each. For the quick-preset swimmer two pinned workers
 evaluate 8 genomes in 0.47x the time of one process (6.7 s against 14.2 s for t = 0.5);
 on one core, vmap beat ``lax.map`` for this scene (7.1 s against 9.0 s for 4 genomes),
-unlike the flow step alone, so each worker vmaps its share. On a GPU host none of this applies: the population is one
-vmapped call, sharded over the devices (:func:`fishjax.optimize.population_sharding`).
+unlike the flow step alone, so each worker vmaps its share. On a GPU host none of this
+applies: the population is one vmapped call, sharded over the devices
+(:func:`fishjax.optimize.population_sharding`).
 
 A worker is started with its parent's thread pinned to the worker's core, so the child
 inherits the mask before JAX sizes its thread pool; it dies with its parent (Linux
