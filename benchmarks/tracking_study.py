@@ -66,6 +66,9 @@ def claims(summaries: dict) -> dict:
     rho = {k: s["pearson"] for k, s in summaries.items()}
     out["S10 rho(e, E) < -0.9 in every dataset"] = {
         k: (r["error_energy"], bool(r["error_energy"] < -0.9)) for k, r in rho.items()}
+    out["S10 on every evaluated genome: rho(e, E) < -0.9"] = {
+        k: (s["pearson_all"]["error_energy"], bool(s["pearson_all"]["error_energy"] < -0.9))
+        for k, s in summaries.items()}
     out["S11 rho(e, C_ot) ~ -rho(C_ot, E): signs opposite, magnitudes within 0.2"] = {
         k: ((r["error_cot"], r["cot_energy"]),
             bool(np.sign(r["error_cot"]) == -np.sign(r["cot_energy"])
@@ -131,15 +134,17 @@ def table(preset: str):
     scale = {k: cfg.get(k) for k in ("pop_size", "n_gen", "t_end", "t_forward", "t_heading", "box",
                                      "cells_per_length", "alpha_max", "delta", "dt")}
     rows = ["| scene | target | v | Re | evaluated | infeasible | non-dominated | trivial | "
-            "rho(e,C_ot) | rho(e,E) | rho(C_ot,E) | min e | min C_ot | min E | wall s |",
-            "|---" * 15 + "|"]
+            "rho(e,C_ot) | rho(e,E) | rho(C_ot,E) | same, all evaluated | e range | "
+            "median C_ot | E range | wall s |", "|---" * 16 + "|"]
     for k, s in summaries.items():
-        p, F, c = s["pearson"], s["F"], s["config"]
+        p, pa, F, c = s["pearson"], s["pearson_all"], s["F"], s["config"]
         rows.append(f"| {k} | {c['target']} | {c['target_speed']:g} | {c['re']:g} | "
                     f"{s['evaluated']} | {s['infeasible']} | {s['non_dominated']} | "
                     f"{s['trivial']} | {_fmt(p['error_cot'])} | {_fmt(p['error_energy'])} | "
-                    f"{_fmt(p['cot_energy'])} | {F[:, 0].min():.3g} | {F[:, 1].min():.3g} | "
-                    f"{F[:, 2].min():.3g} | {wall[k]:.0f} |")
+                    f"{_fmt(p['cot_energy'])} | {_fmt(pa['error_cot'])}, "
+                    f"{_fmt(pa['error_energy'])}, {_fmt(pa['cot_energy'])} | "
+                    f"{F[:, 0].min():.3g}-{F[:, 0].max():.3g} | {np.median(F[:, 1]):.3g} | "
+                    f"{F[:, 2].min():.3g}-{F[:, 2].max():.3g} | {wall[k]:.0f} |")
     verdicts = ["| claim | scene | value | holds |", "|---|---|---|---|"]
     for claim, res in checks.items():
         for scene, (value, ok) in res.items():

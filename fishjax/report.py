@@ -68,7 +68,9 @@ def still_error(cfg: dict) -> float | None:
 
 
 def summarize(path) -> dict:
-    """The non-dominated set, the trivial-solution cut and the Pearson correlations.
+    """The non-dominated set, the trivial-solution cut and the Pearson correlations: over
+    the non-trivial non-dominated set ([S] Fig. 8, ``pearson``) and over every feasible
+    evaluated genome (``pearson_all``, steadier on small runs).
 
     Trivial (non-swimmers, [S] 4.2.3): an error above half the front's largest, as the
     seed cuts, *and* not below :func:`still_error`; the second condition keeps the
@@ -92,6 +94,9 @@ def summarize(path) -> dict:
             "pearson": {"error_cot": pearson(sel[:, 0], sel[:, 1]),
                         "error_energy": pearson(sel[:, 0], sel[:, 2]),
                         "cot_energy": pearson(sel[:, 1], sel[:, 2])},
+            "pearson_all": {"error_cot": pearson(F[:, 0], F[:, 1]),
+                            "error_energy": pearson(F[:, 0], F[:, 2]),
+                            "cot_energy": pearson(F[:, 1], F[:, 2])},
             "X": Xn, "F": Fn, "trivial_mask": trivial}
 
 
