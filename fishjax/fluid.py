@@ -49,9 +49,12 @@ def _pad(f):
 
     Every stencil below reads shifted *slices* of one padded array, which XLA fuses into
     a single loop; ``jnp.roll`` would materialise each shifted copy (measured 1.25x slower
-    on the advection term at 256^2)."""
+    on the advection term at 256^2). The optimisation barrier keeps the padded array one
+    buffer: without it XLA rewrites each slice of the concatenate into its own smaller
+    concatenate and materialises three copies of u per step (the explicit step measured
+    1.18-1.39x slower at 128^2-512x256)."""
     f = jnp.concatenate([f[..., -1:, :], f, f[..., :1, :]], axis=-2)
-    return jnp.concatenate([f[..., -1:], f, f[..., :1]], axis=-1)
+    return jax.lax.optimization_barrier(jnp.concatenate([f[..., -1:], f, f[..., :1]], axis=-1))
 
 
 def _at(fp, i: int, j: int):
