@@ -112,10 +112,11 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     os.makedirs(out_dir, exist_ok=True)
     F, X, triv = s["F"], s["X"], s["trivial_mask"]
     lab = OBJECTIVE_LABELS
-    fig = plt.figure(figsize=(12, 3.6))
+    fig = plt.figure(figsize=(14, 3.8))
     ax = fig.add_subplot(1, 4, 1, projection="3d")
     ax.scatter(F[:, 0], F[:, 1], F[:, 2], c=F[:, 2], s=12)
     ax.set(xlabel=lab[0], ylabel=lab[1], zlabel=lab[2])
+    ax.set_box_aspect(None, zoom=0.8)               # keep the z label inside its panel
     for i, (a, b) in enumerate(((0, 1), (2, 0), (1, 2))):
         ax2 = fig.add_subplot(1, 4, i + 2)
         ax2.scatter(F[~triv, a], F[~triv, b], s=10, label="swimmers")
