@@ -60,7 +60,9 @@ def _best(f, x, repeats):
     return min(out)
 
 
-def fishjax_step(nx, ny, batch, viscous, n_steps, repeats):
+def _flow_run(nx, ny, viscous, n_steps, batch=None):
+    """``(run, state)``: an ``n_steps`` scan of fishjax's flow step for one simulation and
+    a random solenoidal initial state, with a leading axis of ``batch`` copies if given."""
     grid = Grid(nx, ny, 2 * np.pi * nx / ny, 2 * np.pi)
     config = fluid.FlowConfig(grid, viscous=viscous)
     params = fluid.FlowParams(re=jnp.asarray(1e3, jnp.float32),
@@ -68,10 +70,15 @@ def fishjax_step(nx, ny, batch, viscous, n_steps, repeats):
     state = fluid.init_flow_state(config, random_solenoidal(grid, dtype="float32"), params)
     step = fluid.make_flow_step(config)
     run = lambda s: jax.lax.scan(lambda s, _: (step(s, params), None), s, None, length=n_steps)[0]
-    if batch > 1:
+    if batch is not None:
         state = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), state)
-        run = jax.vmap(run)
-    return _best(jax.jit(run), state, repeats) / (n_steps * nx * ny * batch) * 1e9
+    return run, state
+
+
+def fishjax_step(nx, ny, batch, viscous, n_steps, repeats):
+    run, state = _flow_run(nx, ny, viscous, n_steps, batch if batch > 1 else None)
+    f = jax.jit(jax.vmap(run) if batch > 1 else run)
+    return _best(f, state, repeats) / (n_steps * nx * ny * batch) * 1e9
 
 
 def fishjax_step_processes(nx, ny, batch, viscous, n_steps, repeats):
@@ -97,14 +104,7 @@ def fishjax_step_processes(nx, ny, batch, viscous, n_steps, repeats):
 
 def _worker(nx, ny, share, viscous, n_steps, repeats):
     """Child of :func:`fishjax_step_processes`: compile, wait for "go", time the runs."""
-    grid = Grid(nx, ny, 2 * np.pi * nx / ny, 2 * np.pi)
-    config = fluid.FlowConfig(grid, viscous=viscous)
-    params = fluid.FlowParams(re=jnp.asarray(1e3, jnp.float32),
-                              dt=jnp.asarray(0.2 * grid.hx, jnp.float32))
-    state = fluid.init_flow_state(config, random_solenoidal(grid, dtype="float32"), params)
-    state = jax.tree.map(lambda a: jnp.broadcast_to(a, (share,) + a.shape), state)
-    step = fluid.make_flow_step(config)
-    one = lambda s: jax.lax.scan(lambda s, _: (step(s, params), None), s, None, length=n_steps)[0]
+    one, state = _flow_run(nx, ny, viscous, n_steps, share)
     run = jax.jit(lambda s: jax.lax.map(one, s))
     jax.block_until_ready(run(state))
     print("ready", flush=True)

@@ -117,8 +117,8 @@ def _optimize(args, extra) -> int:
                    help="split the population over N CPU devices (threads); set before JAX "
                         "starts, ignored on GPU hosts, where all GPUs are used")
     for name, typ in (("pop_size", int), ("n_gen", int), ("seed", int), ("t_end", float),
-                      ("re", float), ("target_speed", float), ("target_amplitude", float), ("cells_per_length", int),
-                      ("target", str), ("dt", float), ("G", float), ("K0", float),
+                      ("re", float), ("target_speed", float), ("target_amplitude", float),
+                      ("cells_per_length", int), ("target", str), ("dt", float), ("G", float), ("K0", float),
                       ("delta", float), ("alpha_max", float), ("dtype", str),
                       ("solid_update", str)):
         p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)

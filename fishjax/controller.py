@@ -221,3 +221,11 @@ def sinusoidal_target(t, speed, start, amplitude=2.0, omega=0.05 * jnp.pi):
     start = jnp.asarray(start)
     pos = start + jnp.stack([speed * t, amplitude * jnp.sin(omega * t)])
     return pos, jnp.stack([speed + 0.0 * t, amplitude * omega * jnp.cos(omega * t)])
+
+
+def target_state(path: str, t, speed, start, amplitude=2.0):
+    """``(position, velocity)`` of the target on ``path``: ``"straight"``
+    (:func:`straight_target`) or ``"sinusoidal"`` (:func:`sinusoidal_target`)."""
+    if path == "straight":
+        return straight_target(t, speed, start)
+    return sinusoidal_target(t, speed, start, amplitude)

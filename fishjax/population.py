@@ -23,8 +23,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .controller import (ControllerConfig, Gains, control_update, init_controller,
-                         sinusoidal_target, straight_target)
+from .controller import ControllerConfig, Gains, control_update, init_controller, target_state
 from .coupling import SwimmerConfig, SwimParams, init_swim_state, make_swim_step, swim_check
 from .grid import _require
 from .material import Material
@@ -94,11 +93,8 @@ def make_tracking_rollout(scene: TrackingScene):
             com = jnp.sum(dv[:, None] * s.x, 0) / m
             head = jnp.mean(s.x[mesh.head_face], 0)
             tail = jnp.mean(s.x[mesh.tail_face], 0)
-            if scene.target == "straight":
-                xt, vt = straight_target(t, scene.target_speed, start)
-            else:
-                xt, vt = sinusoidal_target(t, scene.target_speed, start,
-                                           scene.target_amplitude)
+            xt, vt = target_state(scene.target, t, scene.target_speed, start,
+                                  scene.target_amplitude)
             cs, (al, ar) = control_update(ctrl, gains, cs, t, com, head, tail, xt, vt)
             p = SwimParams(re=re, dt=dt, material=base.material, alpha_l=al, alpha_r=ar)
             s, st, _ = rollout(step, s, p, 1, scene.steps_per_control, None, check, st)

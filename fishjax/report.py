@@ -51,16 +51,13 @@ def still_error(cfg: dict) -> float | None:
     import jax
     import jax.numpy as jnp
 
-    from .controller import heading_error, position_error, sinusoidal_target, straight_target
+    from .controller import heading_error, position_error, target_state
 
     n = max(1, int(round(cfg["t_end"] / cfg["dt_c"])))
-    start = jnp.asarray(cfg["target_offset"], jnp.float64 if jax.config.x64_enabled else jnp.float32)
+    start = jnp.asarray(cfg["target_offset"], float)
 
     def e(t):
-        if cfg["target"] == "straight":
-            x, v = straight_target(t, cfg["target_speed"], start)
-        else:
-            x, v = sinusoidal_target(t, cfg["target_speed"], start, cfg["target_amplitude"])
+        x, v = target_state(cfg["target"], t, cfg["target_speed"], start, cfg["target_amplitude"])
         return (jnp.abs(position_error(x, v))
                 + jnp.abs(heading_error(x, jnp.asarray([1.0, 0.0], x.dtype))))
 
@@ -89,14 +86,13 @@ def summarize(path) -> dict:
     def pearson(a, b):
         return float(np.corrcoef(a, b)[0, 1]) if len(a) >= 3 and np.std(a) > 0 and np.std(b) > 0 else float("nan")
 
+    def correlations(G):
+        return {"error_cot": pearson(G[:, 0], G[:, 1]), "error_energy": pearson(G[:, 0], G[:, 2]),
+                "cot_energy": pearson(G[:, 1], G[:, 2])}
+
     return {"config": cfg, "evaluated": int(len(flags)), "infeasible": int((~ok).sum()),
             "non_dominated": int(nd.sum()), "trivial": int(trivial.sum()), "still_error": e_still,
-            "pearson": {"error_cot": pearson(sel[:, 0], sel[:, 1]),
-                        "error_energy": pearson(sel[:, 0], sel[:, 2]),
-                        "cot_energy": pearson(sel[:, 1], sel[:, 2])},
-            "pearson_all": {"error_cot": pearson(F[:, 0], F[:, 1]),
-                            "error_energy": pearson(F[:, 0], F[:, 2]),
-                            "cot_energy": pearson(F[:, 1], F[:, 2])},
+            "pearson": correlations(sel), "pearson_all": correlations(F),
             "X": Xn, "F": Fn, "trivial_mask": trivial}
 
 
