@@ -1,18 +1,21 @@
 """Cost of one periodic flow step, in nanoseconds per cell per time step, side by side.
 
-    python benchmarks/fluid_step.py            # full run (about 5 minutes on 2 cores)
-    python benchmarks/fluid_step.py --quick    # fewer repeats
+    python benchmarks/fluid_step.py            # full run, 3 rounds (about 15 minutes on 2 cores)
+    python benchmarks/fluid_step.py --quick --rounds 1    # fewer repeats, one round
 
 Implementations, all float32, grids 128^2, 256^2, 512x256, batch 1 and 16 (vmap):
 
 - ``fishjax-cn``: fishjax's default step (AB2 + Crank-Nicolson, projection in Fourier
   space, two FFT pairs);
 - ``fishjax-explicit``: fishjax with explicit viscosity (one FFT pair);
+- ``*-1core`` (batch 1): one simulation in a process pinned to one core before JAX starts,
+  as the command line runs a single simulation (:func:`fishjax.workers.one_core`);
 - ``*-processes`` (batch 16): the batch split over one process pinned per core, each
   running its share with ``lax.map``, as fishjax runs a population on a CPU;
 - ``numpy-cn`` / ``numpy-explicit``: the same two steps in NumPy + scipy.fft;
 - ``jax-cfd``: jax-cfd 0.2.1's ``semi_implicit_navier_stokes`` (staggered FVM, van Leer,
   ``solve_fast_diag``), in its own virtual environment with the JAX it supports (0.4.28);
+  ``jax-cfd-1core``: the same pinned to one core; ratios use the faster of the two;
 - ``fft-pair``: one ``jnp.fft.rfft2`` + ``irfft2`` of a scalar field;
 - ``limit-*``: the FFT- and memory-bound estimate for each fishjax step,
   ``pairs * t(fft-pair) + bytes / bandwidth`` with the copy bandwidth measured in the same run.
@@ -38,6 +41,7 @@ import scipy.fft as sfft
 from fishjax import fluid
 from fishjax.grid import Grid
 from fishjax.validation.flow_cases import random_solenoidal
+from fishjax.workers import idlest_core, pinned_popen, usable_cores
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 GRIDS = [(128, 128), (256, 256), (512, 256)]
@@ -81,13 +85,11 @@ def fishjax_step(nx, ny, batch, viscous, n_steps, repeats):
     return _best(f, state, repeats) / (n_steps * nx * ny * batch) * 1e9
 
 
-def fishjax_step_processes(nx, ny, batch, viscous, n_steps, repeats):
-    """Per-simulation cost of ``batch`` simulations split over one process pinned per core
-    (fishjax's CPU population layout, :mod:`fishjax.workers`), each running its share with
+def fishjax_step_pinned(nx, ny, batch, viscous, n_steps, repeats, cores):
+    """Per-simulation cost of ``batch`` simulations split over one process pinned to each
+    of ``cores`` before JAX starts (fishjax's CPU population layout, :mod:`fishjax.workers`,
+    or with one core and batch 1 its single-simulation layout), each running its share with
     ``lax.map``; all start together, the slowest sets the time."""
-    from fishjax.workers import pinned_popen, usable_cores
-
-    cores = usable_cores()
     share = batch // len(cores)
     procs = [pinned_popen([sys.executable, __file__, "--worker", str(nx), str(ny), str(share),
                            viscous, str(n_steps), str(repeats)], core,
@@ -103,9 +105,9 @@ def fishjax_step_processes(nx, ny, batch, viscous, n_steps, repeats):
 
 
 def _worker(nx, ny, share, viscous, n_steps, repeats):
-    """Child of :func:`fishjax_step_processes`: compile, wait for "go", time the runs."""
-    one, state = _flow_run(nx, ny, viscous, n_steps, share)
-    run = jax.jit(lambda s: jax.lax.map(one, s))
+    """Child of :func:`fishjax_step_pinned`: compile, wait for "go", time the runs."""
+    one, state = _flow_run(nx, ny, viscous, n_steps, share if share > 1 else None)
+    run = jax.jit(lambda s: jax.lax.map(one, s) if share > 1 else one(s))
     jax.block_until_ready(run(state))
     print("ready", flush=True)
     sys.stdin.readline()
@@ -186,25 +188,40 @@ def _time_np(f):
     return time.perf_counter() - t
 
 
-def jaxcfd_records(cases):
-    """Run jax-cfd in its own virtual environment (built on first use)."""
+def jaxcfd_records(cases, core=None):
+    """Run jax-cfd in its own virtual environment (built on first use), pinned to ``core``
+    from its start if given (records named ``jax-cfd-1core``)."""
     venv = os.path.join(HERE, ".venv-jaxcfd")
     py = os.path.join(venv, "bin", "python")
     if not os.path.exists(py):
         subprocess.run([sys.executable, "-m", "venv", venv], check=True)
         subprocess.run([py, "-m", "pip", "install", "-q", "jax[cpu]==0.4.28", "jax-cfd==0.2.1"],
                        check=True)
-    out = subprocess.run([py, os.path.join(HERE, "_jaxcfd_step.py"), json.dumps(cases)],
-                         check=True, capture_output=True, text=True).stdout
-    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    args = [py, os.path.join(HERE, "_jaxcfd_step.py"), json.dumps(cases)]
+    if core is None:
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
+    else:
+        proc = pinned_popen(args, core, stdout=subprocess.PIPE, text=True)
+    out, _ = proc.communicate()
+    if proc.returncode:
+        raise RuntimeError(f"jax-cfd benchmark failed (exit {proc.returncode})")
+    recs = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    for r in recs:
+        r["impl"] += "" if core is None else "-1core"
+    return recs
 
 
 def table(records) -> str:
-    impls = ["fishjax-explicit", "fishjax-explicit-processes", "fishjax-cn",
-             "fishjax-cn-processes", "jax-cfd", "numpy-explicit", "numpy-cn", "fft-pair",
+    impls = ["fishjax-explicit", "fishjax-explicit-1core", "fishjax-explicit-processes",
+             "fishjax-cn", "fishjax-cn-1core", "fishjax-cn-processes", "jax-cfd",
+             "jax-cfd-1core", "numpy-explicit", "numpy-cn", "fft-pair",
              "limit-fishjax-explicit", "limit-fishjax-cn"]
     cols = [(nx, ny, b) for nx, ny in GRIDS for b in BATCHES]
     idx = {(r["impl"], r["nx"], r["ny"], r["batch"]): r["ns_per_cell_step"] for r in records}
+    for c in cols:     # the faster of jax-cfd's two layouts
+        both = [idx[k] for k in (("jax-cfd", *c), ("jax-cfd-1core", *c)) if k in idx]
+        if both:
+            idx[("jax-cfd-best", *c)] = min(both)
     head = "| implementation | " + " | ".join(f"{nx}x{ny} B={b}" for nx, ny, b in cols) + " |"
     lines = [head, "|---" * (len(cols) + 1) + "|"]
     for impl in impls:
@@ -220,9 +237,11 @@ def table(records) -> str:
                          + " |")
 
     for impl in ("fishjax-explicit", "fishjax-cn"):
-        ratio_row(f"{impl} / jax-cfd", impl, "jax-cfd")
-        ratio_row(f"{impl}-processes / jax-cfd", f"{impl}-processes", "jax-cfd")
-        ratio_row(f"{impl} / its limit", impl, f"limit-{impl}")
+        for layout in ("", "-1core", "-processes"):
+            ratio_row(f"{impl}{layout} / jax-cfd (faster layout)", f"{impl}{layout}",
+                      "jax-cfd-best")
+        for layout in ("", "-1core"):
+            ratio_row(f"{impl}{layout} / its limit", f"{impl}{layout}", f"limit-{impl}")
     return "\n".join(lines)
 
 
@@ -240,6 +259,66 @@ def write_readme_section(name: str, body: str, path: str | None = None) -> None:
     open(path, "w").write(text)
 
 
+def measure(reps: int, jaxcfd: bool) -> tuple[list[dict], float]:
+    """One round: every implementation on every grid and batch, jax-cfd last; returns
+    the records and the copy bandwidth (bytes/s; the ``limit-*`` rows are derived later
+    from the rounds' best FFT pair)."""
+    records = []
+
+    def add(impl, nx, ny, b, ns, **extra):
+        records.append({"impl": impl, "nx": nx, "ny": ny, "batch": b, "dtype": "float32",
+                        "ns_per_cell_step": ns, **extra})
+        print(f"{impl:26s} {nx}x{ny} B={b:<3d} {ns:8.2f} ns/cell/step", flush=True)
+
+    bw = copy_bandwidth(reps)
+    print(f"copy bandwidth {bw / 1e9:.1f} GB/s", flush=True)
+    for nx, ny in GRIDS:
+        for b in BATCHES:
+            n = max(5, int(4e6 // (nx * ny * b)))
+            for viscous, impl in (("explicit", "fishjax-explicit"), ("crank-nicolson", "fishjax-cn")):
+                add(impl, nx, ny, b, fishjax_step(nx, ny, b, viscous, n, reps), jax=jax.__version__)
+                layout = ("-1core", [idlest_core(usable_cores())]) if b == 1 else \
+                    ("-processes", usable_cores())
+                add(impl + layout[0], nx, ny, b,
+                    fishjax_step_pinned(nx, ny, b, viscous, n, reps, layout[1]),
+                    jax=jax.__version__)
+            add("fft-pair", nx, ny, b, fft_pair(nx, ny, b, n, reps))
+            nn = max(2, n // 10)
+            add("numpy-explicit", nx, ny, b, numpy_step(nx, ny, b, "explicit", nn, max(2, reps // 2)))
+            add("numpy-cn", nx, ny, b, numpy_step(nx, ny, b, "crank-nicolson", nn, max(2, reps // 2)))
+    if jaxcfd:
+        cases = [[nx, ny, b, max(5, int(4e6 // (nx * ny * b))), reps] for nx, ny in GRIDS
+                 for b in BATCHES]
+        pinned = jaxcfd_records([c for c in cases if c[2] == 1], idlest_core(usable_cores()))
+        for r in jaxcfd_records(cases) + pinned:
+            add(r.pop("impl"), r.pop("nx"), r.pop("ny"), r.pop("batch"), r.pop("ns_per_cell_step"),
+                jax=r.get("jax_version"))
+    return records, bw
+
+
+def best_of_rounds(rounds: list[tuple[list[dict], float]]) -> list[dict]:
+    """Per (impl, grid, batch) the fastest round (the host's speed drifts by tens of
+    per cent between minutes; every round's value is kept in ``rounds``), then the
+    ``limit-*`` estimates from the best FFT pair and the best copy bandwidth."""
+    by_key = {}
+    for rnd, _ in rounds:
+        for r in rnd:
+            by_key.setdefault((r["impl"], r["nx"], r["ny"], r["batch"]), []).append(r)
+    out = []
+    for recs in by_key.values():
+        best = dict(min(recs, key=lambda r: r["ns_per_cell_step"]))
+        best["rounds"] = [r["ns_per_cell_step"] for r in recs]
+        out.append(best)
+    bw = max(b for _, b in rounds)
+    for r in [r for r in out if r["impl"] == "fft-pair"]:
+        for impl in ("fishjax-explicit", "fishjax-cn"):
+            out.append({"impl": f"limit-{impl}", "nx": r["nx"], "ny": r["ny"], "batch": r["batch"],
+                        "dtype": "float32", "copy_bandwidth_gbs": bw / 1e9,
+                        "ns_per_cell_step": PAIRS[impl] * r["ns_per_cell_step"]
+                        + TRAFFIC[impl] / bw * 1e9})
+    return out
+
+
 def main():
     if sys.argv[1:2] == ["--worker"]:
         nx, ny, share, viscous, n, reps = sys.argv[2:]
@@ -247,45 +326,23 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-jaxcfd", action="store_true")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="repeat the whole comparison, report each row's fastest round")
     args = ap.parse_args()
     reps = 2 if args.quick else 5
-    records = []
-
-    def add(impl, nx, ny, b, ns, **extra):
-        records.append({"impl": impl, "nx": nx, "ny": ny, "batch": b, "dtype": "float32",
-                        "ns_per_cell_step": ns, **extra})
-        print(f"{impl:24s} {nx}x{ny} B={b:<3d} {ns:8.2f} ns/cell/step", flush=True)
-
-    bw = copy_bandwidth(reps)
-    print(f"copy bandwidth {bw / 1e9:.1f} GB/s")
-    for nx, ny in GRIDS:
-        for b in BATCHES:
-            n = max(5, int(4e6 // (nx * ny * b)))
-            for viscous, impl in (("explicit", "fishjax-explicit"), ("crank-nicolson", "fishjax-cn")):
-                add(impl, nx, ny, b, fishjax_step(nx, ny, b, viscous, n, reps), jax=jax.__version__)
-                if b > 1:
-                    add(f"{impl}-processes", nx, ny, b,
-                        fishjax_step_processes(nx, ny, b, viscous, n, reps), jax=jax.__version__)
-            pair = fft_pair(nx, ny, b, n, reps)
-            add("fft-pair", nx, ny, b, pair)
-            for impl in ("fishjax-explicit", "fishjax-cn"):
-                add(f"limit-{impl}", nx, ny, b, PAIRS[impl] * pair + TRAFFIC[impl] / bw * 1e9,
-                    copy_bandwidth_gbs=bw / 1e9)
-            nn = max(2, n // 10)
-            add("numpy-explicit", nx, ny, b, numpy_step(nx, ny, b, "explicit", nn, max(2, reps // 2)))
-            add("numpy-cn", nx, ny, b, numpy_step(nx, ny, b, "crank-nicolson", nn, max(2, reps // 2)))
-    if not args.no_jaxcfd:
-        cases = [[nx, ny, b, max(5, int(4e6 // (nx * ny * b))), reps] for nx, ny in GRIDS
-                 for b in BATCHES]
-        for r in jaxcfd_records(cases):
-            add(r.pop("impl"), r.pop("nx"), r.pop("ny"), r.pop("batch"), r.pop("ns_per_cell_step"),
-                jax=r.get("jax_version"))
+    rounds = []
+    for k in range(args.rounds):
+        print(f"-- round {k + 1} of {args.rounds}", flush=True)
+        rounds.append(measure(reps, not args.no_jaxcfd))
+    records = best_of_rounds(rounds)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "fluid_step.json"), "w") as f:
         json.dump(records, f, indent=1)
     body = ("## Flow step (`benchmarks/fluid_step.py`)\n\nns per cell per time step, float32, "
             f"2 CPU cores, JAX {jax.__version__} (jax-cfd on JAX 0.4.28); B = batch (vmap), "
-            "per-simulation cost. Measured " + time.strftime("%Y-%m-%d") + ".\n\n" + table(records))
+            "per-simulation cost; `-1core`: pinned to one core, `-processes`: one pinned "
+            f"process per core; each row the fastest of {args.rounds} interleaved rounds. "
+            "Measured " + time.strftime("%Y-%m-%d") + ".\n\n" + table(records))
     write_readme_section("fluid_step", body)
     print(table(records))
 

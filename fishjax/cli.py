@@ -3,10 +3,24 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 
 import numpy as np
+
+
+ALL_CORES_HELP = ("let XLA split each operation over every core (default on a CPU-only "
+                  "host: the run is pinned to one core, which is faster for one simulation; "
+                  "see fishjax.workers.one_core)")
+
+
+def _cores(all_cores: bool):
+    """The context a single-simulation command runs in: :func:`fishjax.workers.one_core`,
+    or nothing with ``--all-cores``."""
+    from .workers import one_core
+
+    return contextlib.nullcontext() if all_cores else one_core()
 
 
 def _validate(args, extra) -> int:
@@ -29,7 +43,8 @@ def _validate(args, extra) -> int:
         p.add_argument(f"--{opt.replace('_', '-')}", type=typ, help=help_, dest=opt)
     kw = {k: v for k, v in vars(p.parse_args(extra)).items() if v is not None}
     try:
-        res = run_case(args.case, **kw)
+        with _cores(args.all_cores):
+            res = run_case(args.case, **kw)
     except ValueError as e:
         print(f"fishjax validate {args.case}: {e}", file=sys.stderr)
         return 2
@@ -43,7 +58,8 @@ def _demo(args, extra) -> int:
     if extra:
         print(f"fishjax demo: unknown arguments {extra}", file=sys.stderr)
         return 2
-    out = run_demo(out_dir=args.out, n=args.n, t_end=args.t_end)
+    with _cores(args.all_cores):
+        out = run_demo(out_dir=args.out, n=args.n, t_end=args.t_end)
     print(json.dumps(out))
     return 0
 
@@ -71,6 +87,7 @@ def _swim(args, extra) -> int:
     p.add_argument("--allow-unstable-dt", action="store_true",
                    help="warn instead of failing when dt exceeds the preflight estimate")
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     for name, f in fields.items():
         if name == "box":
             p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"))
@@ -90,7 +107,8 @@ def _swim(args, extra) -> int:
         values["box"] = tuple(values["box"])
     try:
         setup = SwimSetup(**values)
-        summary = run_swim(setup, restart=ns.restart, strict_dt=not ns.allow_unstable_dt)
+        with _cores(ns.all_cores):
+            summary = run_swim(setup, restart=ns.restart, strict_dt=not ns.allow_unstable_dt)
     except ValueError as e:
         print(f"fishjax swim: {e}", file=sys.stderr)
         return 2
@@ -160,9 +178,11 @@ def _report(args, extra) -> int:
     p.add_argument("--out", help="output folder (default: RUN_report next to the file)")
     p.add_argument("--trajectories", action="store_true",
                    help="re-simulate the min-error and min-energy controllers (Fig. 5)")
+    p.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     ns = p.parse_args(extra)
     try:
-        summary = make_report(ns.run, ns.out, trajectories=ns.trajectories)
+        with _cores(ns.all_cores or not ns.trajectories):
+            summary = make_report(ns.run, ns.out, trajectories=ns.trajectories)
     except (OSError, KeyError, ValueError) as e:
         print(f"fishjax report: cannot read {ns.run}: {e}", file=sys.stderr)
         return 2
@@ -177,6 +197,7 @@ def main(argv=None) -> int:
     d.add_argument("--out", default="fishjax-out", help="output folder")
     d.add_argument("--n", type=int, default=256, help="grid cells per side (even)")
     d.add_argument("--t-end", type=float, default=1.0, help="final time")
+    d.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     d.set_defaults(func=_demo)
     r = sub.add_parser("report", help="figures of an optimisation run file", add_help=False)
     r.set_defaults(func=_report)
@@ -190,6 +211,7 @@ def main(argv=None) -> int:
                        add_help=False)
     v.add_argument("case", nargs="?", help="case name (see --list)")
     v.add_argument("--list", action="store_true", help="list the cases")
+    v.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     v.set_defaults(func=_validate)
     args, extra = parser.parse_known_args(argv)
     if args.command == "validate" and ("-h" in extra or "--help" in extra) and not args.case:

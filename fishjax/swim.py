@@ -26,7 +26,7 @@ from .coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state,
 from .diagnostics import vorticity
 from .grid import Grid, _require
 from .material import Material
-from .params import check_positive
+from .params import check_positive, check_range
 from .rollout import Status, describe, rollout
 from .solid import max_frequency
 
@@ -46,7 +46,8 @@ class SwimSetup:
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
     `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
-    Run: `t_end`, `snapshot_every` (time between vorticity snapshots), `chunk` (time per
+    Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
+    nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
     rollout chunk, the resolution of the time series), `out` (HDF5 path).
     """
 
@@ -270,6 +271,10 @@ def run_swim(setup: SwimSetup, restart: str | None = None, progress: bool = True
     """Run a swimming scene and write ``setup.out`` (HDF5); returns the summary dict."""
     from tqdm import tqdm
 
+    for name in ("t_end", "snapshot_every", "chunk"):
+        check_positive(name, getattr(setup, name))
+    check_range("t_end", setup.t_end, lo=setup.snapshot_every,
+                allowed=f">= snapshot_every ({setup.snapshot_every})")
     config, params = build(setup)
     preflight(setup, config, params, strict=strict_dt)
     dt = float(params.dt)

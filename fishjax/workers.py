@@ -1,5 +1,6 @@
-"""A population evaluated over the CPU's cores: one worker process pinned to each core,
-each running its share of the genomes as one jitted, vmapped rollout.
+"""How fishjax uses a CPU's cores: a single simulation runs on one core (:func:`one_core`);
+a population is evaluated by one worker process pinned to each core, each running its
+share of the genomes as one jitted, vmapped rollout (:class:`CorePool`).
 
 Why not one process: in JAX 0.10 the CPU FFT runs on one thread even for a batched
 transform, and XLA's forced host devices share one thread pool, so a vmapped population
@@ -20,10 +21,12 @@ leaves no orphans computing.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -31,6 +34,85 @@ import numpy as np
 def usable_cores() -> list[int]:
     """The cores this process may run on (its affinity mask), sorted."""
     return sorted(os.sched_getaffinity(0))
+
+
+def _tasks() -> list[int]:
+    """The thread ids of this process (Linux), or ``[0]`` (the calling thread) elsewhere."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
+def idlest_core(cores: list[int], sample_s: float = 0.1) -> int:
+    """The core of ``cores`` with the most idle time over ``sample_s`` (``/proc/stat``),
+    so that two pinned runs started side by side take different cores; the first core
+    where ``/proc/stat`` cannot be read."""
+    def idle():
+        with open("/proc/stat") as fh:
+            rows = [r.split() for r in fh if r.startswith("cpu") and r[3].isdigit()]
+        return {int(r[0][3:]): int(r[4]) for r in rows}
+
+    try:
+        before = idle()
+        time.sleep(sample_s)
+        after = idle()
+    except (OSError, ValueError, IndexError):
+        return cores[0]
+    return max(cores, key=lambda c: (after.get(c, 0) - before.get(c, 0), -c))
+
+
+@contextlib.contextmanager
+def one_core(core: int | None = None):
+    """Run the body on one core: every thread of this process is pinned to ``core``
+    (default: the idlest usable core) and given back its own mask on exit.
+
+    Why: on a CPU-only host a single simulation is faster on one core. XLA splits each
+    loop fusion over its thread pool, but the FFT runs on one thread, and the hand-offs
+    between cores for every stencil cost more than they gain: on this project's 2-core
+    host the flow step ran 1.15-1.6x faster pinned (benchmarks/README.md, flow
+    step table) and the default ``fishjax swim`` scene 1.2x. Entered before JAX starts
+    its CPU backend, the pool is sized for one core and the gain is largest; entered
+    later, it still holds (the pool's threads then share the core). The command-line
+    ``swim``, ``demo``, ``validate`` and ``report --trajectories`` run inside it unless
+    given ``--all-cores``;
+    populations use :class:`CorePool` instead (one pinned process per core).
+
+    On a host whose default JAX backend is not the CPU nothing is pinned. Yields the
+    core, or ``None`` when nothing was pinned. A process whose CPU backend started inside
+    the body keeps a one-thread XLA pool after it (its threads get their masks back).
+    """
+    cores = usable_cores()
+    if core is None:
+        core = idlest_core(cores)
+    elif core not in cores:
+        raise ValueError(f"core must be one of this process's usable cores {cores}; got {core}")
+    masks = {}
+    for tid in _tasks():
+        try:
+            masks[tid] = os.sched_getaffinity(tid)
+            os.sched_setaffinity(tid, {core})
+        except OSError:  # the thread ended meanwhile
+            pass
+    import jax
+
+    pinned = jax.default_backend() == "cpu"
+    try:
+        if not pinned:
+            _restore(masks, set(cores))
+        yield core if pinned else None
+    finally:
+        if pinned:
+            _restore(masks, set(cores))
+
+
+def _restore(masks: dict, default: set) -> None:
+    """Give each thread its saved mask; threads started meanwhile get ``default``."""
+    for tid in _tasks():
+        try:
+            os.sched_setaffinity(tid, masks.get(tid, default))
+        except OSError:
+            pass
 
 
 def pinned_popen(args: list[str], core: int, **kwargs) -> subprocess.Popen:

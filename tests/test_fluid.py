@@ -1,6 +1,7 @@
 """The periodic flow solver: exact solutions, orders, invariants, transforms, bad input."""
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -244,7 +245,9 @@ def test_cli_validate_and_demo(tmp_path, capsys):
     assert set(out) == {"case", "passed", "metrics", "bands", "parameters"}
     assert main(["validate", "--list"]) == 0
     assert "taylor-green" in capsys.readouterr().out
+    mask = os.sched_getaffinity(0)
     assert main(["demo", "--out", str(tmp_path), "--n", "64", "--t-end", "0.2"]) == 0
+    assert os.sched_getaffinity(0) == mask         # one_core gave the mask back
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["status"] == "ok" and res["max_divergence"] < 1e-3
     from fishjax.io import read_series

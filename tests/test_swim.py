@@ -81,6 +81,14 @@ def test_bad_swim_input(kwargs, name):
         build(SwimSetup(**{**TINY, **kwargs}))
 
 
+@pytest.mark.parametrize("kwargs,match", [(dict(t_end=0.01), r"^t_end must be >= snapshot_every \(0.05\)"),
+                                          (dict(chunk=0.0), r"^chunk must be > 0")])
+def test_bad_run_length_is_refused_before_compiling(tmp_path, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        run_swim(SwimSetup(out=str(tmp_path / "x.h5"), **{**TINY, **kwargs}), progress=False)
+    assert not (tmp_path / "x.h5").exists()
+
+
 def test_swim_metrics_on_synthetic_series():
     t = np.linspace(0.01, 8.0, 800)
     u = np.stack([0.2 + 0.05 * np.sin(2 * np.pi * t / 2), 0.1 * np.cos(np.pi * t)], 1)
