@@ -16,9 +16,11 @@ Implementations, all float32, grids 128^2, 256^2, 512x256, batch 1 and 16 (vmap)
 - ``jax-cfd``: jax-cfd 0.2.1's ``semi_implicit_navier_stokes`` (staggered FVM, van Leer,
   ``solve_fast_diag``), in its own virtual environment with the JAX it supports (0.4.28);
   ``jax-cfd-1core``: the same pinned to one core; ratios use the faster of the two;
-- ``fft-pair``: one ``jnp.fft.rfft2`` + ``irfft2`` of a scalar field;
+- ``fft-pair``: one ``jnp.fft.rfft2`` + ``irfft2`` of a scalar field (``fft-pair-1core``:
+  in a pinned process);
 - ``limit-*``: the FFT- and memory-bound estimate for each fishjax step,
-  ``pairs * t(fft-pair) + bytes / bandwidth`` with the copy bandwidth measured in the same run.
+  ``pairs * t(fft-pair) + bytes / bandwidth`` with the copy bandwidth measured in the same
+  run (``limit-*-1core`` from the pinned FFT pair).
 
 Writes ``benchmarks/results/fluid_step.json`` (a list of records ``{"impl", "nx", "ny",
 "batch", "dtype", "ns_per_cell_step"}``) and the table in ``benchmarks/README.md``.
@@ -40,6 +42,7 @@ import scipy.fft as sfft
 
 from fishjax import fluid
 from fishjax.grid import Grid
+from fishjax.rollout import jit_rollout
 from fishjax.validation.flow_cases import random_solenoidal
 from fishjax.workers import idlest_core, pinned_popen, usable_cores
 
@@ -81,7 +84,7 @@ def _flow_run(nx, ny, viscous, n_steps, batch=None):
 
 def fishjax_step(nx, ny, batch, viscous, n_steps, repeats):
     run, state = _flow_run(nx, ny, viscous, n_steps, batch if batch > 1 else None)
-    f = jax.jit(jax.vmap(run) if batch > 1 else run)
+    f = jit_rollout(jax.vmap(run) if batch > 1 else run)
     return _best(f, state, repeats) / (n_steps * nx * ny * batch) * 1e9
 
 
@@ -105,23 +108,29 @@ def fishjax_step_pinned(nx, ny, batch, viscous, n_steps, repeats, cores):
 
 
 def _worker(nx, ny, share, viscous, n_steps, repeats):
-    """Child of :func:`fishjax_step_pinned`: compile, wait for "go", time the runs."""
-    one, state = _flow_run(nx, ny, viscous, n_steps, share if share > 1 else None)
-    run = jax.jit(lambda s: jax.lax.map(one, s) if share > 1 else one(s))
+    """Child of :func:`fishjax_step_pinned` (``viscous = "fft"``: the bare FFT pair):
+    compile, wait for "go", print the fastest of ``repeats`` runs."""
+    if viscous == "fft":
+        run, state = _fft_run(nx, ny, share, n_steps)
+    else:
+        one, state = _flow_run(nx, ny, viscous, n_steps, share if share > 1 else None)
+        run = jit_rollout(lambda s: jax.lax.map(one, s) if share > 1 else one(s))
     jax.block_until_ready(run(state))
     print("ready", flush=True)
     sys.stdin.readline()
-    t = time.perf_counter()
-    for _ in range(repeats):
-        jax.block_until_ready(run(state))
-    print(time.perf_counter() - t, flush=True)
+    print(_best(run, state, repeats) * repeats, flush=True)
+
+
+def _fft_run(nx, ny, batch, n_steps):
+    """``(run, c)``: ``n_steps`` rfft2 + irfft2 pairs of a (batch, nx, ny) field, jitted."""
+    c = jnp.asarray(np.random.default_rng(0).standard_normal((batch, nx, ny)), jnp.float32)
+    pair = lambda c: jnp.fft.irfft2(jnp.fft.rfft2(c) * 0.5, s=(nx, ny))
+    return jax.jit(lambda c: jax.lax.fori_loop(0, n_steps, lambda i, c: pair(c), c)), c
 
 
 def fft_pair(nx, ny, batch, n_steps, repeats):
-    c = jnp.asarray(np.random.default_rng(0).standard_normal((batch, nx, ny)), jnp.float32)
-    pair = lambda c: jnp.fft.irfft2(jnp.fft.rfft2(c) * 0.5, s=(nx, ny))
-    run = lambda c: jax.lax.fori_loop(0, n_steps, lambda i, c: pair(c), c)
-    return _best(jax.jit(run), c, repeats) / (n_steps * nx * ny * batch) * 1e9
+    run, c = _fft_run(nx, ny, batch, n_steps)
+    return _best(run, c, repeats) / (n_steps * nx * ny * batch) * 1e9
 
 
 def copy_bandwidth(repeats):
@@ -214,8 +223,9 @@ def jaxcfd_records(cases, core=None):
 def table(records) -> str:
     impls = ["fishjax-explicit", "fishjax-explicit-1core", "fishjax-explicit-processes",
              "fishjax-cn", "fishjax-cn-1core", "fishjax-cn-processes", "jax-cfd",
-             "jax-cfd-1core", "numpy-explicit", "numpy-cn", "fft-pair",
-             "limit-fishjax-explicit", "limit-fishjax-cn"]
+             "jax-cfd-1core", "numpy-explicit", "numpy-cn", "fft-pair", "fft-pair-1core",
+             "limit-fishjax-explicit", "limit-fishjax-explicit-1core", "limit-fishjax-cn",
+             "limit-fishjax-cn-1core"]
     cols = [(nx, ny, b) for nx, ny in GRIDS for b in BATCHES]
     idx = {(r["impl"], r["nx"], r["ny"], r["batch"]): r["ns_per_cell_step"] for r in records}
     for c in cols:     # the faster of jax-cfd's two layouts
@@ -241,7 +251,7 @@ def table(records) -> str:
             ratio_row(f"{impl}{layout} / jax-cfd (faster layout)", f"{impl}{layout}",
                       "jax-cfd-best")
         for layout in ("", "-1core"):
-            ratio_row(f"{impl}{layout} / its limit", f"{impl}{layout}", f"limit-{impl}")
+            ratio_row(f"{impl}{layout} / its limit", f"{impl}{layout}", f"limit-{impl}{layout}")
     return "\n".join(lines)
 
 
@@ -283,6 +293,9 @@ def measure(reps: int, jaxcfd: bool) -> tuple[list[dict], float]:
                     fishjax_step_pinned(nx, ny, b, viscous, n, reps, layout[1]),
                     jax=jax.__version__)
             add("fft-pair", nx, ny, b, fft_pair(nx, ny, b, n, reps))
+            if b == 1:
+                add("fft-pair-1core", nx, ny, b, fishjax_step_pinned(
+                    nx, ny, b, "fft", n, reps, [idlest_core(usable_cores())]))
             nn = max(2, n // 10)
             add("numpy-explicit", nx, ny, b, numpy_step(nx, ny, b, "explicit", nn, max(2, reps // 2)))
             add("numpy-cn", nx, ny, b, numpy_step(nx, ny, b, "crank-nicolson", nn, max(2, reps // 2)))
@@ -310,12 +323,13 @@ def best_of_rounds(rounds: list[tuple[list[dict], float]]) -> list[dict]:
         best["rounds"] = [r["ns_per_cell_step"] for r in recs]
         out.append(best)
     bw = max(b for _, b in rounds)
-    for r in [r for r in out if r["impl"] == "fft-pair"]:
+    for r in [r for r in out if r["impl"] in ("fft-pair", "fft-pair-1core")]:
         for impl in ("fishjax-explicit", "fishjax-cn"):
+            impl += r["impl"][len("fft-pair"):]
             out.append({"impl": f"limit-{impl}", "nx": r["nx"], "ny": r["ny"], "batch": r["batch"],
                         "dtype": "float32", "copy_bandwidth_gbs": bw / 1e9,
-                        "ns_per_cell_step": PAIRS[impl] * r["ns_per_cell_step"]
-                        + TRAFFIC[impl] / bw * 1e9})
+                        "ns_per_cell_step": PAIRS[impl.removesuffix("-1core")] * r["ns_per_cell_step"]
+                        + TRAFFIC[impl.removesuffix("-1core")] / bw * 1e9})
     return out
 
 

@@ -50,6 +50,7 @@ def main():
 
     from fishjax.optimize import make_population_evaluator, tracking_scene, tracking_setup
     from fishjax.population import make_tracking_rollout
+    from fishjax.rollout import jit_rollout
     from fishjax.workers import usable_cores
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
@@ -58,7 +59,7 @@ def main():
     rng = np.random.default_rng(0)
     hi = np.array([0.5, 0.05, 2.0, 0.2, 0.02, 1.0])
     scene, dt = tracking_scene(cfg)
-    run = jax.jit(make_tracking_rollout(scene))
+    run = jit_rollout(make_tracking_rollout(scene))
     dtype = jnp.dtype(cfg["dtype"])
     scalars = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
     g0 = jnp.asarray(rng.uniform(0, hi), dtype)

@@ -25,7 +25,8 @@ from .grid import Grid as Grid
 from .fluid import (FlowConfig as FlowConfig, FlowParams as FlowParams, FlowState as FlowState,
                     Fringe as Fringe, init_flow_state as init_flow_state,
                     make_flow_step as make_flow_step, project as project)
-from .rollout import Status as Status, rollout as rollout, describe as describe
+from .rollout import (Status as Status, rollout as rollout, describe as describe,
+                      jit_rollout as jit_rollout)
 from .beam import BeamGeometry as BeamGeometry, make_beam_mesh as make_beam_mesh
 from .material import Material as Material
 from .actuation import Actuation as Actuation

@@ -16,7 +16,7 @@ from . import fluid
 from .diagnostics import flow_check, kinetic_energy, max_divergence, vorticity
 from .grid import Grid
 from .io import write_series
-from .rollout import describe, rollout
+from .rollout import describe, jit_rollout, rollout
 
 
 def double_shear_layer(grid: Grid, rho: float = 30.0, delta: float = 0.05):
@@ -46,7 +46,7 @@ def run_demo(out_dir="fishjax-out", n: int = 256, t_end: float = 1.0, re: float 
     observe = lambda s, p: {"vorticity": vorticity(s.u, grid),
                             "kinetic_energy": kinetic_energy(s.u, grid),
                             "max_divergence": max_divergence(s.u, grid)}
-    chunk = jax.jit(lambda s, st: rollout(step, s, params, 1, every, observe,
+    chunk = jit_rollout(lambda s, st: rollout(step, s, params, 1, every, observe,
                                           flow_check(grid), st))
     status, frames = None, []
     for _ in tqdm(range(snapshots), desc="double shear layer", disable=not progress):

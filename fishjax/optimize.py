@@ -243,9 +243,10 @@ def local_evaluator(cfg: dict):
 
     from .controller import check_gains
     from .population import make_tracking_rollout
+    from .rollout import jit_rollout
 
     scene, dt = tracking_scene(cfg)
-    batched = jax.jit(jax.vmap(make_tracking_rollout(scene), in_axes=(0, None, None, None, None)))
+    batched = jit_rollout(jax.vmap(make_tracking_rollout(scene), in_axes=(0, None, None, None, None)))
     shard = population_sharding()
     dtype = jnp.dtype(cfg["dtype"])
 

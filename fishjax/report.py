@@ -154,19 +154,19 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
 
 def _trajectories(s, out_dir):
     """Re-simulate the two controllers of [S] Fig. 5 and plot their CoM paths."""
-    import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
     from .optimize import tracking_scene
     from .population import make_tracking_rollout
+    from .rollout import jit_rollout
 
     cfg, F, X, triv = s["config"], s["F"], s["X"], s["trivial_mask"]
     best = int(np.argmin(F[:, 0]))
     moderate = np.where(~triv)[0]
     calm = int(moderate[np.argmin(F[moderate, 2])]) if len(moderate) else best
     scene, dt = tracking_scene(cfg)
-    run = jax.jit(make_tracking_rollout(scene))
+    run = jit_rollout(make_tracking_rollout(scene))
     dtype = jnp.dtype(cfg["dtype"])
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for idx, label in ((best, "min error"), (calm, "min strain energy, moderate error")):

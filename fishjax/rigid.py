@@ -134,7 +134,7 @@ def run_cylinder(config: RigidConfig, re: float = 100.0, t_end: float = 200.0, c
                  sample_every: float = 0.05, dtype: str = "float32", seed: int = 0):
     """Flow past the fixed cylinder from a uniform stream with a small transverse kick
     (to trigger shedding). Returns ``(times, forces (T, 2), status)``."""
-    from .rollout import rollout
+    from .rollout import jit_rollout, rollout
     from .diagnostics import flow_check
 
     grid = config.flow.grid
@@ -149,7 +149,7 @@ def run_cylinder(config: RigidConfig, re: float = 100.0, t_end: float = 200.0, c
     state = init_rigid_state(config, params, u0=u0, dtype=dtype)
     step = make_rigid_step(config)
     check = flow_check(grid, cfl_max=1.0)
-    _, status, forces = jax.jit(lambda s: rollout(
+    _, status, forces = jit_rollout(lambda s: rollout(
         step, s, params, n_chunks, every, lambda s, p: body_force(config, s),
         lambda s, p: check(s.flow, fluid.FlowParams(re=p.re, dt=p.dt))))(state)
     times = dt * every * np.arange(1, n_chunks + 1)

@@ -55,6 +55,23 @@ def first_failure(codes):
     return out
 
 
+#: Compiler options of :func:`jit_rollout` on a CPU backend. Region-based copy insertion
+#: lets XLA drop the copies of loop-carried arrays (the AB2 history) that its default
+#: analysis adds to every scan step: measured pinned to one core, the flow step 1.03-1.10x
+#: faster at 128^2-512x256 and the default swimmer 1.07x, bitwise the same results
+#: (benchmarks/compiler_options.py).
+CPU_COMPILER_OPTIONS = {"xla_cpu_copy_insertion_use_region_analysis": True}
+
+
+def jit_rollout(fun: Callable, **kwargs) -> Callable:
+    """``jax.jit(fun, **kwargs)`` with :data:`CPU_COMPILER_OPTIONS` when JAX's default
+    backend is the CPU (other backends get plain ``jax.jit``). Use it for functions that
+    scan a step, e.g. ``jit_rollout(lambda s: rollout(step, s, params, ...))``."""
+    if jax.default_backend() == "cpu":
+        kwargs["compiler_options"] = {**CPU_COMPILER_OPTIONS, **kwargs.get("compiler_options", {})}
+    return jax.jit(fun, **kwargs)
+
+
 def rollout(step: Callable[[Any, Any], Any], state, params, n_chunks: int, every: int,
             observe: Callable[[Any, Any], Any] | None = None,
             check: Callable[[Any, Any], jax.Array] | None = None,

@@ -27,7 +27,7 @@ from .diagnostics import vorticity
 from .grid import Grid, _require
 from .material import Material
 from .params import check_positive, check_range
-from .rollout import Status, describe, rollout
+from .rollout import Status, describe, jit_rollout, rollout
 from .solid import max_frequency
 
 
@@ -282,7 +282,7 @@ def run_swim(setup: SwimSetup, restart: str | None = None, progress: bool = True
     every = max(1, int(round(setup.snapshot_every / (per_snap * dt))))
     n_snaps = max(1, int(round(setup.t_end / setup.snapshot_every)))
     step = make_swim_step(config)
-    advance = jax.jit(lambda s, st: rollout(step, s, params, per_snap, every, observe(config),
+    advance = jit_rollout(lambda s, st: rollout(step, s, params, per_snap, every, observe(config),
                                             swim_check(config), st))
     grid = config.flow.grid
     if restart:

@@ -70,7 +70,7 @@ def one_core(core: int | None = None):
     Why: on a CPU-only host a single simulation is faster on one core. XLA splits each
     loop fusion over its thread pool, but the FFT runs on one thread, and the hand-offs
     between cores for every stencil cost more than they gain: on this project's 2-core
-    host the flow step ran 1.15-1.6x faster pinned (benchmarks/README.md, flow
+    host the flow step ran 1.4-1.8x faster pinned (benchmarks/README.md, flow
     step table) and the default ``fishjax swim`` scene 1.2x. Entered before JAX starts
     its CPU backend, the pool is sized for one core and the gain is largest; entered
     later, it still holds (the pool's threads then share the core). The command-line

@@ -12,7 +12,7 @@ from fishjax import fluid
 from fishjax.cli import main
 from fishjax.diagnostics import kinetic_energy, max_cfl, momentum, vorticity
 from fishjax.grid import Grid
-from fishjax.rollout import CFL, NONFINITE, OK, rollout
+from fishjax.rollout import CFL, NONFINITE, OK, jit_rollout, rollout
 from fishjax.diagnostics import flow_check
 from fishjax.validation import run_case
 from fishjax.validation.flow_cases import random_solenoidal
@@ -219,6 +219,22 @@ def test_rollout_flags_blow_up_and_keeps_last_good_state():
     batch = jax.vmap(run)(fluid.FlowParams(re=jnp.asarray([1e3, 1e3]), dt=jnp.asarray([0.02, 0.6])))
     assert list(np.asarray(batch[1].code)) == [OK, int(st.code)]
     np.testing.assert_allclose(batch[2][0], run(good)[2], rtol=1e-12)
+
+
+def test_jit_rollout_drops_loop_copies_and_keeps_the_results_bitwise():
+    """fishjax's CPU compiler options (region-based copy insertion) remove copies of the
+    loop-carried (2, nx, ny) arrays from a scan of the explicit step, with the same bits."""
+    grid = Grid(64, 32, 2.0, 1.0)
+    config = fluid.FlowConfig(grid, viscous="explicit")
+    p = fluid.FlowParams(re=jnp.asarray(1e3, jnp.float32), dt=jnp.asarray(5e-3, jnp.float32))
+    s = fluid.init_flow_state(config, random_solenoidal(grid, dtype="float32"), p)
+    step = fluid.make_flow_step(config)
+    body = lambda s: jax.lax.fori_loop(0, 20, lambda i, s: step(s, p), s)
+    plain, tuned = jax.jit(body), jit_rollout(body)
+    copies = lambda f: sum(" copy(" in line and "f32[2,64,32]" in line
+                           for line in f.lower(s).compile().as_text().splitlines())
+    assert copies(tuned) < copies(plain)
+    np.testing.assert_array_equal(np.asarray(tuned(s).u), np.asarray(plain(s).u))
 
 
 @pytest.mark.parametrize("kwargs,name", [

@@ -13,7 +13,7 @@ from ..coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_st
                         observe, swim_check)
 from ..grid import Grid
 from ..material import Material, total_energy
-from ..rollout import describe, rollout
+from ..rollout import describe, jit_rollout, rollout
 from ..solid import solve_equilibrium
 from .registry import case, result
 
@@ -38,7 +38,7 @@ def _params(re=500.0, dt=2e-5, alpha=(0.15, 0.15), G=1e3, K0=1e4):
 
 def run_scene(config, params, state, n_chunks, every):
     step = make_swim_step(config)
-    return jax.jit(lambda s: rollout(step, s, params, n_chunks, every, observe(config),
+    return jit_rollout(lambda s: rollout(step, s, params, n_chunks, every, observe(config),
                                      swim_check(config)))(state)
 
 
@@ -85,7 +85,7 @@ def power_balance(periods: float = 1.0, dt: float = 1e-5, n_per: int = 32,
         return d
 
     s0 = init_swim_state(config, params)
-    _, status, o = jax.jit(lambda s: rollout(step, s, params, n_chunks, every, obs,
+    _, status, o = jit_rollout(lambda s: rollout(step, s, params, n_chunks, every, obs,
                                              swim_check(config)))(s0)
     o = jax.tree.map(np.asarray, o)
     t = np.concatenate([[0.0], o["t"]])
@@ -122,7 +122,7 @@ def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32,
     obs = lambda s, p: {"fluid": observe(config)(s, p)["kinetic_energy"],
                         "elastic": total_energy(mesh, s.x, p.material, ones)}
     n_chunks = 50
-    _, status, o = jax.jit(lambda s: rollout(step, s, params, n_chunks,
+    _, status, o = jit_rollout(lambda s: rollout(step, s, params, n_chunks,
                                              int(round(t_end / dt / n_chunks)), obs,
                                              swim_check(config)))(s0)
     e = np.asarray(o["fluid"]) + np.asarray(o["elastic"])

@@ -9,6 +9,7 @@ import numpy as np
 from .. import fluid
 from ..diagnostics import momentum
 from ..grid import Grid
+from ..rollout import jit_rollout
 from .registry import case, fitted_order, result
 
 TWO_PI = 2 * np.pi
@@ -25,7 +26,7 @@ def _advance(config, state, params, n_steps, frame_of_t=None):
                                 n=s.n)
         return step(s, params)
 
-    return jax.jit(lambda s: jax.lax.fori_loop(0, n_steps, body, s))(state)
+    return jit_rollout(lambda s: jax.lax.fori_loop(0, n_steps, body, s))(state)
 
 
 def _tgv(X, Y, t, re):
