@@ -55,11 +55,10 @@ def _pad(f, lo: int = 1, hi: int = 1):
     concatenate and materialises three copies of u per step (the explicit step measured
     1.18-1.39x slower at 128^2-512x256). The one-sided stencils of ``D`` and ``G`` pad one
     side only (the explicit step 3-5% faster than with both halos)."""
-    f = jnp.concatenate([f[..., f.shape[-2] - lo:, :]] * (lo > 0) + [f] + [f[..., :hi, :]] * (hi > 0),
-                        axis=-2)
-    f = jnp.concatenate([f[..., f.shape[-1] - lo:]] * (lo > 0) + [f] + [f[..., :hi]] * (hi > 0),
-                        axis=-1)
-    return jax.lax.optimization_barrier(f)
+    rows = [f[..., f.shape[-2] - lo:, :]] * (lo > 0) + [f] + [f[..., :hi, :]] * (hi > 0)
+    f = jnp.concatenate(rows, axis=-2)
+    cols = [f[..., f.shape[-1] - lo:]] * (lo > 0) + [f] + [f[..., :hi]] * (hi > 0)
+    return jax.lax.optimization_barrier(jnp.concatenate(cols, axis=-1))
 
 
 def _at(fp, i: int, j: int, lo: int = 1, hi: int = 1):
@@ -95,7 +94,8 @@ def gradient(c, grid: Grid):
     **Arguments:** `c` (nx, ny) at centres. **Returns:** (2, nx, ny) at nodes.
     """
     cp = _pad(c, 1, 0)
-    c00, c0m, cm0, cmm = (_at(cp, i, j, lo=1, hi=0) for i, j in ((0, 0), (0, -1), (-1, 0), (-1, -1)))
+    c00, c0m, cm0, cmm = (_at(cp, i, j, lo=1, hi=0)
+                          for i, j in ((0, 0), (0, -1), (-1, 0), (-1, -1)))
     return jnp.stack([(c00 + c0m - cm0 - cmm) / (2 * grid.hx),
                       (c00 + cm0 - c0m - cmm) / (2 * grid.hy)])
 
