@@ -18,6 +18,8 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from fluid_step import _best, write_readme_section  # noqa: E402
 
 
 def _scan(step, params, n):
@@ -55,17 +57,12 @@ def cases():
            lambda s: s.x)
 
 
-def main():
-    from fishjax.workers import idlest_core
-
-    os.sched_setaffinity(0, {idlest_core(sorted(os.sched_getaffinity(0)))})  # before JAX starts
+def measure() -> list[dict]:
+    """One record per case: both variants' ns per cell per step and whether they agree."""
     import jax
     import numpy as np
 
     from fishjax.rollout import jit_rollout
-
-    sys.path.insert(0, HERE)
-    from fluid_step import _best, write_readme_section
 
     records = []
     for name, cells, steps, body, state, leaf in cases():
@@ -78,6 +75,14 @@ def main():
                "speedup": t0 / t1, "bitwise_equal": same, "jax": jax.__version__}
         records.append(rec)
         print(json.dumps(rec), flush=True)
+    return records
+
+
+def main():
+    from fishjax.workers import one_core
+
+    with one_core():      # entered before JAX starts its CPU backend
+        records = measure()
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "compiler_options.json"), "w") as f:
         json.dump(records, f, indent=1)

@@ -104,12 +104,12 @@ def fishjax_step_pinned(nx, ny, batch, viscous, n_steps, repeats, cores):
         p.stdin.write("go\n")
         p.stdin.flush()
     elapsed = max(float(p.communicate()[0]) for p in procs)
-    return elapsed / (repeats * n_steps * nx * ny * share * len(cores)) * 1e9
+    return elapsed / (n_steps * nx * ny * share * len(cores)) * 1e9
 
 
 def _worker(nx, ny, share, viscous, n_steps, repeats):
     """Child of :func:`fishjax_step_pinned` (``viscous = "fft"``: the bare FFT pair):
-    compile, wait for "go", print the fastest of ``repeats`` runs."""
+    compile, wait for "go", print the fastest of ``repeats`` runs (seconds)."""
     if viscous == "fft":
         run, state = _fft_run(nx, ny, share, n_steps)
     else:
@@ -118,7 +118,7 @@ def _worker(nx, ny, share, viscous, n_steps, repeats):
     jax.block_until_ready(run(state))
     print("ready", flush=True)
     sys.stdin.readline()
-    print(_best(run, state, repeats) * repeats, flush=True)
+    print(_best(run, state, repeats), flush=True)
 
 
 def _fft_run(nx, ny, batch, n_steps):
@@ -324,12 +324,12 @@ def best_of_rounds(rounds: list[tuple[list[dict], float]]) -> list[dict]:
         out.append(best)
     bw = max(b for _, b in rounds)
     for r in [r for r in out if r["impl"] in ("fft-pair", "fft-pair-1core")]:
+        layout = r["impl"].removeprefix("fft-pair")
         for impl in ("fishjax-explicit", "fishjax-cn"):
-            impl += r["impl"][len("fft-pair"):]
-            out.append({"impl": f"limit-{impl}", "nx": r["nx"], "ny": r["ny"], "batch": r["batch"],
-                        "dtype": "float32", "copy_bandwidth_gbs": bw / 1e9,
-                        "ns_per_cell_step": PAIRS[impl.removesuffix("-1core")] * r["ns_per_cell_step"]
-                        + TRAFFIC[impl.removesuffix("-1core")] / bw * 1e9})
+            out.append({"impl": f"limit-{impl}{layout}", "nx": r["nx"], "ny": r["ny"],
+                        "batch": r["batch"], "dtype": "float32", "copy_bandwidth_gbs": bw / 1e9,
+                        "ns_per_cell_step": PAIRS[impl] * r["ns_per_cell_step"]
+                        + TRAFFIC[impl] / bw * 1e9})
     return out
 
 

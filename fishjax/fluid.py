@@ -67,11 +67,6 @@ def _at(fp, i: int, j: int, lo: int = 1, hi: int = 1):
     return fp[..., lo + i:lo + i + nx, lo + j:lo + j + ny]
 
 
-def _compact(fp, i: int, j: int):
-    """``_at`` for the one-sided high halo of ``D`` and ``curl`` (``_pad(f, 0, 1)``)."""
-    return _at(fp, i, j, lo=0, hi=1)
-
-
 def divergence(u, grid: Grid):
     """Discrete divergence ``D u``, nodes -> centres (method.md 1.2)::
 
@@ -81,7 +76,7 @@ def divergence(u, grid: Grid):
     **Arguments:** `u` (2, nx, ny). **Returns:** (nx, ny) at centres, units 1/time.
     """
     up = _pad(u, 0, 1)
-    ux, uy, a = up[0], up[1], _compact
+    ux, uy, a = up[0], up[1], functools.partial(_at, lo=0, hi=1)
     return ((a(ux, 1, 0) + a(ux, 1, 1) - a(ux, 0, 0) - a(ux, 0, 1)) / (2 * grid.hx)
             + (a(uy, 0, 1) + a(uy, 1, 1) - a(uy, 0, 0) - a(uy, 1, 0)) / (2 * grid.hy))
 
@@ -93,9 +88,8 @@ def gradient(c, grid: Grid):
 
     **Arguments:** `c` (nx, ny) at centres. **Returns:** (2, nx, ny) at nodes.
     """
-    cp = _pad(c, 1, 0)
-    c00, c0m, cm0, cmm = (_at(cp, i, j, lo=1, hi=0)
-                          for i, j in ((0, 0), (0, -1), (-1, 0), (-1, -1)))
+    cp, a = _pad(c, 1, 0), functools.partial(_at, lo=1, hi=0)
+    c00, c0m, cm0, cmm = a(cp, 0, 0), a(cp, 0, -1), a(cp, -1, 0), a(cp, -1, -1)
     return jnp.stack([(c00 + c0m - cm0 - cmm) / (2 * grid.hx),
                       (c00 + cm0 - c0m - cmm) / (2 * grid.hy)])
 
@@ -103,7 +97,7 @@ def gradient(c, grid: Grid):
 def curl(u, grid: Grid):
     """Vorticity ``dv/dx - du/dy`` with the compact stencil of ``D``, nodes -> centres."""
     up = _pad(u, 0, 1)
-    ux, uy, a = up[0], up[1], _compact
+    ux, uy, a = up[0], up[1], functools.partial(_at, lo=0, hi=1)
     return ((a(uy, 1, 0) + a(uy, 1, 1) - a(uy, 0, 0) - a(uy, 0, 1)) / (2 * grid.hx)
             - (a(ux, 0, 1) + a(ux, 1, 1) - a(ux, 0, 0) - a(ux, 1, 0)) / (2 * grid.hy))
 

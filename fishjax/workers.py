@@ -75,8 +75,8 @@ def one_core(core: int | None = None):
     its CPU backend, the pool is sized for one core and the gain is largest; entered
     later, it still holds (the pool's threads then share the core). The command-line
     ``swim``, ``demo``, ``validate`` and ``report --trajectories`` run inside it unless
-    given ``--all-cores``;
-    populations use :class:`CorePool` instead (one pinned process per core).
+    given ``--all-cores``; populations use :class:`CorePool` instead (one pinned process
+    per core).
 
     On a host whose default JAX backend is not the CPU nothing is pinned. Yields the
     core, or ``None`` when nothing was pinned. A process whose CPU backend started inside
@@ -96,14 +96,14 @@ def one_core(core: int | None = None):
             pass
     import jax
 
-    pinned = jax.default_backend() == "cpu"
+    if jax.default_backend() != "cpu":
+        _restore(masks, set(cores))
+        yield None
+        return
     try:
-        if not pinned:
-            _restore(masks, set(cores))
-        yield core if pinned else None
+        yield core
     finally:
-        if pinned:
-            _restore(masks, set(cores))
+        _restore(masks, set(cores))
 
 
 def _restore(masks: dict, default: set) -> None:
