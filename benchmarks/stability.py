@@ -85,7 +85,7 @@ def probe(setup: SwimSetup, c: float, t_run: float, omega: float, ref_energy=Non
     energy_ok = ref_energy is None or e_max <= (1 + ENERGY_TOLERANCE) * ref_energy
     return {"c": c, "dt": dt, "stable": healthy and energy_ok, "status": describe(status, dt),
             "period_max_energy": per_period,
-            "cg_iterations": config.cg_iterations if setup.solid_update == "implicit" else 0,
+            "cg_iterations": getattr(config.solid_update, "iterations", 0),
             "t_fail": None if healthy else float(status.step) * dt, "max_strain_energy": e_max,
             "energy_ratio": None if ref_energy is None else e_max / ref_energy,
             "max_cfl": float(np.nanmax(np.asarray(obs["cfl"]))),

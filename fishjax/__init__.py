@@ -9,7 +9,8 @@ The public API is flat; each module holds one physical concept:
 - :mod:`fishjax.beam`, :mod:`fishjax.material`, :mod:`fishjax.actuation`,
   :mod:`fishjax.solid`: the active-strain neo-Hookean body;
 - :mod:`fishjax.kernels`, :mod:`fishjax.coupling`: the fictitious-domain / active-strain
-  step; :mod:`fishjax.rigid`: bodies with prescribed motion;
+  step, with its solid sub-problem in :mod:`fishjax.solid_update` (the block-tridiagonal
+  solves in :mod:`fishjax.blocktri`); :mod:`fishjax.rigid`: bodies with prescribed motion;
 - :mod:`fishjax.swim`: user-level swimming scenes; :mod:`fishjax.gait`: midline fit and
   turning figures; :mod:`fishjax.controller`: PID control;
 - :mod:`fishjax.population`, :mod:`fishjax.optimize`, :mod:`fishjax.workers`,
@@ -34,5 +35,7 @@ from .coupling import (SwimmerConfig as SwimmerConfig, SwimParams as SwimParams,
                        SwimState as SwimState, init_swim_state as init_swim_state,
                        make_swim_step as make_swim_step, observe as observe,
                        swim_check as swim_check)
+from .solid_update import (Explicit as Explicit, Implicit as Implicit,
+                           ImplicitCG as ImplicitCG)
 from .swim import SwimSetup as SwimSetup, run_swim as run_swim
 from . import gait as gait

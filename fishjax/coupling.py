@@ -1,20 +1,15 @@
 """The fictitious-domain / active-strain step: the beam fully coupled to the flow
-([S] section 2, eqs. 4-7; design/method.md 1.4-1.5).
+([S] section 2, eqs. 4-7; docs/method.md 3.1-3.4).
 
 One step ``t^n -> t^{n+1}`` (direct forcing, Yu & Shao 2007):
 
 1. fluid predictor with the previous multiplier spread as a body force,
    ``u* = P[u^n + dt(-AB2 N + S[lam^n]) + viscous]``;
 2. solid sub-problem at the FE nodes, with ``u*_l = I[u*](X^n)`` and the elastic force
-   density ``f_e = -F_int(X^n; lambda_a(t^{n+1})) / dV``::
-
-       rho_r V^{n+1} = (rho_r - 1) V^n + u*_l + dt (f_e - lam^n + (rho_r - 1) Fr g_hat)
-       lam^{n+1}     = (V^{n+1} - u*_l) / dt + lam^n
-       X^{n+1}       = X^n + dt (V^n + V^{n+1}) / 2
-
-   At ``rho_r = 1`` (every case of the seed) this reduces exactly to ``lam^{n+1} = f_e``,
-   ``V^{n+1} = u*_l + dt (f_e - lam^n)``: the inertia and gravity terms are then absent
-   from the compiled step (``SwimmerConfig.neutral``);
+   density ``f_e = -F_int(X^n; lambda_a(t^{n+1})) / dV``: the configured
+   :mod:`~fishjax.solid_update` gives ``V^{n+1}``, ``lam^{n+1}`` and ``X^{n+1}``
+   (:class:`~fishjax.solid_update.Implicit` by default: linearised backward Euler, exact
+   block-tridiagonal solve, stable at any dt);
 3. fluid correction ``u^{n+1} = u* + dt S[lam^{n+1} - lam^n](X^n)``, spread with the same
    weights as the interpolation;
 4. frame: ``"follow"`` moves the box with the centre-of-mass velocity low-passed over
@@ -22,8 +17,9 @@ One step ``t^n -> t^{n+1}`` (direct forcing, Yu & Shao 2007):
    ``U = 0``.
 
 Spreading and interpolation use the same kernel at the same points, so momentum and power
-move between fluid and body exactly; at ``rho_r = 1`` the internal forces sum to zero and
-the total momentum stays at its initial value to round-off.
+move between fluid and body exactly; at ``rho_r = 1`` (every case of the seed; the
+inertia and gravity terms are then absent from the compiled step) the internal forces sum
+to zero and the total momentum stays at its initial value to round-off.
 """
 
 from __future__ import annotations
@@ -39,9 +35,10 @@ from .beam import BeamMesh
 from .diagnostics import kinetic_energy, max_cfl
 from .grid import _require
 from .kernels import KERNELS, interpolate, spread, stencil
-from .material import Material, internal_forces, jacobians, strain_energy
+from .material import Material, jacobians, strain_energy
 from .params import cast_floats, check_positive, check_range
-from .rollout import CFL, INVERTED, NONFINITE, first_failure
+from .rollout import CFL, INVERTED, NONFINITE, SOLVE, first_failure
+from .solid_update import Explicit, Implicit, ImplicitCG, Inertia
 
 
 class SwimmerConfig(eqx.Module):
@@ -49,41 +46,34 @@ class SwimmerConfig(eqx.Module):
 
     - `flow`: the :class:`~fishjax.fluid.FlowConfig` (grid, viscosity, advection, fringe).
     - `mesh`: the beam's :class:`~fishjax.beam.BeamMesh`; `actuation`: its law.
-    - `kernel`: ``"bilinear"`` (default, [YS07]) or ``"peskin4"``.
+    - `kernel`: ``"peskin4"`` (default) or ``"bilinear"`` ([YS07]).
     - `neutral`: ``rho_r = 1`` (default): inertia and gravity terms are compiled out.
     - `frame`: ``"follow"`` (default) or ``"fixed"``; `frame_tau`: the follow filter's
       time constant (default: the actuation period).
     - `cfl_max`: the CFL number above which a rollout is flagged as failed.
-    - `solid_update`: ``"explicit"`` (the scheme above; the default of this low-level
-      config) or ``"implicit"`` (the default of :class:`~fishjax.swim.SwimSetup`): the
-      elastic force is taken at ``X^{n+1} = X^n + dt V^{n+1}``, linearised, which gives
-      ``(I + dt^2 K) V^{n+1} = u*_l + dt (f_e(X^n) - lam^n)`` (``K = -df_e/dX`` per unit
-      mass), solved by `cg_iterations` steps of conjugate gradients in the mass inner
-      product with Hessian-vector products from ``jax.jvp``; then
-      ``lam^{n+1} = f_e(X^n) - dt K V^{n+1}`` and the body moves to that ``X^{n+1}``
-      (neutral buoyancy only). It damps the body's modes with ``dt omega >> 1``, the
-      sub-kernel modes that the fluid cannot see and that slowly grow under the explicit
-      update (docs/method.md 3.4), at the price of an interface loss: the body-side work
-      exceeds the work done on the fluid (13%, 10%, 8% at h_E = 1/32, 1/48, 1/64 in the
-      power-balance case).
+    - `solid_update`: a :mod:`fishjax.solid_update` module: ``Implicit()`` (default),
+      ``ImplicitCG(iterations)`` or ``Explicit()`` (the only one for ``rho_r != 1``).
+      The implicit updates trade an interface loss (the body-side work exceeds the work
+      done on the fluid: 13%, 10%, 8% at h_E = 1/32, 1/48, 1/64 in the power-balance case
+      at dt omega_max = 8) for stability at any dt.
     """
 
     flow: fluid.FlowConfig
     mesh: BeamMesh = eqx.field(static=True)
     actuation: Actuation
-    kernel: str = eqx.field(static=True, default="bilinear")
+    kernel: str = eqx.field(static=True, default="peskin4")
     neutral: bool = eqx.field(static=True, default=True)
     frame: str = eqx.field(static=True, default="follow")
     frame_tau: float | None = eqx.field(static=True, default=None)
     cfl_max: float = eqx.field(static=True, default=0.5)
-    solid_update: str = eqx.field(static=True, default="explicit")
-    cg_iterations: int = eqx.field(static=True, default=25)
+    solid_update: Explicit | Implicit | ImplicitCG = eqx.field(static=True, default=Implicit())
 
     def __check_init__(self):
-        _require(self.solid_update in ("explicit", "implicit"), "solid_update",
-                 "'explicit' or 'implicit'", self.solid_update)
-        _require(self.solid_update == "explicit" or self.neutral, "solid_update",
-                 "'explicit' when rho_r != 1", self.solid_update)
+        _require(isinstance(self.solid_update, (Explicit, Implicit, ImplicitCG)), "solid_update",
+                 "Explicit(), Implicit() or ImplicitCG(...) (fishjax.solid_update)",
+                 self.solid_update)
+        _require(not self.solid_update.neutral_only or self.neutral, "solid_update",
+                 "Explicit() when rho_r != 1", self.solid_update)
         _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)
         _require(self.frame in ("follow", "fixed"), "frame", "'follow' or 'fixed'", self.frame)
         if self.frame_tau is not None:
@@ -129,12 +119,15 @@ class Accumulators(eqx.Module):
     """Running time integrals: ``work = int P dt`` (P = sum lam . V dV, the power of the
     multiplier at the body's velocity), ``work_pos`` (its positive part), ``work_fluid =
     int P_f dt`` (``P_f = sum lam^{n+1} . I[(u^n + u^{n+1})/2] dV``, the power the fluid
-    receives, which equals P when the body moves with the fluid) and ``strain = int E dt``."""
+    receives, which equals P when the body moves with the fluid), ``strain = int E dt``,
+    and ``residual``, the largest relative residual of the solid update's linear solve so
+    far (0 for the explicit update)."""
 
     work: jax.Array
     work_pos: jax.Array
     work_fluid: jax.Array
     strain: jax.Array
+    residual: jax.Array
 
 
 class SwimState(eqx.Module):
@@ -172,7 +165,8 @@ def init_swim_state(config: SwimmerConfig, params: SwimParams, x0=None, u0=None,
     fs = fluid.init_flow_state(config.flow, u0, params.flow_params())
     zero = jnp.zeros((), dtype)
     return SwimState(flow=fs, x=x0, v=jnp.zeros_like(x0), lam=jnp.zeros_like(x0),
-                     acc=Accumulators(work=zero, work_pos=zero, work_fluid=zero, strain=zero))
+                     acc=Accumulators(work=zero, work_pos=zero, work_fluid=zero, strain=zero,
+                                      residual=zero))
 
 
 def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
@@ -183,7 +177,7 @@ def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
 
 def make_swim_step(config: SwimmerConfig):
     """Build the pure coupled step ``step(state, params) -> state``."""
-    flow, mesh = config.flow, config.mesh
+    flow, mesh, update = config.flow, config.mesh, config.solid_update
     grid = flow.grid
 
     def step(state: SwimState, p: SwimParams) -> SwimState:
@@ -191,35 +185,17 @@ def make_swim_step(config: SwimmerConfig):
         p = cast_floats(p, dtype)
         fs, dt = state.flow, p.dt
         dv = jnp.asarray(mesh.area, dtype)
-        fp = p.flow_params()
         t1 = (fs.n + 1) * dt
         st = stencil(config.kernel, grid, state.x, fs.x0)
-        # 1. fluid predictor with the previous multiplier as a body force
-        u_star, g = fluid.predict(flow, fs, fp, spread(st, grid, state.lam, dv))
-        # 2. solid sub-problem at the nodes
-        us = interpolate(st, u_star)
         lam_a = active_field(config, t1, p.alpha_l, p.alpha_r).astype(dtype)
-        force_density = lambda y: internal_forces(mesh, y, p.material, lam_a) / dv[:, None]
-        f_e = force_density(state.x)
-        if config.solid_update == "implicit":
-            stiff = lambda w: -jax.jvp(force_density, (state.x,), (w,))[1]
-            v = _cg(lambda w: w + dt**2 * stiff(w), us + dt * (f_e - state.lam), dv,
-                    config.cg_iterations)
-            lam = f_e - dt * stiff(v)
-        elif config.neutral:
-            lam = f_e
-            v = us + dt * (f_e - state.lam)
-        else:
-            rho = p.rho_r
-            v = ((rho - 1) * state.v + us
-                 + dt * (f_e - state.lam + (rho - 1) * p.froude * p.gravity)) / rho
-            lam = (v - us) / dt + state.lam
+        inertia = None if config.neutral else Inertia(p.rho_r, p.froude, p.gravity)
+        # 1. fluid predictor with the previous multiplier as a body force
+        u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(st, grid, state.lam, dv))
+        # 2. solid sub-problem at the nodes
+        v, lam, x, residual = update(mesh, p.material, lam_a, state.x, state.v, state.lam,
+                                     interpolate(st, u_star), dt, dv, inertia)
         # 3. fluid correction with the same weights
         u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
-        if config.solid_update == "implicit":    # where the force was taken: energy-stable
-            x = state.x + dt * v
-        else:
-            x = state.x + 0.5 * dt * (state.v + v)
         # 4. frame
         if config.frame == "follow":
             u_com = jnp.sum(dv[:, None] * v, axis=0) / jnp.sum(dv)
@@ -229,45 +205,34 @@ def make_swim_step(config: SwimmerConfig):
         power = jnp.sum(dv[:, None] * lam * v)
         power_fluid = jnp.sum(dv[:, None] * lam * interpolate(st, 0.5 * (fs.u + u_new)))
         energy = strain_energy(mesh, x, p.material, lam_a)
-        acc = Accumulators(work=state.acc.work + dt * power,
-                           work_pos=state.acc.work_pos + dt * jnp.maximum(power, 0.0),
-                           work_fluid=state.acc.work_fluid + dt * power_fluid,
-                           strain=state.acc.strain + dt * energy)
+        acc = state.acc
+        acc = Accumulators(work=acc.work + dt * power,
+                           work_pos=acc.work_pos + dt * jnp.maximum(power, 0.0),
+                           work_fluid=acc.work_fluid + dt * power_fluid,
+                           strain=acc.strain + dt * energy,
+                           residual=jnp.maximum(acc.residual, residual))
         return SwimState(flow=fluid.advance(fs, u_new, g, dt, frame_u), x=x, v=v, lam=lam, acc=acc)
 
     return step
 
 
-def _cg(apply, b, m, iterations: int):
-    """``iterations`` steps of conjugate gradients for ``apply(x) = b`` with ``apply``
-    self-adjoint and positive in the inner product ``<a, c> = sum m a.c``; x0 = b."""
-    dot = lambda a, c: jnp.sum(m[:, None] * a * c)
-
-    def body(_, carry):
-        x, r, d, rr = carry
-        ad = apply(d)
-        a = rr / jnp.maximum(dot(d, ad), jnp.finfo(b.dtype).tiny)
-        x, r = x + a * d, r - a * ad
-        rr_new = dot(r, r)
-        return x, r, r + (rr_new / jnp.maximum(rr, jnp.finfo(b.dtype).tiny)) * d, rr_new
-
-    r0 = b - apply(b)
-    x, *_ = jax.lax.fori_loop(0, iterations, body, (b, r0, r0, dot(r0, r0)))
-    return x
-
-
 def swim_check(config: SwimmerConfig):
-    """Rollout health check: non-finite values, an inverted element, or the CFL number
-    ``|u - U| dt / h`` above ``config.cfl_max``."""
+    """Rollout health check: non-finite values, an inverted element, the CFL number
+    ``|u - U| dt / h`` above ``config.cfl_max``, or a solid solve whose relative residual
+    exceeded its update's ``tolerance``."""
     mesh, grid = config.mesh, config.flow.grid
+    tol = getattr(config.solid_update, "tolerance", None)
 
     def check(state: SwimState, p: SwimParams):
         finite = jnp.all(jnp.isfinite(state.x)) & jnp.all(jnp.isfinite(state.flow.u))
         safe_x = jnp.where(finite, state.x, jnp.asarray(mesh.X, state.x.dtype))
         jmin = jnp.min(jacobians(mesh, safe_x))
         cfl = max_cfl(state.flow.u, state.flow.frame_u, p.dt, grid)
-        return first_failure([jnp.where(finite, 0, NONFINITE), jnp.where(jmin <= 0, INVERTED, 0),
-                              jnp.where(cfl > config.cfl_max, CFL, 0)])
+        codes = [jnp.where(finite, 0, NONFINITE), jnp.where(jmin <= 0, INVERTED, 0),
+                 jnp.where(cfl > config.cfl_max, CFL, 0)]
+        if tol is not None:
+            codes.append(jnp.where(state.acc.residual > tol, SOLVE, 0))
+        return first_failure(codes)
 
     return check
 
@@ -291,7 +256,7 @@ def observe(config: SwimmerConfig):
                 "power": jnp.sum(dv[:, None] * state.lam * state.v),
                 "work": state.acc.work, "work_pos": state.acc.work_pos,
                 "work_fluid": state.acc.work_fluid,
-                "strain_integral": state.acc.strain,
+                "strain_integral": state.acc.strain, "solve_residual": state.acc.residual,
                 "fluid_momentum": jnp.sum(state.flow.u, axis=(1, 2)) * grid.cell_area,
                 "kinetic_energy": kinetic_energy(state.flow.u, grid),
                 "j_min": jnp.min(jacobians(mesh, state.x)),

@@ -1,4 +1,4 @@
-"""Eulerian-Lagrangian transfer kernels: interpolation and spreading (method.md 1.3).
+"""Eulerian-Lagrangian transfer kernels: interpolation and spreading (docs/method.md 1.3).
 
 ``delta_h(x) = phi(x/hx) phi(y/hy) / (hx hy)`` with
 
@@ -15,16 +15,29 @@ transferred exactly), and both kernels are partitions of unity, so
 
 Points are given in the grid's frame as ``xi = (X - x0) / h`` in cell units; indices wrap
 periodically.
+
+Implementation: each point reads (or writes) one ``(2, W, W)`` window of the field, a
+single gather (scatter-add) of windows rather than of ``2 W^2`` separate elements. The
+windows start at the point's wrapped base cell on a field extended by ``W - 1`` periodic
+cells on the high side of each axis; spreading folds that extension back. Measured on
+the default swimmer (h_E = 1/64, one core), stencil + interpolation + spreading took
+0.08 ms against 0.19 ms with element-wise gathers and scatters.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 from .grid import Grid
 
 KERNELS = {"bilinear": 2, "peskin4": 4}
+
+_GATHER = jax.lax.GatherDimensionNumbers(offset_dims=(1, 2, 3), collapsed_slice_dims=(),
+                                         start_index_map=(1, 2))
+_SCATTER = jax.lax.ScatterDimensionNumbers(update_window_dims=(1, 2, 3), inserted_window_dims=(),
+                                           scatter_dims_to_operand_dims=(1, 2))
 
 
 def _phi(kind: str, r):
@@ -34,13 +47,17 @@ def _phi(kind: str, r):
 
 
 class Stencil(eqx.Module):
-    """Kernel weights and wrapped indices of a set of points, shared by interpolation and
-    spreading. `ix`: (Nl, W), `iy`: (Nl, W) int32; `wx`, `wy`: (Nl, W)."""
+    """Kernel weights of a set of points, shared by interpolation and spreading.
+    `base`: (Nl, 2) int32 wrapped index of each window's first node; `wx`, `wy`: (Nl, W)
+    the 1D weights along x and y."""
 
-    ix: jnp.ndarray
-    iy: jnp.ndarray
-    wx: jnp.ndarray
-    wy: jnp.ndarray
+    base: jax.Array
+    wx: jax.Array
+    wy: jax.Array
+
+    @property
+    def width(self) -> int:
+        return self.wx.shape[-1]
 
 
 def stencil(kind: str, grid: Grid, points, x0) -> Stencil:
@@ -50,23 +67,35 @@ def stencil(kind: str, grid: Grid, points, x0) -> Stencil:
     xi = (points - x0) / jnp.asarray([grid.hx, grid.hy], points.dtype)
     base = jnp.floor(xi).astype(jnp.int32) - (width // 2 - 1)           # (Nl, 2)
     k = jnp.arange(width, dtype=jnp.int32)
-    idx = base[:, None, :] + k[None, :, None]                            # (Nl, W, 2)
-    w = _phi(kind, xi[:, None, :] - idx.astype(points.dtype))
-    return Stencil(ix=idx[..., 0] % grid.nx, iy=idx[..., 1] % grid.ny, wx=w[..., 0], wy=w[..., 1])
+    w = _phi(kind, xi[:, None, :] - (base[:, None, :] + k[None, :, None]).astype(points.dtype))
+    base = base % jnp.asarray([grid.nx, grid.ny], jnp.int32)
+    return Stencil(base=base, wx=w[..., 0], wy=w[..., 1])
+
+
+def _extend(u, e: int):
+    """``u`` (2, nx, ny) with its first ``e`` rows and columns repeated after the last."""
+    u = jnp.concatenate([u, u[:, :e]], axis=1)
+    return jnp.concatenate([u, u[:, :, :e]], axis=2)
 
 
 def interpolate(st: Stencil, u):
     """``I[u]`` at the points: node field (2, nx, ny) -> (Nl, 2)."""
-    vals = u[:, st.ix[:, :, None], st.iy[:, None, :]]                  # (2, Nl, W, W)
-    w = st.wx[:, :, None] * st.wy[:, None, :]
-    return jnp.einsum("cluv,luv->lc", vals, w)
+    w = st.width
+    windows = jax.lax.gather(_extend(u, w - 1), st.base, _GATHER, (2, w, w),
+                             mode="promise_in_bounds")                   # (Nl, 2, W, W)
+    return jnp.einsum("lcuv,lu,lv->lc", windows, st.wx, st.wy)
 
 
 def spread(st: Stencil, grid: Grid, lam, dv):
     """``S[lam]``: point force densities (Nl, 2) with quadrature weights ``dv`` (Nl,) ->
     node force density (2, nx, ny)."""
-    w = st.wx[:, :, None] * st.wy[:, None, :] * (dv / grid.cell_area)[:, None, None]
-    vals = lam.T[:, :, None, None] * w[None]                            # (2, Nl, W, W)
-    ix = jnp.broadcast_to(st.ix[:, :, None], w.shape)
-    iy = jnp.broadcast_to(st.iy[:, None, :], w.shape)
-    return jnp.zeros((2, grid.nx, grid.ny), lam.dtype).at[:, ix, iy].add(vals)
+    w, nx, ny = st.width, grid.nx, grid.ny
+    amp = lam * (dv / grid.cell_area)[:, None]
+    upd = amp[:, :, None, None] * st.wx[:, None, :, None] * st.wy[:, None, None, :]
+    z = jnp.zeros((2, nx + w - 1, ny + w - 1), lam.dtype)
+    z = jax.lax.scatter_add(z, st.base, upd, _SCATTER, mode="promise_in_bounds")
+    # fold the extension back: slices and zero pads that XLA fuses into one pass
+    pad = lambda a, px, py: jnp.pad(a, ((0, 0), (0, px), (0, py)))
+    e = w - 1
+    return (z[:, :nx, :ny] + pad(z[:, nx:, :ny], nx - e, 0) + pad(z[:, :nx, ny:], 0, ny - e)
+            + pad(z[:, nx:, ny:], nx - e, ny - e))

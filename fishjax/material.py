@@ -121,3 +121,40 @@ def strain_energy(mesh: BeamMesh, x, material: Material, lam_iso, isochoric: boo
 def jacobians(mesh: BeamMesh, x):
     """``J = det F`` at the ``iso`` points, (Ne, nq)."""
     return _det(deformation_gradient(mesh.iso, x))
+
+
+def element_tangents(mesh: BeamMesh, x, material: Material, lam_iso):
+    """Element tangent stiffness matrices ``K_e = d^2 Pi_e / dx_e^2``, (Ne, 2 nen, 2 nen)
+    with local dofs ordered ``(node a, component i)``, the exact Hessian of
+    :func:`total_energy` (so ``K = -d(internal_forces)/dx`` assembled).
+
+    - isochoric part, quadratic in F: ``K[a i, b k] = delta_ik sum_q w_q G sum_J
+      c_J dN_aJ dN_bJ`` with ``c = (lambda_a^-2, lambda_a^2)``: independent of x;
+    - volumetric part ``W(J) = -G ln J + K0/2 (ln J)^2`` at its points:
+      ``w [W''(J) g g^T + W'(J) H]`` with ``g = dJ/dx_e = cof(F) : grad N`` and ``H =
+      d^2 J / dx_e^2`` (J is bilinear in x in 2D, so H depends only on grad N):
+      ``H[a 0, b 1] = dN_a0 dN_b1 - dN_a1 dN_b0``, ``H[a 1, b 0] = H[b 0, a 1]``.
+    """
+    dtype = x.dtype
+    iso, vol = mesh.iso, mesh.vol
+    dN = jnp.asarray(iso.dN, dtype)
+    c = jnp.stack([1 / lam_iso**2, lam_iso**2], axis=-1)                     # (Ne, nq, 2)
+    k_iso = material.G * jnp.einsum("eq,eqaj,eqj,eqbj->eab", jnp.asarray(iso.w, dtype), dN, c, dN)
+    nen = k_iso.shape[-1]
+    eye = jnp.eye(2, dtype=dtype)
+    K = jnp.einsum("eab,ik->eaibk", k_iso, eye)
+    dNv = jnp.asarray(vol.dN, dtype)
+    F = deformation_gradient(vol, x)
+    J = _det(F)
+    lnj = jnp.log(J)
+    d1 = (material.K0 * lnj - material.G) / J                               # W'(J)
+    d2 = (material.G + material.K0 * (1 - lnj)) / J**2                      # W''(J)
+    cof = jnp.stack([jnp.stack([F[..., 1, 1], -F[..., 1, 0]], -1),
+                     jnp.stack([-F[..., 0, 1], F[..., 0, 0]], -1)], -2)     # dJ/dF
+    g = jnp.einsum("eqij,eqaj->eqai", cof, dNv)                              # (Ne, nqv, nen, 2)
+    q = dNv[..., :, None, 0] * dNv[..., None, :, 1] - dNv[..., :, None, 1] * dNv[..., None, :, 0]
+    H = jnp.zeros(q.shape[:-2] + (nen, 2, nen, 2), dtype)
+    H = H.at[..., :, 0, :, 1].set(q).at[..., :, 1, :, 0].set(jnp.swapaxes(q, -1, -2))
+    wv = jnp.asarray(vol.w, dtype)
+    K = K + jnp.einsum("eq,eqai,eqbk->eaibk", wv * d2, g, g) + jnp.einsum("eq,eqaibk->eaibk", wv * d1, H)
+    return K.reshape(K.shape[0], 2 * nen, 2 * nen)

@@ -16,9 +16,10 @@ import jax
 import jax.numpy as jnp
 
 #: Reason codes stored in :attr:`Status.code`.
-OK, NONFINITE, CFL, INVERTED = 0, 1, 2, 3
+OK, NONFINITE, CFL, INVERTED, SOLVE = 0, 1, 2, 3, 4
 REASONS = {OK: "ok", NONFINITE: "non-finite value", CFL: "CFL number above its bound",
-           INVERTED: "inverted element (J <= 0)"}
+           INVERTED: "inverted element (J <= 0)",
+           SOLVE: "solid solve residual above its tolerance"}
 
 
 class Status(eqx.Module):

@@ -29,6 +29,7 @@ from .material import Material
 from .params import check_positive, check_range
 from .rollout import Status, describe, jit_rollout, rollout
 from .solid import max_frequency
+from .solid_update import Explicit, ImplicitCG, from_name
 
 
 @dataclasses.dataclass
@@ -97,20 +98,19 @@ def build(setup: SwimSetup):
                    int(round(geom.thickness * n / 0.8)))
     mesh = make_beam_mesh(geom, int(round(1.25 * n)), n_across)
     fringe = fluid.Fringe(width=setup.fringe_width, strength=setup.fringe_strength)
+    update = from_name(setup.solid_update, 1)     # the CG count is set below, from dt
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                            mesh=mesh, actuation=Actuation("sinusoidal", setup.period,
                                                           setup.first_face),
-                           kernel=setup.kernel, solid_update=setup.solid_update)
+                           kernel=setup.kernel, solid_update=update)
     omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
     dt = setup.dt
     if dt is None:
         dt = default_dt(config, setup.re, setup.G, setup.K0, omega)
-    if setup.solid_update == "implicit":
+    if isinstance(update, ImplicitCG):
         n_cg = setup.cg_iterations
-        if n_cg is None:
-            n_cg = cg_iterations_for(dt * omega)
-        _require(isinstance(n_cg, int) and n_cg >= 1, "cg_iterations", "an integer >= 1", n_cg)
-        config = dataclasses.replace(config, cg_iterations=n_cg)
+        config = dataclasses.replace(config, solid_update=ImplicitCG(
+            cg_iterations_for(dt * omega) if n_cg is None else n_cg))
     al, ar = setup.alphas()
     params = SwimParams(re=jnp.asarray(setup.re), dt=jnp.asarray(dt),
                         material=Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)),
@@ -168,9 +168,10 @@ def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: floa
     the advective limit ``0.3 h / u_max``, the explicit-viscosity limit ``Re h^2 / 8`` and,
     for the explicit solid update only, the elastic limit ``elastic_dt_omega(G, Re) /
     omega_max`` (``omega``: the lumped-mass beam's highest frequency, found by power
-    iteration when not given)."""
+    iteration when not given). The implicit updates are stable for any dt on the solid
+    side."""
     dt = fluid.stable_dt(config.flow, umax=u_max, re=re, cfl=0.3)
-    if config.solid_update == "explicit":
+    if isinstance(config.solid_update, Explicit):
         if omega is None:
             omega = max_frequency(config.mesh, Material(G=jnp.asarray(G), K0=jnp.asarray(K0)))
         dt = min(dt, elastic_dt_omega(G, re) / omega)
@@ -179,10 +180,13 @@ def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: floa
 
 def default_dt(config: SwimmerConfig, re: float, G: float, K0: float, omega: float) -> float:
     """The time step a run gets when none is given: ``0.8 x`` :func:`stable_dt` for the
-    explicit solid update; for the implicit one ``IMPLICIT_DT_OMEGA / omega_max``, at most
-    ``0.8 x`` the flow's limits."""
+    explicit solid update; for the implicit ones ``IMPLICIT_DT_OMEGA / omega_max``, at
+    most ``0.8 x`` the flow's limits. The implicit updates are stable far above it (up to
+    the flow's limits), but the coupling's splitting error in U grows with dt
+    (benchmarks/coupled_step.py: at h_E = 1/64, U -24% at dt = 1e-3, -62% at 2e-3 against
+    dt = 2.5e-4), and below it the body's sub-kernel modes are no longer damped."""
     limit = 0.8 * stable_dt(config, re, G, K0, omega=omega)
-    return limit if config.solid_update == "explicit" else min(limit, IMPLICIT_DT_OMEGA / omega)
+    return limit if isinstance(config.solid_update, Explicit) else min(limit, IMPLICIT_DT_OMEGA / omega)
 
 
 #: Fewest grid cells across the thickness at which the coupled body reaches its solid-only
@@ -204,16 +208,17 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
     omega = max_frequency(config.mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
     limit = stable_dt(config, setup.re, setup.G, setup.K0, omega=omega)
     dt = float(params.dt)
-    if config.solid_update == "implicit":
+    if not isinstance(config.solid_update, Explicit):
         if dt * omega < IMPLICIT_MIN_DT_OMEGA:
             warnings.warn(f"dt = {dt:.3g} gives dt omega_max = {dt * omega:.2g} < "
                           f"{IMPLICIT_MIN_DT_OMEGA:g}: the implicit solid update no longer damps "
                           f"the body's sub-kernel modes and the strain energy carries them "
                           f"(+7% at 3.7, docs/method.md 3.4); dt >= {IMPLICIT_MIN_DT_OMEGA / omega:.3g} "
                           f"is better")
+    if isinstance(config.solid_update, ImplicitCG):
         need = cg_iterations_for(dt * omega)
-        if config.cg_iterations < need:
-            warnings.warn(f"cg_iterations = {config.cg_iterations} is below the {need} that "
+        if config.solid_update.iterations < need:
+            warnings.warn(f"cg_iterations = {config.solid_update.iterations} is below the {need} that "
                           f"dt omega_max = {dt * omega:.2g} needs; the solid update is not converged")
     if dt > limit:
         msg = (f"dt = {dt:.3g} is above the estimated stable limit {limit:.3g} of this scene "
@@ -231,7 +236,8 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
 # --------------------------------------------------------------------------------------
 
 SERIES = ("t", "com", "u_com", "head", "tail", "strain_energy", "power", "work", "work_pos",
-          "work_fluid", "strain_integral", "fluid_momentum", "kinetic_energy", "j_min", "cfl")
+          "work_fluid", "strain_integral", "solve_residual", "fluid_momentum", "kinetic_energy",
+          "j_min", "cfl")
 
 
 def _append(group, name, arr):

@@ -1,16 +1,20 @@
 """The coupled FD/active-strain step: invariants, transfer kernels, transforms, failures."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from fishjax.beam import BeamGeometry, make_beam_mesh
 from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
                               observe, swim_check)
 from fishjax.grid import Grid
 from fishjax.kernels import interpolate, spread, stencil
 from fishjax.material import Material, jacobians
 from fishjax.rollout import CFL, INVERTED, NONFINITE, OK, rollout
+from fishjax.solid_update import Implicit, ImplicitCG
 from fishjax.validation import run_case
 from fishjax.validation.coupled_cases import _params, small_scene
 from fishjax.validation.flow_cases import random_solenoidal
@@ -35,6 +39,33 @@ def test_kernels_are_adjoint_and_conserve_momentum(kind):
     X, Y = grid.nodes()
     lin = jnp.asarray(np.stack([1.0 + 0 * X, 0.3 + 0 * X]))
     np.testing.assert_allclose(interpolate(st, lin), np.tile([1.0, 0.3], (50, 1)), atol=1e-13)
+
+
+@pytest.mark.parametrize("kind", ["bilinear", "peskin4"])
+def test_windowed_transfer_matches_the_kernel_sum(kind):
+    """Interpolation and spreading against the kernel sums written out with numpy over
+    every node, periodic images included (points across the box edges)."""
+    from fishjax.kernels import _phi
+
+    grid = Grid(12, 10, 1.2, 1.0)
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([rng.uniform([-0.1, -0.1], [1.3, 1.1], (6, 2)), [[0.01, 0.99], [1.19, 0.0]]])
+    x0 = np.array([0.05, -0.03])
+    u = rng.standard_normal((2,) + grid.shape)
+    lam, dv = rng.standard_normal((len(pts), 2)), rng.uniform(0.5, 1.5, len(pts)) * 1e-2
+    X, Y = grid.nodes()
+    w = np.zeros((len(pts),) + grid.shape)
+    for l, (px, py) in enumerate(pts):
+        for sx in (-grid.lx, 0, grid.lx):
+            for sy in (-grid.ly, 0, grid.ly):
+                rx = (px - x0[0] - X - sx) / grid.hx
+                ry = (py - x0[1] - Y - sy) / grid.hy
+                w[l] += np.asarray(_phi(kind, jnp.asarray(rx)) * _phi(kind, jnp.asarray(ry)))
+    st = stencil(kind, grid, jnp.asarray(pts), jnp.asarray(x0))
+    np.testing.assert_allclose(interpolate(st, jnp.asarray(u)), np.einsum("lij,cij->lc", w, u),
+                               atol=1e-13)
+    ref = np.einsum("lij,lc,l->cij", w, lam, dv) / grid.cell_area
+    np.testing.assert_allclose(spread(st, grid, jnp.asarray(lam), jnp.asarray(dv)), ref, atol=1e-13)
 
 
 def test_swimmer_momentum_is_conserved():
@@ -79,7 +110,7 @@ def test_relaxation_energy_decreases(update, dt):
 def test_neutral_step_has_no_inertia_or_gravity_terms():
     cfg = small_scene(n_per=16)
     heavy = SwimmerConfig(flow=cfg.flow, mesh=cfg.mesh, actuation=cfg.actuation,
-                          kernel=cfg.kernel, neutral=False)
+                          kernel=cfg.kernel, neutral=False, solid_update=cfg.solid_update)
     p = _params()
     ph = SwimParams(re=p.re, dt=p.dt, material=p.material, alpha_l=p.alpha_l, alpha_r=p.alpha_r,
                     rho_r=jnp.asarray(1.0), froude=jnp.asarray(0.0), gravity=jnp.asarray([0.0, -1.0]))
@@ -165,26 +196,81 @@ def test_float32_swimmer_runs():
     assert float(jnp.max(jnp.abs(out.x - ref.x))) < 1e-5
 
 
-def test_implicit_solid_update_conserves_momentum_and_solves_its_system():
+@pytest.mark.parametrize("update", [Implicit(), ImplicitCG(40)])
+def test_implicit_solid_update_conserves_momentum(update):
     cfg = small_scene(n_per=16)
-    imp = SwimmerConfig(flow=cfg.flow, mesh=cfg.mesh, actuation=cfg.actuation, kernel=cfg.kernel,
-                        solid_update="implicit", cg_iterations=40)
+    imp = dataclasses.replace(cfg, solid_update=update)
     p = _params(dt=2e-4)                     # 10x the explicit limit of this mesh
     step = make_swim_step(imp)
     s = jax.jit(lambda s: jax.lax.fori_loop(0, 300, lambda i, s: step(s, p), s))(init_swim_state(imp, p))
     mom = jnp.sum(s.flow.u, axis=(1, 2)) * imp.flow.grid.cell_area
     assert float(jnp.max(jnp.abs(mom))) < 1e-12 * float(jnp.sum(jnp.abs(s.flow.u)) * imp.flow.grid.cell_area)
     assert float(jnp.min(jacobians(imp.mesh, s.x))) > 0.9
-    # the conjugate-gradient solve of (I + dt^2 K) v = b in the mass inner product
-    from fishjax.coupling import _cg
-    from fishjax.material import internal_forces
-    dv = jnp.asarray(imp.mesh.area)
-    lam = jnp.ones_like(jnp.asarray(imp.mesh.iso.w)) * 0.95
-    fd = lambda y: internal_forces(imp.mesh, y, p.material, lam) / dv[:, None]
-    op = lambda w: w - 4e-8 * jax.jvp(fd, (s.x,), (w,))[1]
-    b = jnp.asarray(np.random.default_rng(0).standard_normal(s.x.shape))
-    x = _cg(op, b, dv, 40)
-    assert float(jnp.max(jnp.abs(op(x) - b))) < 1e-8 * float(jnp.max(jnp.abs(b)))
+    assert 0 < float(s.acc.residual) < 1e-9          # float64: the solve's relative residual
+
+
+@pytest.mark.parametrize("element", ["q1-sri", "q1", "p1"])
+def test_element_tangents_are_the_hessian_of_the_energy(element):
+    from fishjax.material import element_tangents, total_energy
+
+    mesh = make_beam_mesh(BeamGeometry(), 12, 3, element=element)
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(mesh.X + 0.003 * rng.standard_normal(mesh.X.shape))
+    lam = jnp.asarray(1 - 0.3 * rng.uniform(size=mesh.iso.w.shape))
+    mat = Material(G=jnp.asarray(1e3), K0=jnp.asarray(1e4))
+    Ke = np.asarray(element_tangents(mesh, x, mat, lam))
+    dofs = (2 * mesh.iso.conn[:, :, None] + np.arange(2)).reshape(len(mesh.iso.conn), -1)
+    K = np.zeros((2 * mesh.n_nodes,) * 2)
+    for e, d in enumerate(dofs):
+        K[np.ix_(d, d)] += Ke[e]
+    H = np.asarray(jax.hessian(lambda y: total_energy(mesh, y.reshape(-1, 2), mat, lam))(x.ravel()))
+    assert np.max(np.abs(K - H)) < 1e-12 * np.max(np.abs(H))
+
+
+@pytest.mark.parametrize("n_along", [9, 10, 12])          # 10, 11, 13 stations: odd and even
+def test_block_tridiagonal_assembly_and_cyclic_reduction_are_exact(n_along):
+    from fishjax import blocktri
+    from fishjax.material import element_tangents
+
+    mesh = make_beam_mesh(BeamGeometry(), n_along, 3)
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(mesh.X + 0.002 * rng.standard_normal(mesh.X.shape))
+    mat = Material(G=jnp.asarray(1e3), K0=jnp.asarray(1e4))
+    Ke = element_tangents(mesh, x, mat, jnp.ones_like(jnp.asarray(mesh.iso.w)))
+    pattern = blocktri.beam_pattern(mesh)
+    mass = jnp.repeat(jnp.asarray(mesh.area), 2)
+    D, U = blocktri.assemble(pattern, 1e-4 * Ke, mass)       # M + dt^2 K at dt = 1e-2
+    dofs = (2 * mesh.iso.conn[:, :, None] + np.arange(2)).reshape(len(mesh.iso.conn), -1)
+    A = np.diag(np.asarray(mass))
+    for e, d in enumerate(dofs):
+        A[np.ix_(d, d)] += 1e-4 * np.asarray(Ke[e])
+    r = rng.standard_normal((pattern.n, pattern.b))
+    np.testing.assert_allclose(np.asarray(blocktri.matvec(D, U, jnp.asarray(r))).ravel(), A @ r.ravel(),
+                               rtol=1e-12, atol=1e-12 * np.abs(A).max())
+    x_ref = np.linalg.solve(A, r.ravel())
+    x = np.asarray(blocktri.solve(D, U, jnp.asarray(r))).ravel()
+    assert np.max(np.abs(x - x_ref)) < 1e-9 * np.max(np.abs(x_ref)), np.linalg.cond(A)
+
+
+def test_direct_implicit_update_equals_converged_cg_and_flags_a_failed_solve():
+    """The exact block solve and conjugate gradients run to convergence give the same step;
+    a residual above the update's tolerance is a health failure with its reason."""
+    from fishjax.rollout import REASONS, SOLVE
+
+    cfg = small_scene(n_per=16)
+    p = _params(dt=2e-4)
+    states = {}
+    for name, update in (("direct", Implicit()), ("cg", ImplicitCG(400))):
+        c = dataclasses.replace(cfg, solid_update=update)
+        states[name] = _short(c, p, 20)
+    d, c = states["direct"], states["cg"]
+    assert float(jnp.max(jnp.abs(d.v - c.v))) < 1e-8 * float(jnp.max(jnp.abs(d.v)))
+    assert float(jnp.max(jnp.abs(d.lam - c.lam))) < 1e-7 * float(jnp.max(jnp.abs(d.lam)))
+    strict = dataclasses.replace(cfg, solid_update=Implicit(tolerance=0.0))
+    _, status, _ = rollout(make_swim_step(strict), init_swim_state(strict, p), p, 2, 5,
+                           None, swim_check(strict))
+    assert int(status.code) == SOLVE and int(status.step) == 5
+    assert REASONS[SOLVE] == "solid solve residual above its tolerance"
 
 
 def test_frame_choice_is_within_discretisation_error():
@@ -216,7 +302,7 @@ def test_mirrored_actuation_gives_the_mirrored_swimmer(update):
 
     from fishjax.actuation import Actuation
 
-    base = small_scene(n_per=16, period=0.05, solid_update=update, cg_iterations=24)
+    base = small_scene(n_per=16, period=0.05, solid_update=update)
     dt = 2e-5 if update == "explicit" else 5e-4
     mirror = dataclasses.replace(base, actuation=Actuation("sinusoidal", base.actuation.period, "right"))
     runs = []

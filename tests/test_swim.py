@@ -58,14 +58,20 @@ def test_preflight_rejects_an_unstable_dt():
 def test_implicit_default_dt_and_its_preflight_warnings():
     from fishjax.material import Material
     from fishjax.solid import max_frequency
-    from fishjax.swim import IMPLICIT_DT_OMEGA
+    from fishjax.solid_update import Implicit, ImplicitCG
+    from fishjax.swim import IMPLICIT_DT_OMEGA, default_dt
 
-    setup = SwimSetup(**TINY)
-    config, params = build(setup)
-    omega = max_frequency(config.mesh, Material(G=1e3, K0=1e4))
-    assert config.solid_update == "implicit"
-    assert abs(float(params.dt) * omega - IMPLICIT_DT_OMEGA) < 1e-9 and config.cg_iterations == 24
-    for kwargs, match in ((dict(dt=1e-5), "no longer damps"), (dict(cg_iterations=3), "cg_iterations = 3 is below")):
+    for name, update in (("implicit", Implicit), ("implicit-cg", ImplicitCG)):
+        setup = SwimSetup(**TINY, solid_update=name)
+        config, params = build(setup)
+        omega = max_frequency(config.mesh, Material(G=1e3, K0=1e4))
+        assert isinstance(config.solid_update, update)
+        assert abs(float(params.dt) * omega - IMPLICIT_DT_OMEGA) < 1e-9
+        assert float(params.dt) == default_dt(config, setup.re, setup.G, setup.K0, omega)
+    assert config.solid_update.iterations == 24                 # 3 per unit of dt omega_max
+    for kwargs, match in ((dict(dt=1e-5), "no longer damps"),
+                          (dict(dt=1e-5, solid_update="implicit-cg"), "no longer damps"),
+                          (dict(cg_iterations=3, solid_update="implicit-cg"), "cg_iterations = 3 is below")):
         setup = SwimSetup(**TINY, **kwargs)
         with pytest.warns(UserWarning, match=match):
             preflight(setup, *build(setup))
@@ -75,7 +81,9 @@ def test_implicit_default_dt_and_its_preflight_warnings():
                                          (dict(alpha0=1.2), "alpha_L"), (dict(delta=1.5), "delta"),
                                          (dict(thickness=-0.1), r"thickness \(h\)"),
                                          (dict(cells_per_length=7), "cells_per_length"),
-                                         (dict(cg_iterations=0), "cg_iterations")])
+                                         (dict(cg_iterations=0, solid_update="implicit-cg"),
+                                          "cg_iterations"),
+                                         (dict(solid_update="newton"), "solid_update")])
 def test_bad_swim_input(kwargs, name):
     with pytest.raises(ValueError, match=rf"^{name} must be"):
         build(SwimSetup(**{**TINY, **kwargs}))

@@ -15,6 +15,7 @@ from ..grid import Grid
 from ..material import Material, total_energy
 from ..rollout import describe, jit_rollout, rollout
 from ..solid import solve_equilibrium
+from ..solid_update import from_name
 from .registry import case, result
 
 
@@ -22,12 +23,13 @@ def small_scene(n_per: int = 32, box=(2.0, 1.0), kernel: str = "peskin4", n_acro
                 period: float = 0.5, advection: str = "conservative", fringe=None,
                 kind: str = "sinusoidal", frame: str = "follow", delta: float = 0.4,
                 solid_update: str = "explicit", cg_iterations: int = 25):
-    """A small coupled scene for invariant checks (the beam of the seed, coarse grid)."""
+    """A small coupled scene for invariant checks (the beam of the seed, coarse grid);
+    `solid_update` by name (:func:`fishjax.solid_update.from_name`)."""
     grid = Grid(int(box[0] * n_per), int(box[1] * n_per), *box)
     mesh = make_beam_mesh(BeamGeometry(delta=delta), int(1.25 * n_per), n_across)
     flow = fluid.FlowConfig(grid, viscous="explicit", advection=advection, fringe=fringe)
     return SwimmerConfig(flow=flow, mesh=mesh, actuation=Actuation(kind, period), kernel=kernel,
-                         frame=frame, solid_update=solid_update, cg_iterations=cg_iterations)
+                         frame=frame, solid_update=from_name(solid_update, cg_iterations))
 
 
 def _params(re=500.0, dt=2e-5, alpha=(0.15, 0.15), G=1e3, K0=1e4):

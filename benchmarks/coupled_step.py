@@ -1,0 +1,219 @@
+"""The coupled step against the flow step, and how large a time step its answers allow.
+
+    python benchmarks/coupled_step.py timing      # ms per step, side by side, one core
+    python benchmarks/coupled_step.py accuracy    # work-precision in dt (resumable)
+    python benchmarks/coupled_step.py stability   # stiff and extreme scenes at 1x, 2x the default dt
+    python benchmarks/coupled_step.py table       # redraw the tables from the JSON
+
+**timing**: the default swimmer (box 3 x 1.5, float32, one process pinned to one core) at
+h_E = 1/64 and 1/128; each solid update's step and the flow step alone on the same grid,
+jitted scans of 200 steps, best of 3, the flow step timed before and after the coupled
+ones (its faster value kept). ``implicit-cg`` is the previous default (matrix-free CG, 24
+iterations), ``implicit`` the assembled tangent with the exact block-tridiagonal solve,
+both at the default dt = 8 / omega_max. Records ``{impl, nx, ny, nodes, coupled_ms,
+fluid_ms, ratio, dt, wall_s_per_time_unit}`` with ``wall_s_per_time_unit = coupled_ms /
+dt / 1000``.
+
+**accuracy**: the alpha0 = 0.15 and 0.25 swimmers at h = 0.05 and 0.03, h_E = 1/64 and
+1/128, t = 8, U and E over t = 4-8, C_ot and the interface loss over the run, at
+dt = 0.02 / k for k in a sweep (so the 0.02 sampling is a whole number of steps), each
+against the smallest-dt run of the same scene (k = 80, dt = 2.5e-4; k = 160 for the
+seed's swimmer at 1/128, where 2.5e-4 is itself not converged). ``u_peak``: the largest
+``|u - U|`` seen (from the CFL series). One line per run is printed, the JSON rewritten
+after each (a killed run resumes where it stopped).
+
+**stability**: the G x K0 map (G 1e2-1e4, K0 1e3-1e5), alpha0 = 0.4, Re = 50, Re = 5000 at
+h_E = 1/64 from rest to t = 4, at the default dt and at 2x it; stable = no health flag in
+either run and their per-period peak strain energies within 25%.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+OUT = os.path.join(HERE, "results", "coupled_step.json")
+
+
+def _load():
+    return json.load(open(OUT)) if os.path.exists(OUT) else {"timing": [], "accuracy": [], "stability": []}
+
+
+def _save(part: str, records, **extra):
+    """Write one part of the results (re-reading the others, so that the parts can run
+    side by side in two processes)."""
+    data = _load()
+    data[part] = records
+    data.update(extra)
+    tmp = OUT + ".tmp"
+    json.dump(data, open(tmp, "w"), indent=1)
+    os.replace(tmp, OUT)
+
+
+def timing():
+    if not os.path.exists("/dev/nvidiactl"):                   # a CPU host: one core, before JAX starts
+        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    import jax
+    from fishjax import fluid
+    from fishjax.coupling import init_swim_state, make_swim_step
+    from fishjax.rollout import jit_rollout
+    from fishjax.swim import SwimSetup, build
+
+    def ms(step, state, params, n=200, reps=3):
+        run = jit_rollout(lambda s: jax.lax.scan(lambda c, _: (step(c, params), None), s, None,
+                                                 length=n)[0])
+        jax.block_until_ready(run(state))
+        best = float("inf")
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            jax.block_until_ready(run(state))
+            best = min(best, time.perf_counter() - t0)
+        return 1e3 * best / n
+
+    recs = []
+    for n in (64, 128):
+        rows = []
+        for impl in ("implicit-cg", "implicit"):
+            config, params = build(SwimSetup(box=(3.0, 1.5), cells_per_length=n,
+                                             solid_update=impl))
+            state = init_swim_state(config, params, dtype="float32")
+            rows.append((impl, config, params, ms(make_swim_step(config), state, params)))
+        fstep = fluid.make_flow_step(config.flow)
+        fluid_ms = ms(lambda s, p: fstep(s, p.flow_params()), state.flow, params)
+        for impl, config, params, c_ms in rows:
+            grid = config.flow.grid
+            dt = float(params.dt)
+            recs.append({"impl": impl, "nx": grid.nx, "ny": grid.ny, "nodes": config.mesh.n_nodes,
+                         "coupled_ms": c_ms, "fluid_ms": fluid_ms, "ratio": c_ms / fluid_ms,
+                         "dt": dt, "wall_s_per_time_unit": c_ms / dt / 1e3})
+            print(json.dumps(recs[-1]), flush=True)
+    _save("timing", recs, timing_measured=time.strftime("%Y-%m-%d"),
+          timing_device=(f"a {os.cpu_count()}-core CPU" if jax.default_backend() == "cpu"
+                         else jax.devices()[0].device_kind))
+
+
+ACC_KS = {64: (80, 40, 20, 10, 4), 128: (80, 40, 20, 10)}
+ACC_SCENES = ([(64, h, a) for h in (0.05, 0.03) for a in (0.15, 0.25)]
+              + [(128, h, 0.15) for h in (0.05, 0.03)] + [(128, h, 0.25) for h in (0.05, 0.03)])
+#: A smaller-dt reference where dt = 2.5e-4 is itself not converged (k = 160: dt = 1.25e-4),
+#: and the default dt = 8 / omega_max of the seed's swimmer to within 0.1%.
+ACC_EXTRA = {(128, 0.05, 0.15): (160, 92), (64, 0.05, 0.15): (46,)}   # 92, 46: the default dt
+
+
+def accuracy():
+    import numpy as np
+    from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
+    from fishjax.rollout import describe, jit_rollout, rollout
+    from fishjax.swim import SwimSetup, build, swim_metrics
+
+    data = _load()
+    done = {(r["cells_per_length"], r["thickness"], r["alpha0"], r["k"]) for r in data["accuracy"]}
+    for n, h, a in ACC_SCENES:
+        for k in ACC_EXTRA.get((n, h, a), ()) + ACC_KS[n]:
+            if (n, h, a, k) in done:
+                continue
+            dt = 0.02 / k
+            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, thickness=h, alpha0=a, dt=dt)
+            config, params = build(setup)
+            step = make_swim_step(config)
+            t0 = time.time()
+            _, status, obs = jit_rollout(lambda s: rollout(
+                step, s, params, 400, k, observe(config), swim_check(config)))(
+                init_swim_state(config, params, dtype="float32"))
+            obs = {key: np.asarray(v) for key, v in obs.items()}
+            wall = time.time() - t0
+            t, com, strain = obs["t"], obs["com"], obs["strain_integral"]
+            i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
+            m = swim_metrics(obs, setup.period)
+            h_e = min(config.flow.grid.hx, config.flow.grid.hy)
+            rec = {"cells_per_length": n, "thickness": h, "alpha0": a, "k": k, "dt": dt,
+                   "status": describe(status, dt), "wall_s": wall,
+                   "U": float(np.linalg.norm(com[j] - com[i]) / (t[j] - t[i])),
+                   "E": float((strain[j] - strain[i]) / (t[j] - t[i])),
+                   "C_ot": m["C_ot"], "interface_loss": m["interface_loss"],
+                   "u_peak": float(np.max(obs["cfl"])) * h_e / dt,
+                   "max_residual": float(np.max(obs["solve_residual"]))}
+            data["accuracy"].append(rec)
+            _save("accuracy", data["accuracy"])
+            print(json.dumps(rec), flush=True)
+
+
+def stability():
+    import jax.numpy as jnp
+    from fishjax.material import Material
+    from fishjax.solid import max_frequency
+    from fishjax.swim import SwimSetup, build
+    sys.path.insert(0, HERE)
+    from stability import ENERGY_TOLERANCE, _scenes, probe
+
+    data = _load()
+    done = {r["scene"] for r in data["stability"]}
+    base = SwimSetup(box=(3.0, 1.5), cells_per_length=64)
+    for name, kw in _scenes():
+        if name in done:
+            continue
+        setup = dataclasses.replace(base, **kw)
+        config, params = build(setup)
+        omega = float(max_frequency(config.mesh, Material(G=jnp.asarray(setup.G),
+                                                          K0=jnp.asarray(setup.K0))))
+        dt = float(params.dt)
+        probes = [probe(setup, f * dt * omega, 4.0, omega) for f in (1.0, 2.0)]
+        ratios = [y / x for x, y in zip(probes[0]["period_max_energy"], probes[1]["period_max_energy"])]
+        stable = all(p["status"] == "ok" for p in probes) and all(
+            abs(q - 1) <= ENERGY_TOLERANCE for q in ratios)
+        data["stability"].append({"scene": name, **kw, "omega_max": omega, "dt_default": dt,
+                                  "probes": probes, "energy_ratios": ratios, "stable": stable})
+        _save("stability", data["stability"])
+        print(name, stable, [p["status"] for p in probes], ratios, flush=True)
+
+
+def table():
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+
+    data = _load()
+    rows = ["| solid update | grid | nodes | dt | coupled ms | flow ms | ratio | wall s per time unit |",
+            "|---|---|---|---|---|---|---|---|"]
+    for r in data["timing"]:
+        rows.append(f"| {r['impl']} | {r['nx']} x {r['ny']} | {r['nodes']} | {r['dt']:.3g} "
+                    f"| {r['coupled_ms']:.3f} | {r['fluid_ms']:.3f} | {r['ratio']:.2f} "
+                    f"| {r['wall_s_per_time_unit']:.3f} |")
+    ref = {}
+    for r in data["accuracy"]:                 # the smallest dt of each scene
+        key = (r["cells_per_length"], r["thickness"], r["alpha0"])
+        if key not in ref or r["dt"] < ref[key]["dt"]:
+            ref[key] = r
+    acc = ["| h_E | h | alpha0 | dt | U | E | C_ot | interface loss | U err | E err | C_ot err "
+           "| u_peak | max residual | status | wall s |", "|" + "---|" * 15]
+    for r in sorted(data["accuracy"], key=lambda r: (r["cells_per_length"], -r["thickness"], r["alpha0"], -r["dt"])):
+        base = ref.get((r["cells_per_length"], r["thickness"], r["alpha0"]))
+        ok = r["status"] == "ok"
+        err = lambda q: ("ref" if r is base else f"{100 * (r[q] / base[q] - 1):+.2f}%" if ok else "-")
+        val = lambda q, f: format(r[q], f) if ok else "-"
+        acc.append(f"| 1/{r['cells_per_length']} | {r['thickness']:g} | {r['alpha0']:g} | {r['dt']:.3g} "
+                   f"| {val('U', '.5f')} | {val('E', '.5f')} | {val('C_ot', '.4g')} | {100 * r['interface_loss']:.1f}% "
+                   f"| {err('U')} | {err('E')} | {err('C_ot')} | {r['u_peak']:.3f} "
+                   f"| {r['max_residual']:.1e} | {r['status']} | {r['wall_s']:.1f} |")
+    stab = ["| scene | default dt | 1x: status, E_max per period | 2x: status, E_max per period "
+            "| ratio 2x / 1x | verdict |", "|---|---|---|---|---|---|"]
+    for r in data["stability"]:
+        cell = lambda p: f"{p['status']}, {' / '.join(f'{e:.3g}' for e in p['period_max_energy'])}"
+        stab.append(f"| {r['scene']} | {r['dt_default']:.3g} | {cell(r['probes'][0])} "
+                    f"| {cell(r['probes'][1])} | {' / '.join(f'{q:.2f}' for q in r['energy_ratios'])} "
+                    f"| {'stable' if r['stable'] else '**UNSTABLE**'} |")
+    write_readme_section("coupled_step", (
+        "## Coupled step (`benchmarks/coupled_step.py`)\n\n"
+        f"Default swimmer, box 3 x 1.5, float32, one core, each solid update at its default dt; "
+        f"measured {data.get('timing_measured', '?')} on {data.get('timing_device', '?')}.\n\n" + "\n".join(rows)
+        + "\n\nWork-precision in dt (t = 8; U, E over t = 4-8; errors against the smallest dt "
+        "of the same scene and grid):\n\n" + "\n".join(acc)
+        + "\n\nStability at the default dt and 2x it (h_E = 1/64, t = 0-4):\n\n" + "\n".join(stab)))
+
+
+if __name__ == "__main__":
+    for part in sys.argv[1:] or ["timing", "accuracy", "stability", "table"]:
+        globals()[part]()

@@ -1,0 +1,161 @@
+"""Block-tridiagonal systems of the beam's tangent: assembly, product, exact solve.
+
+The beam's structured mesh numbers its nodes station by station along the body
+(``node = station * m + j``, ``m = n_across + 1``), and every element joins two
+neighbouring stations, so with the dofs ordered ``(node, component)`` any symmetric
+matrix assembled from element matrices is block tridiagonal: ``n = n_along + 1`` diagonal
+blocks ``D_i`` and upper blocks ``U_i`` (coupling station i to i+1; the lower ones are
+``U_i^T``), each ``b x b`` with ``b = 2 m``.
+
+:func:`solve` is block cyclic reduction (Heller, SIAM J. Numer. Anal. 13, 1976; Golub &
+Van Loan, *Matrix Computations*): each level eliminates the odd-numbered blocks with one
+batched inversion and leaves a block-tridiagonal system of half the size, so a solve is
+``ceil(log2 n)`` levels of batched small-matrix work, exact (no iteration count, no
+tolerance), differentiable, vmappable, and with no sequential sweep along the body that
+would serialise on an accelerator. The blocks are inverted by Gauss-Jordan elimination
+without pivoting, which is stable for the symmetric positive definite systems of the
+implicit solid update (their Schur complements stay positive definite). Measured on the
+default swimmer (81 blocks of 10 x 10, one core): the 40 block inverses of a level take
+15 us by this elimination against 134 us with LAPACK's batched solves, and a whole solve
+0.13 ms against 0.35 ms for a sequential block Thomas sweep by ``lax.scan``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from .beam import BeamMesh
+
+
+@dataclass(frozen=True, eq=False)
+class BlockPattern:
+    """Where each entry of the element matrices goes (numpy, static).
+
+    The elements are grouped by the first station they touch, ``per`` to a station in the
+    same local arrangement (a structured mesh): `order` (Ne,) lists them station by
+    station, and `slot` (per, 2 nen, 2 nen) gives each entry of such a group its place in
+    three blocks per station, ``(D_i, D_{i+1}, U_i)`` flattened, or ``3 b^2`` (dropped)
+    for entries below the block diagonal (the transposes of entries of ``U_i``).
+    `n`, `b`: number of blocks and block size.
+    """
+
+    n: int
+    b: int
+    per: int
+    order: np.ndarray
+    slot: np.ndarray
+
+
+def beam_pattern(mesh: BeamMesh) -> BlockPattern:
+    """The block layout of ``mesh``'s dofs; raises ``ValueError`` for a mesh whose
+    elements do not repeat station by station, or join stations more than one apart."""
+    m = mesh.n_across + 1
+    n, b = mesh.n_along + 1, 2 * m
+    conn = mesh.iso.conn
+    dof = (2 * conn[:, :, None] + np.arange(2)).reshape(conn.shape[0], -1)    # (Ne, 2 nen)
+    station = dof // b
+    first = station.min(axis=1)
+    order = np.argsort(first, kind="stable")
+    per = conn.shape[0] // (n - 1)
+    rel = (station - first[:, None])[order].reshape(n - 1, per, -1)
+    local = (dof % b)[order].reshape(n - 1, per, -1)
+    if per * (n - 1) != conn.shape[0] or np.any(rel != rel[:1]) or np.any(local != local[:1]) \
+            or np.any(rel > 1):
+        raise ValueError("mesh: the elements do not repeat station by station between "
+                         "neighbouring stations; the tangent is not block tridiagonal")
+    si, sj = rel[0][:, :, None], rel[0][:, None, :]
+    li, lj = local[0][:, :, None], local[0][:, None, :]
+    kind = np.where(si == sj, si, np.where(sj > si, 2, 3))        # D_i, D_i+1, U_i, dropped
+    slot = np.where(kind < 3, kind * b * b + li * b + lj, 3 * b * b)
+    return BlockPattern(n=n, b=b, per=per, order=order, slot=slot.astype(np.int32))
+
+
+def assemble(pattern: BlockPattern, Ke, diag=None):
+    """Blocks ``(D (n, b, b), U (n-1, b, b))`` of ``sum_e K_e (+ diag(diag))`` from element
+    matrices `Ke` (Ne, 2 nen, 2 nen); `diag`: (n b,) dof-wise diagonal to add, or None.
+
+    One scatter-add of ``per (2 nen)^2`` rows, each the entries of one slot at every
+    station."""
+    n, b = pattern.n, pattern.b
+    vals = jnp.moveaxis(Ke[pattern.order].reshape(n - 1, -1), 0, -1)       # (per 4nen^2, n-1)
+    z = jnp.zeros((3 * b * b + 1, n - 1), Ke.dtype).at[pattern.slot.ravel()].add(vals)
+    z = jnp.moveaxis(z[:-1].reshape(3, b, b, n - 1), -1, 1)                # (3, n-1, b, b)
+    zero = jnp.zeros((1, b, b), Ke.dtype)
+    D = jnp.concatenate([z[0], zero]) + jnp.concatenate([zero, z[1]])
+    if diag is not None:
+        D = D + diag.reshape(n, b)[:, :, None] * jnp.eye(b, dtype=Ke.dtype)
+    return D, z[2]
+
+
+def matvec(D, U, x):
+    """``A x`` for the block-tridiagonal ``A`` and ``x`` (n, b)."""
+    y = jnp.einsum("nij,nj->ni", D, x)
+    y = y.at[:-1].add(jnp.einsum("nij,nj->ni", U, x[1:]))
+    return y.at[1:].add(jnp.einsum("nji,nj->ni", U, x[:-1]))
+
+
+def _inverse(A):
+    """Batched inverse (..., b, b) by Gauss-Jordan elimination without pivoting (for
+    symmetric positive definite blocks), in place: step k is the rank-one update
+    ``A -= (A[:, k] - e_k) (A[k, :] + e_k)^T / A[k, k]``, which leaves the pivot row
+    divided by the pivot, the pivot column ``-A[:, k] / p`` and the pivot ``1/p``."""
+    b = A.shape[-1]
+    eye = np.eye(b, dtype=A.dtype)
+    for k in range(b):
+        col = A[..., :, k] - eye[k]
+        row = (A[..., k, :] + eye[k]) / A[..., k, k][..., None]
+        A = A - col[..., :, None] * row[..., None, :]
+    return A
+
+
+def factor(D, U) -> list:
+    """Block cyclic reduction of the symmetric block-tridiagonal ``A`` (:func:`assemble`):
+    the per-level arrays that :func:`apply` needs, so one factorisation serves several
+    right-hand sides. A list of ``(inv, a_low, a_up, u_eo, l_eo)`` per level, ending with
+    the inverse of the last single block."""
+    levels = []
+    while D.shape[0] > 1:
+        n = D.shape[0]
+        # odd block 2k+1 couples to even k (lower, U[2k]^T) and even k+1 (upper, U[2k+1])
+        no, ne = n // 2, (n + 1) // 2
+        up_odd = U[1::2]                                  # odd k -> even k+1 (ne - 1 of them)
+        pad = no - up_odd.shape[0]                        # 1 when n is even: the last is odd
+        up_full = jnp.concatenate([up_odd, jnp.zeros((pad,) + up_odd.shape[1:], D.dtype)])
+        inv = _inverse(D[1::2])
+        a_low = inv @ jnp.swapaxes(U[0::2][:no], -1, -2)  # D_o^-1 L_o
+        a_up = inv @ up_full                              # D_o^-1 U_o
+        u_eo = U[0::2][:no]                               # even k -> odd k
+        l_eo = jnp.swapaxes(up_odd, -1, -2)               # even k+1 -> odd k
+        nl = up_odd.shape[0]
+        D = D[0::2].at[:no].add(-u_eo @ a_low).at[1:1 + nl].add(-l_eo @ a_up[:nl])
+        U = -(u_eo @ a_up)[:ne - 1]                       # even k -> even k+1
+        levels.append((inv, a_low, a_up, u_eo, l_eo))
+    levels.append(_inverse(D[0]))
+    return levels
+
+
+def apply(levels: list, r):
+    """``A^-1 r`` for ``r`` (n, b) from :func:`factor`'s levels."""
+    mv = lambda m, v: jnp.einsum("kij,kj->ki", m, v)
+    rs = []
+    for inv, _, _, u_eo, l_eo in levels[:-1]:
+        no, nl = inv.shape[0], l_eo.shape[0]
+        a_r = mv(inv, r[1::2])                            # D_o^-1 r_o
+        rs.append(a_r)
+        r = r[0::2].at[:no].add(-mv(u_eo, a_r)).at[1:1 + nl].add(-mv(l_eo, a_r[:nl]))
+    x = (levels[-1] @ r[0])[None]
+    for (inv, a_low, a_up, _, _), a_r in zip(reversed(levels[:-1]), reversed(rs)):
+        no, ne = inv.shape[0], x.shape[0]
+        x_next = jnp.concatenate([x[1:], jnp.zeros((no - ne + 1,) + x.shape[1:], x.dtype)])[:no]
+        xo = a_r - mv(a_low, x[:no]) - mv(a_up, x_next)
+        x = jnp.zeros((ne + no,) + x.shape[1:], x.dtype).at[0::2].set(x).at[1::2].set(xo)
+    return x
+
+
+def solve(D, U, r):
+    """Solve ``A x = r`` for the symmetric block-tridiagonal ``A`` (:func:`assemble`) and
+    ``r`` (n, b) by block cyclic reduction; returns x (n, b)."""
+    return apply(factor(D, U), r)

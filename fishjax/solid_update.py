@@ -1,0 +1,166 @@
+"""The solid sub-problem of the coupled step: how the body's nodes get their new velocity
+``V^{n+1}`` and the multiplier ``lam^{n+1}`` from the interpolated fluid velocity
+``u*_l = I[u*](X^n)`` (step 2 of :mod:`fishjax.coupling`).
+
+Each update is a small static module chosen on :class:`~fishjax.coupling.SwimmerConfig`
+(``solid_update=Implicit()``). Called with the body's state (nodes ``x``, velocities
+``v``), the multiplier ``lam`` applied to the fluid and the interpolated predictor
+velocity ``us``, it returns ``(V^{n+1}, lam^{n+1}, X^{n+1}, residual)``, ``residual`` the
+relative residual of its linear solve (0 where it has none), a health value of the
+rollout (:func:`fishjax.coupling.swim_check`).
+
+- :class:`Implicit` (the default): linearised backward Euler on the elastic force, the
+  tangent assembled from element matrices and the block-tridiagonal system solved exactly
+  by cyclic reduction. Its cost does not depend on the time step and it is stable for any
+  dt; its default dt is still ``8 / omega_max``, for accuracy (the coupling's splitting
+  error in U grows with dt: docs/method.md 3.4).
+- :class:`ImplicitCG`: the same scheme solved matrix-free by a fixed number of conjugate
+  gradient iterations (the previous default); its cost and accuracy depend on
+  ``dt omega_max``.
+- :class:`Explicit`: the direct-forcing update of Yu & Shao (2007), any density ratio,
+  stable only for ``dt omega_max`` below about 0.5.
+
+In force density units (per unit reference area, nodal areas ``dV`` as the lumped mass)
+the implicit system is ``(M + dt^2 K) V^{n+1} = M [u*_l + dt (f_e(X^n) - lam^n)]`` with
+``K = -d F_int / dX`` at ``X^n``; then ``lam^{n+1} = f_e(X^n) - dt M^-1 K V^{n+1}`` and the
+body moves to ``X^{n+1} = X^n + dt V^{n+1}``, where the force was taken (energy-stable).
+It damps every body mode with ``dt omega >> 1``: the sub-kernel modes that the fluid
+cannot see and that slowly grow under the explicit update (docs/method.md 3.4).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from . import blocktri
+from .beam import BeamMesh
+from .grid import _require
+from .material import Material, element_tangents, internal_forces
+
+
+class Inertia(eqx.Module):
+    """Traced terms of a body that is not neutrally buoyant: density ratio `rho_r`,
+    Froude number `froude`, unit gravity direction `gravity` (2,)."""
+
+    rho_r: jax.Array
+    froude: jax.Array
+    gravity: jax.Array
+
+
+class Explicit(eqx.Module):
+    """Direct forcing with the elastic force at ``X^n``::
+
+        rho_r V^{n+1} = (rho_r - 1) V^n + u*_l + dt (f_e - lam^n + (rho_r - 1) Fr g_hat)
+        lam^{n+1}     = (V^{n+1} - u*_l) / dt + lam^n
+        X^{n+1}       = X^n + dt (V^n + V^{n+1}) / 2
+
+    At ``rho_r = 1`` (``inertia=None``) this is ``lam^{n+1} = f_e``,
+    ``V^{n+1} = u*_l + dt (f_e - lam^n)``, and the inertia terms are absent."""
+
+    neutral_only = False
+
+    def __call__(self, mesh: BeamMesh, material: Material, lam_a, x, v, lam, us, dt, dv,
+                 inertia: Inertia | None = None):
+        f_e = internal_forces(mesh, x, material, lam_a) / dv[:, None]
+        if inertia is None:
+            v_new = us + dt * (f_e - lam)
+            lam_new = f_e
+        else:
+            rho = inertia.rho_r
+            v_new = ((rho - 1) * v + us
+                     + dt * (f_e - lam + (rho - 1) * inertia.froude * inertia.gravity)) / rho
+            lam_new = (v_new - us) / dt + lam
+        return v_new, lam_new, x + 0.5 * dt * (v + v_new), jnp.zeros((), x.dtype)
+
+
+class ImplicitCG(eqx.Module):
+    """The implicit scheme (module docstring) solved by `iterations` steps of conjugate
+    gradients in the mass inner product, with Hessian-vector products from ``jax.jvp``
+    (the system's condition number is ``1 + (dt omega_max)^2``; 3 iterations per unit of
+    ``dt omega_max`` were measured to converge). `tolerance`: the largest relative
+    residual a rollout accepts. Neutral buoyancy only."""
+
+    iterations: int = 24
+    tolerance: float = 1e-2
+    neutral_only = True
+
+    def __check_init__(self):
+        _require(isinstance(self.iterations, int) and self.iterations >= 1, "cg_iterations",
+                 "an integer >= 1", self.iterations)
+
+    def __call__(self, mesh, material, lam_a, x, v, lam, us, dt, dv, inertia=None):
+        force = lambda y: internal_forces(mesh, y, material, lam_a) / dv[:, None]
+        f_e = force(x)
+        stiff = lambda w: -jax.jvp(force, (x,), (w,))[1]
+        b = us + dt * (f_e - lam)
+        v_new, res = _cg(lambda w: w + dt**2 * stiff(w), b, dv, self.iterations)
+        return v_new, f_e - dt * stiff(v_new), x + dt * v_new, res
+
+
+class Implicit(eqx.Module):
+    """The implicit scheme (module docstring) with the tangent assembled exactly
+    (:func:`fishjax.material.element_tangents`) and solved by block cyclic reduction
+    (:mod:`fishjax.blocktri`): one solve per step at any dt, no iteration count.
+    `tolerance`: the largest relative residual ``|A V - r| / |r|`` a rollout accepts (a
+    solve above it, e.g. a singular system, is a health failure). Neutral buoyancy only."""
+
+    tolerance: float = 1e-3
+    neutral_only = True
+
+    def __call__(self, mesh, material, lam_a, x, v, lam, us, dt, dv, inertia=None):
+        pattern = _pattern(mesh)
+        f_e = internal_forces(mesh, x, material, lam_a) / dv[:, None]
+        mass = jnp.repeat(dv, 2).reshape(pattern.n, pattern.b)
+        D, U = blocktri.assemble(pattern, dt**2 * element_tangents(mesh, x, material, lam_a),
+                                 mass.ravel())
+        r = mass * (us + dt * (f_e - lam)).reshape(mass.shape)
+        v_new = blocktri.solve(D, U, r)
+        av = blocktri.matvec(D, U, v_new)
+        res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
+        # dt M^-1 K V = (A V - M V) / (dt M), from the product taken for the residual
+        lam_new = f_e - ((av - mass * v_new) / (dt * mass)).reshape(x.shape)
+        v_new = v_new.reshape(x.shape)
+        return v_new, lam_new, x + dt * v_new, res
+
+
+#: The updates by their names on the command line and in :class:`~fishjax.swim.SwimSetup`.
+SOLID_UPDATES = ("implicit", "implicit-cg", "explicit")
+
+
+def from_name(name: str, cg_iterations: int | None = None):
+    """The update called `name` (:data:`SOLID_UPDATES`); `cg_iterations` is read only by
+    ``"implicit-cg"`` (default 24)."""
+    _require(name in SOLID_UPDATES, "solid_update", f"one of {SOLID_UPDATES}", name)
+    if name == "implicit-cg":
+        return ImplicitCG(24 if cg_iterations is None else cg_iterations)
+    return Implicit() if name == "implicit" else Explicit()
+
+
+@functools.lru_cache(maxsize=16)
+def _pattern(mesh: BeamMesh) -> blocktri.BlockPattern:
+    """The mesh's block pattern, built once per mesh (meshes hash by identity)."""
+    return blocktri.beam_pattern(mesh)
+
+
+def _cg(apply, b, m, iterations: int):
+    """``iterations`` steps of conjugate gradients for ``apply(x) = b`` with ``apply``
+    self-adjoint and positive in the inner product ``<a, c> = sum m a.c``; x0 = b.
+    Returns ``(x, |r| / |b|)``."""
+    dot = lambda a, c: jnp.sum(m[:, None] * a * c)
+    tiny = jnp.finfo(b.dtype).tiny
+
+    def body(_, carry):
+        x, r, d, rr = carry
+        ad = apply(d)
+        a = rr / jnp.maximum(dot(d, ad), tiny)
+        x, r = x + a * d, r - a * ad
+        rr_new = dot(r, r)
+        return x, r, r + (rr_new / jnp.maximum(rr, tiny)) * d, rr_new
+
+    r0 = b - apply(b)
+    x, _, _, rr = jax.lax.fori_loop(0, iterations, body, (b, r0, r0, dot(r0, r0)))
+    return x, jnp.sqrt(rr / jnp.maximum(dot(b, b), tiny))
