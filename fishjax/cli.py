@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import re
 import sys
 
 import numpy as np
@@ -58,32 +59,64 @@ def _demo(args, extra) -> int:
     if extra:
         print(f"fishjax demo: unknown arguments {extra}", file=sys.stderr)
         return 2
-    with _cores(args.all_cores):
-        out = run_demo(out_dir=args.out, n=args.n, t_end=args.t_end)
+    try:
+        with _cores(args.all_cores):
+            out = run_demo(out_dir=args.out, n=args.n, t_end=args.t_end)
+    except ValueError as e:
+        print(f"fishjax demo: {e}", file=sys.stderr)
+        return 2
     print(json.dumps(out))
     return 0
 
 
 def _toml(path) -> dict:
-    """The settings of a TOML file (keys as the command's flags), or {} without one."""
+    """The settings of a TOML file (keys as the command's flags), or {} without one;
+    ``ValueError`` for a missing or malformed file."""
     if not path:
         return {}
     import tomllib
 
-    with open(path, "rb") as fh:
-        return tomllib.load(fh)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as e:
+        raise ValueError(f"config must be a readable TOML file; got {path!r} ({e.strerror})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"config must be valid TOML; {path!r}: {e}") from None
+
+
+_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+
+
+def _negative_values(argv: list[str]) -> list[str]:
+    """``--flag -1e-4`` as ``--flag=-1e-4``: argparse takes a negative number in exponent
+    form (or -inf, -nan) for an option, not a value."""
+    out, i = [], 0
+    while i < len(argv):
+        tok = argv[i]
+        if (tok.startswith("--") and "=" not in tok and i + 1 < len(argv)
+                and _NUMBER.match(argv[i + 1])):
+            out.append(f"{tok}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(tok)
+            i += 1
+    return out
 
 
 def _swim(args, extra) -> int:
     import dataclasses
 
-    from .swim import SwimSetup, plot_swim, run_swim
+    from .swim import SwimSetup, plot_swim, run_swim, stored_setup
 
     fields = {f.name: f for f in dataclasses.fields(SwimSetup)}
     p = argparse.ArgumentParser(prog="fishjax swim", description="Run a free-swimming or "
                                 "fixed-bias scene; writes HDF5, a wake PNG and a trajectory PNG.")
     p.add_argument("--config", help="TOML file whose keys are the options below")
-    p.add_argument("--restart", help="continue from the last snapshot of this HDF5 file")
+    p.add_argument("--restart", help="continue this HDF5 run file from its last snapshot, with "
+                   "its stored parameters (only --t-end and --out may change; it writes into "
+                   "the file itself unless --out names a new one)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--allow-unstable-dt", action="store_true",
                    help="warn instead of failing when dt exceeds the preflight estimate")
     p.add_argument("--no-plots", action="store_true")
@@ -95,20 +128,23 @@ def _swim(args, extra) -> int:
             typ = {"int": int, "float": float, "str": str}.get(
                 str(f.type).split("|")[0].strip(), float)
             p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
-    ns = p.parse_args(extra)
-    values = _toml(ns.config)
-    if values:
+    ns = p.parse_args(_negative_values(extra))
+    try:
+        values = _toml(ns.config)
         unknown = set(values) - set(fields)
         if unknown:
-            print(f"fishjax swim: unknown keys in {ns.config}: {sorted(unknown)}", file=sys.stderr)
-            return 2
-    values.update({k: v for k, v in vars(ns).items() if k in fields and v is not None})
-    if "box" in values:
-        values["box"] = tuple(values["box"])
-    try:
+            raise ValueError(f"config keys must be options of fishjax swim; unknown in "
+                             f"{ns.config}: {sorted(unknown)}")
+        values.update({k: v for k, v in vars(ns).items() if k in fields and v is not None})
+        if "box" in values:
+            values["box"] = tuple(values["box"])
+        if ns.restart:
+            values = {**dataclasses.asdict(stored_setup(ns.restart)), "dt": None,
+                      "cg_iterations": None, "out": ns.restart, **values}
         setup = SwimSetup(**values)
         with _cores(ns.all_cores):
-            summary = run_swim(setup, restart=ns.restart, strict_dt=not ns.allow_unstable_dt)
+            summary = run_swim(setup, restart=ns.restart, strict_dt=not ns.allow_unstable_dt,
+                               overwrite=ns.overwrite)
     except ValueError as e:
         print(f"fishjax swim: {e}", file=sys.stderr)
         return 2
@@ -143,16 +179,16 @@ def _optimize(args, extra) -> int:
     p.add_argument("--box", type=float, nargs=2)
     p.add_argument("--target-offset", type=float, nargs=2, dest="target_offset",
                    help="the target's start relative to the swimmer's CoM (default 1 0)")
-    ns = p.parse_args(extra)
+    ns = p.parse_args(_negative_values(extra))
     if ns.cpu_devices:
         import os
         flag = f"--xla_force_host_platform_device_count={ns.cpu_devices}"
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
-    over = _toml(ns.config)
-    over.update({k: v for k, v in vars(ns).items()
-                 if v is not None and k not in ("preset", "out", "config", "no_progress",
-                                                "cpu_devices", "processes")})
     try:
+        over = _toml(ns.config)
+        over.update({k: v for k, v in vars(ns).items()
+                     if v is not None and k not in ("preset", "out", "config", "no_progress",
+                                                    "cpu_devices", "processes")})
         cfg = tracking_setup(ns.preset, **over)
         evaluate = make_population_evaluator(cfg, processes=ns.processes)
         import os

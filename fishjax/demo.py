@@ -14,8 +14,9 @@ import numpy as np
 
 from . import fluid
 from .diagnostics import flow_check, kinetic_energy, max_divergence, vorticity
-from .grid import Grid
+from .grid import Grid, _require
 from .io import write_series
+from .params import check_positive
 from .rollout import describe, jit_rollout, rollout
 
 
@@ -28,7 +29,10 @@ def double_shear_layer(grid: Grid, rho: float = 30.0, delta: float = 0.05):
 
 def run_demo(out_dir="fishjax-out", n: int = 256, t_end: float = 1.0, re: float = 1e4,
              snapshots: int = 20, dtype="float32", progress: bool = True) -> dict:
-    """Run the demo and write ``demo.h5`` and ``demo.png`` into ``out_dir``."""
+    """Run the demo and write ``demo.h5`` and ``demo.png`` into ``out_dir``; ``ValueError``
+    for ``n`` not an even integer >= 16 or ``t_end`` not a finite number > 0."""
+    _require(isinstance(n, int) and n >= 16 and n % 2 == 0, "n", "an even integer >= 16", n)
+    check_positive("t_end", t_end)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -21,11 +21,14 @@ import json
 import math
 import os
 import time
+import warnings
 
 import h5py
 import numpy as np
 
 from .controller import GAIN_NAMES
+from .grid import _require
+from .params import check_range
 
 #: Axis labels of the three objectives ([S] eqs. 12-14).
 OBJECTIVE_LABELS = ("tracking error e", "cost of transport C_ot", "strain energy E")
@@ -190,7 +193,36 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     cfg.update(overrides)
     cfg["box"] = list(cfg["box"])
     cfg["target_offset"] = list(cfg["target_offset"])
+    check_tracking_setup(cfg)
     return cfg
+
+
+def check_tracking_setup(cfg: dict) -> None:
+    """Raise ``ValueError`` naming the first setting outside its range, before any worker
+    starts or anything compiles: the run's own settings here, the swimmer's through
+    :meth:`fishjax.swim.SwimSetup.check` and the preflight's stability bound on dt."""
+    from .swim import preflight
+
+    def number(name, lo, allowed, integer=False, lo_open=False):
+        v = cfg[name]
+        ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+        ok = ok and np.isfinite(v) and (not integer or float(v).is_integer())
+        _require(ok, name, f"{'an integer' if integer else 'a finite number'} {allowed}", v)
+        check_range(name, v, lo=lo, lo_open=lo_open, allowed=allowed)
+
+    number("pop_size", 4, ">= 4", integer=True)
+    number("n_gen", 1, ">= 1", integer=True)
+    number("seed", 0, ">= 0", integer=True)
+    for name in ("t_end", "dt_c", "alpha_max"):
+        number(name, 0, "> 0", lo_open=True)
+    number("target_speed", 0, ">= 0")
+    number("target_amplitude", 0, ">= 0")
+    _require(cfg["target"] in ("straight", "sinusoidal"), "target", "'straight' or 'sinusoidal'",
+             cfg["target"])
+    setup, swimmer, params = _swim_setup(cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")             # the preflight's advice; its refusal stays
+        preflight(setup, swimmer, params)
 
 
 def population_sharding():
@@ -216,13 +248,8 @@ def tracking_scene(cfg: dict):
     """
     from .controller import ControllerConfig
     from .population import TrackingScene
-    from .swim import SwimSetup, build
 
-    setup = SwimSetup(re=cfg["re"], G=cfg["G"], K0=cfg["K0"], period=cfg["period"],
-                      delta=cfg["delta"], cells_per_length=cfg["cells_per_length"],
-                      box=tuple(cfg["box"]), kernel=cfg["kernel"], dtype=cfg["dtype"],
-                      solid_update=cfg["solid_update"], dt=cfg["dt"], alpha0=0.0)
-    swimmer, params = build(setup)
+    _, swimmer, params = _swim_setup(cfg)
     steps = max(1, int(math.ceil(cfg["dt_c"] / float(params.dt))))
     ctrl = ControllerConfig(alpha_max=cfg["alpha_max"], period=cfg["period"], dt_c=cfg["dt_c"],
                             t_forward=cfg["t_forward"], t_heading=cfg["t_heading"])
@@ -232,6 +259,17 @@ def tracking_scene(cfg: dict):
                           target_offset=tuple(cfg["target_offset"]), t_end=cfg["t_end"],
                           steps_per_control=steps)
     return scene, cfg["dt_c"] / steps
+
+
+def _swim_setup(cfg: dict):
+    """``(SwimSetup, SwimmerConfig, SwimParams)`` of a run configuration's swimmer."""
+    from .swim import SwimSetup, build
+
+    setup = SwimSetup(re=cfg["re"], G=cfg["G"], K0=cfg["K0"], period=cfg["period"],
+                      delta=cfg["delta"], cells_per_length=cfg["cells_per_length"],
+                      box=tuple(cfg["box"]), kernel=cfg["kernel"], dtype=cfg["dtype"],
+                      solid_update=cfg["solid_update"], dt=cfg["dt"], alpha0=0.0)
+    return (setup,) + build(setup)
 
 
 def local_evaluator(cfg: dict):

@@ -26,10 +26,10 @@ from .coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state,
 from .diagnostics import vorticity
 from .grid import Grid, _require
 from .material import Material
-from .params import check_positive, check_range
+from .params import check_range
 from .rollout import Status, describe, jit_rollout, rollout
 from .solid import max_frequency
-from .solid_update import Explicit, ImplicitCG, from_name
+from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
 
 
 @dataclasses.dataclass
@@ -75,6 +75,31 @@ class SwimSetup:
     chunk: float = 0.02
     out: str = "fishjax-out/swim.h5"
 
+    def check(self) -> None:
+        """Raise ``ValueError`` naming the first field outside its allowed range (by the
+        name the user gave it), before anything is built or compiled."""
+        for name, kind, lo, hi, allowed in _RANGES:
+            value = getattr(self, name)
+            if value is None and name in ("dt", "cg_iterations"):
+                continue
+            if kind is str:
+                ok = isinstance(value, str) and (value in lo if lo else bool(value))
+                _require(ok, name, f"one of {lo}" if lo else "a file path", value)
+                continue
+            number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+            if kind is int:
+                _require(number and float(value).is_integer(), name, f"an integer {allowed}", value)
+            _require(number and np.isfinite(value), name, f"a finite number {allowed}", value)
+            check_range(name, value, lo=lo, hi=hi, lo_open=allowed.startswith(("> ", "in (")),
+                        hi_open=allowed.endswith(")"), allowed=allowed)
+        _require(isinstance(self.box, (tuple, list)) and len(self.box) == 2, "box",
+                 "two lengths (lx, ly)", self.box)
+        for length in self.box:
+            _require(isinstance(length, (int, float)) and not isinstance(length, bool), "box",
+                     "two positive numbers", self.box)
+            check_range("box", float(length), lo=self.thickness, lo_open=True,
+                        allowed=f"two lengths > thickness ({self.thickness:g})")
+
     def alphas(self) -> tuple[float, float]:
         """(alpha_L, alpha_R) from alpha0 and beta by the seed's split with its envelope
         shift (:func:`fishjax.controller.split_bias`; no alpha_max in free swimming): a side
@@ -85,12 +110,29 @@ class SwimSetup:
         return float(a_l), float(a_r)
 
 
+#: Allowed values of the fields of :class:`SwimSetup`: (name, type, lo or choices, hi,
+#: wording). Geometry that depends on other fields (delta, the head) is checked by
+#: :class:`~fishjax.beam.BeamGeometry`.
+_RANGES = (("re", float, 0, None, "> 0"), ("G", float, 0, None, "> 0"),
+           ("K0", float, 0, None, ">= 0"), ("alpha0", float, 0, 1, "in [0, 1)"),
+           ("beta", float, -1, 1, "in (-1, 1)"), ("period", float, 0, None, "> 0"),
+           ("first_face", str, ("left", "right"), None, ""),
+           ("delta", float, 0, 0.9, "in (0, 0.9]"), ("thickness", float, 0, 1, "in (0, 1)"),
+           ("cells_per_length", int, 8, None, ">= 8"),
+           ("kernel", str, ("peskin4", "bilinear"), None, ""),
+           ("solid_update", str, SOLID_UPDATES, None, ""),
+           ("cg_iterations", int, 1, None, ">= 1"), ("dt", float, 0, None, "> 0"),
+           ("dtype", str, ("float32", "float64"), None, ""),
+           ("fringe_width", float, 0, 0.5, "in (0, 0.5)"),
+           ("fringe_strength", float, 0, None, "> 0"), ("t_end", float, 0, None, "> 0"),
+           ("snapshot_every", float, 0, None, "> 0"), ("chunk", float, 0, None, "> 0"),
+           ("out", str, None, None, ""))
+
+
 def build(setup: SwimSetup):
     """``(config, params)`` of a setup; raises ``ValueError`` on bad input."""
+    setup.check()
     n = setup.cells_per_length
-    _require(isinstance(n, int) and n >= 8, "cells_per_length", "an integer >= 8", n)
-    for name in ("re", "G", "K0"):             # before the preflight dt divides by them
-        check_positive(name, getattr(setup, name))
     lx, ly = setup.box
     grid = Grid(int(round(lx * n / 2)) * 2, int(round(ly * n / 2)) * 2, float(lx), float(ly))
     geom = BeamGeometry(thickness=setup.thickness, delta=setup.delta)
@@ -266,21 +308,81 @@ def load_state(path, config: SwimmerConfig, params: SwimParams):
     with h5py.File(path, "r") as f:
         g = f["state"]
         leaves = [g[f"leaf{i:02d}"][...] for i in range(len(g))]
-    treedef = jax.tree.structure(template)
-    if len(leaves) != treedef.num_leaves:
-        raise ValueError(f"{path}: saved state does not match this scene")
+    want, treedef = jax.tree.flatten(template)
+    if len(leaves) != len(want) or any(a.shape != b.shape for a, b in zip(leaves, want)):
+        raise ValueError(f"restart must hold a state of this scene; {path} does not (saved by "
+                         f"another version or for another grid or body)")
     return jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
 
 
+#: The fields a restart may change: how long the run goes on, and where it writes.
+RESTART_MAY_CHANGE = ("t_end", "out")
+
+
+def stored_setup(path: str) -> SwimSetup:
+    """The :class:`SwimSetup` a run file was written with; ``ValueError`` for a file that
+    is missing, unreadable or not a ``fishjax swim`` run file."""
+    try:
+        with h5py.File(path, "r") as f:
+            cfg = json.loads(f.attrs["config_json"])
+            f["state"]
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"restart must be a fishjax swim run file; got {path!r} ({e})") from None
+    names = {f.name for f in dataclasses.fields(SwimSetup)}
+    cfg["box"] = tuple(cfg["box"])
+    return SwimSetup(**{k: v for k, v in cfg.items() if k in names})
+
+
+def _continue(setup: SwimSetup, restart: str) -> SwimSetup:
+    """The stored setup of ``restart`` with `setup`'s run length and output; ``ValueError``
+    naming both values when `setup` asks for anything else to change (``dt = None`` asks
+    for nothing)."""
+    stored = stored_setup(restart)
+    for f in dataclasses.fields(SwimSetup):
+        new, old = getattr(setup, f.name), getattr(stored, f.name)
+        if f.name in RESTART_MAY_CHANGE or (f.name in ("dt", "cg_iterations") and new is None):
+            continue
+        if (tuple(new) if f.name == "box" else new) != old:
+            raise ValueError(f"{f.name} = {new!r} differs from {old!r} stored in {restart}; a "
+                             f"restart continues the stored run (only {', '.join(RESTART_MAY_CHANGE)} "
+                             f"may change)")
+    return dataclasses.replace(stored, t_end=setup.t_end, out=setup.out)
+
+
+def _writable(path: str, overwrite: bool) -> None:
+    """Refuse an existing `path` unless `overwrite`; refuse an unwritable folder."""
+    if os.path.exists(path) and not overwrite:
+        raise ValueError(f"out must be a new file; {path!r} exists (pass --overwrite to "
+                         f"replace it, or --restart {path} to continue it)")
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"out must be in a writable folder; got {path!r} ({e})") from None
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"out must be in a writable folder; got {path!r}")
+
+
 def run_swim(setup: SwimSetup, restart: str | None = None, progress: bool = True,
-             strict_dt: bool = True) -> dict:
-    """Run a swimming scene and write ``setup.out`` (HDF5); returns the summary dict."""
+             strict_dt: bool = True, overwrite: bool = False) -> dict:
+    """Run a swimming scene and write ``setup.out`` (HDF5); returns the summary dict.
+
+    With ``restart`` (a run file) the run continues from its last snapshot with the
+    parameters stored there (:func:`stored_setup`); `setup` may change only
+    :data:`RESTART_MAY_CHANGE`. It writes into ``setup.out``: the restart file itself, or
+    a copy of it at a new path. An existing ``setup.out`` is never replaced unless
+    ``overwrite`` (or it is the file being continued). Every refusal comes before anything
+    is compiled or written."""
     from tqdm import tqdm
 
-    for name in ("t_end", "snapshot_every", "chunk"):
-        check_positive(name, getattr(setup, name))
+    setup.check()
+    if restart:
+        setup = _continue(setup, restart)
     check_range("t_end", setup.t_end, lo=setup.snapshot_every,
                 allowed=f">= snapshot_every ({setup.snapshot_every})")
+    same_file = bool(restart) and os.path.abspath(restart) == os.path.abspath(setup.out)
+    if not same_file:
+        _writable(setup.out, overwrite)
     config, params = build(setup)
     preflight(setup, config, params, strict=strict_dt)
     dt = float(params.dt)
@@ -291,25 +393,25 @@ def run_swim(setup: SwimSetup, restart: str | None = None, progress: bool = True
     advance = jit_rollout(lambda s, st: rollout(step, s, params, per_snap, every, observe(config),
                                             swim_check(config), st))
     grid = config.flow.grid
+    cfg = dataclasses.asdict(setup)
+    cfg["dt"] = dt
     if restart:
         state, status = load_state(restart, config, params)
         state = jax.tree.map(lambda a, b: a.astype(b.dtype),
                              state, init_swim_state(config, params, dtype=setup.dtype))
-        if restart != setup.out:
+        if not same_file:
             import shutil
             shutil.copyfile(restart, setup.out)
     else:
         state, status = init_swim_state(config, params, dtype=setup.dtype), Status.healthy()
-        os.makedirs(os.path.dirname(os.path.abspath(setup.out)), exist_ok=True)
         with h5py.File(setup.out, "w") as f:
-            cfg = dataclasses.asdict(setup)
-            cfg["dt"] = dt
-            f.attrs["config_json"] = json.dumps(cfg)
-            for k, v in cfg.items():
-                f.attrs[k] = json.dumps(v) if isinstance(v, (tuple, list)) or v is None else v
             f.attrs["fishjax_version"] = _version()
             f.create_dataset("mesh_X", data=config.mesh.X)
             f.create_dataset("mesh_area", data=config.mesh.area)
+    with h5py.File(setup.out, "a") as f:                 # a restart records its new run length
+        f.attrs["config_json"] = json.dumps(cfg)
+        for k, v in cfg.items():
+            f.attrs[k] = json.dumps(v) if isinstance(v, (tuple, list)) or v is None else v
     done = int(state.flow.n) // (per_snap * every)
     with h5py.File(setup.out, "a") as f:
         series = f.require_group("series")

@@ -44,15 +44,17 @@ def _tasks() -> list[int]:
         return [0]
 
 
-def idlest_core(cores: list[int], sample_s: float = 0.1) -> int:
-    """The core of ``cores`` with the most idle time over ``sample_s`` (``/proc/stat``),
-    so that two pinned runs started side by side take different cores; the first core
-    where ``/proc/stat`` cannot be read."""
-    def idle():
-        with open("/proc/stat") as fh:
-            rows = [r.split() for r in fh if r.startswith("cpu") and r[3].isdigit()]
-        return {int(r[0][3:]): int(r[4]) for r in rows}
+def _idle_jiffies() -> dict[int, int]:
+    """Idle time of each core so far (``/proc/stat``, jiffies)."""
+    with open("/proc/stat") as fh:
+        rows = [r.split() for r in fh if r.startswith("cpu") and r[3].isdigit()]
+    return {int(r[0][3:]): int(r[4]) for r in rows}
 
+
+def idlest_core(cores: list[int], sample_s: float = 0.1, idle=_idle_jiffies) -> int:
+    """The core of ``cores`` with the most idle time over ``sample_s`` (``idle()``: each
+    core's idle counter, ``/proc/stat`` by default), so that two pinned runs started side by
+    side take different cores; the first core where the counters cannot be read."""
     try:
         before = idle()
         time.sleep(sample_s)

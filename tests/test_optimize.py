@@ -12,6 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
+from fishjax.cli import main
 from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, optimize
 
 LO, HI = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
@@ -119,7 +120,6 @@ def test_mismatched_or_corrupt_run_files_are_refused_and_untouched(tmp_path):
 def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
     import json
 
-    from fishjax.cli import main
     out = str(tmp_path / "run.h5")
     args = ["optimize", "--preset", "quick", "--out", out, "--pop-size", "4", "--n-gen", "2",
             "--t-end", "0.06", "--cells-per-length", "16", "--box", "2", "1", "--dtype",
@@ -147,7 +147,6 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
 def test_report_figures_and_correlations(tmp_path, capsys):
     import json
 
-    from fishjax.cli import main
     from fishjax.report import non_dominated
     out = str(tmp_path / "run.h5")
     optimize(surrogate, out, pop_size=16, n_gen=5, seed=2, progress=False)
@@ -174,3 +173,20 @@ def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
     ref = np.mean(np.linalg.norm(r, axis=1) + np.abs(np.arctan2(r[:, 1], r[:, 0])))
     assert still_error(cfg) == pytest.approx(ref, rel=1e-12)
     assert still_error({"pop_size": 8}) is None
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--pop-size", "0"], "pop_size must be >= 4; got 0"),
+    (["--pop-size", "-4"], "pop_size must be >= 4; got -4"),
+    (["--n-gen", "0"], "n_gen must be >= 1; got 0"),
+    (["--dtype", "float16"], "dtype must be one of ('float32', 'float64'); got 'float16'"),
+    (["--dt", "0.1"], "dt = 0.1 is above the estimated stable limit"),
+    (["--target-speed", "-1e-2"], "target_speed must be >= 0; got -0.01"),
+])
+def test_optimize_refuses_what_it_cannot_run_before_starting(tmp_path, capsys, argv, message):
+    out = tmp_path / "run.h5"
+    t0 = time.time()
+    assert main(["optimize", "--preset", "quick", "--out", str(out)] + argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fishjax optimize: ") and message in err, err
+    assert not out.exists() and time.time() - t0 < 15          # no worker started, nothing run

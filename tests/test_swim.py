@@ -78,8 +78,8 @@ def test_implicit_default_dt_and_its_preflight_warnings():
 
 
 @pytest.mark.parametrize("kwargs,name", [(dict(re=0.0), "re"), (dict(G=-1.0), "G"),
-                                         (dict(alpha0=1.2), "alpha_L"), (dict(delta=1.5), "delta"),
-                                         (dict(thickness=-0.1), r"thickness \(h\)"),
+                                         (dict(alpha0=1.2), "alpha0"), (dict(delta=1.5), "delta"),
+                                         (dict(thickness=-0.1), "thickness"),
                                          (dict(cells_per_length=7), "cells_per_length"),
                                          (dict(cg_iterations=0, solid_update="implicit-cg"),
                                           "cg_iterations"),
@@ -177,3 +177,70 @@ def test_preflight_bound_follows_the_measured_stability_map():
     assert elastic_dt_omega(1e2, 50.0) == pytest.approx(0.55)
     assert elastic_dt_omega(1e4, 500.0) < 0.15
     assert elastic_dt_omega(1e3, 5000.0) < 0.42 * 0.8
+
+
+TINY_FLAGS = ["--cells-per-length", "16", "--box", "2", "1", "--snapshot-every", "0.05",
+              "--chunk", "0.01", "--no-plots"]
+
+
+def test_cli_restart_keeps_the_runs_parameters_and_refuses_changes(tmp_path, capsys):
+    """A restart continues with the stored alpha0 (not the command line's default), updates
+    the run length it records, writes into the file it continues, and refuses a flag that
+    contradicts the stored run, naming both values, without touching the file."""
+    run, ref = str(tmp_path / "b.h5"), str(tmp_path / "ref.h5")
+    assert main(["swim", "--alpha0", "0.3", "--t-end", "0.1", "--out", ref] + TINY_FLAGS) == 0
+    assert main(["swim", "--alpha0", "0.3", "--t-end", "0.05", "--out", run] + TINY_FLAGS) == 0
+    capsys.readouterr()
+    assert main(["swim", "--restart", run, "--t-end", "0.1", "--no-plots"]) == 0
+    assert json.loads(capsys.readouterr().out)["h5"] == run
+    with h5py.File(run) as f, h5py.File(ref) as g:
+        cfg = json.loads(f.attrs["config_json"])
+        assert cfg["alpha0"] == 0.3 and cfg["t_end"] == 0.1 and f.attrs["t_end"] == 0.1
+        np.testing.assert_allclose(f["series/strain_energy"][...], g["series/strain_energy"][...],
+                                   rtol=1e-5)
+        before = f["series/t"].shape
+    for flags, match in ((["--alpha0", "0.2"], "alpha0 = 0.2 differs from 0.3 stored in"),
+                         (["--cells-per-length", "32"], "cells_per_length = 32 differs from 16")):
+        assert main(["swim", "--restart", run, "--t-end", "0.15"] + flags) == 2
+        assert match in capsys.readouterr().err
+        with h5py.File(run) as f:
+            assert f["series/t"].shape == before and f.attrs["t_end"] == 0.1
+
+
+def test_cli_swim_does_not_overwrite_unless_asked(tmp_path, capsys):
+    out = tmp_path / "r.h5"
+    args = ["swim", "--t-end", "0.05", "--out", str(out)] + TINY_FLAGS
+    assert main(args) == 0
+    stamp = out.stat().st_mtime_ns
+    assert main(args) == 2
+    assert "out must be a new file" in capsys.readouterr().err and out.stat().st_mtime_ns == stamp
+    assert main(args + ["--overwrite"]) == 0
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--dt", "nan"], "dt must be a finite number > 0; got nan"),
+    (["--re", "inf"], "re must be a finite number > 0; got inf"),
+    (["--alpha0", "1.5"], "alpha0 must be in [0, 1); got 1.5"),
+    (["--alpha0", "-0.1"], "alpha0 must be in [0, 1); got -0.1"),
+    (["--dt", "-1e-4"], "dt must be > 0; got -0.0001"),
+    (["--config", "MISSING.toml"], "config must be a readable TOML file"),
+    (["--config", "BAD.toml"], "config must be valid TOML"),
+    (["--config", "STRING.toml"], "re must be a finite number > 0; got 'fast'"),
+    (["--restart", "NOT_H5"], "restart must be a fishjax swim run file"),
+])
+def test_cli_swim_bad_input_is_a_clear_error(tmp_path, capsys, argv, message):
+    (tmp_path / "BAD.toml").write_text("re = = 3\n")
+    (tmp_path / "STRING.toml").write_text('re = "fast"\n')
+    (tmp_path / "NOT_H5").write_text("not hdf5")
+    files = {"MISSING.toml", "BAD.toml", "STRING.toml", "NOT_H5"}
+    argv = [str(tmp_path / a) if a in files else a for a in argv]
+    out = tmp_path / "x.h5"
+    assert main(["swim", "--out", str(out)] + TINY_FLAGS + argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fishjax swim: ") and message in err, err
+    assert not out.exists()
+
+
+def test_cli_demo_bad_size_is_a_clear_error(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--n", "0"]) == 2
+    assert "fishjax demo: n must be an even integer >= 16; got 0" in capsys.readouterr().err

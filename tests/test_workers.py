@@ -1,12 +1,11 @@
 """How fishjax uses the CPU's cores: one_core for a single simulation."""
 
 import os
-import sys
 
 import jax.numpy as jnp
 import pytest
 
-from fishjax.workers import idlest_core, _tasks, one_core, pinned_popen, usable_cores
+from fishjax.workers import idlest_core, _tasks, one_core
 
 
 def _masks():
@@ -35,12 +34,13 @@ def test_one_core_refuses_a_core_outside_the_mask():
             pass
 
 
-@pytest.mark.skipif(len(usable_cores()) < 2, reason="needs two cores")
 def test_idlest_avoids_a_core_kept_busy():
-    busy = usable_cores()[0]
-    spin = pinned_popen([sys.executable, "-c", "while True: pass"], busy)
-    try:
-        assert idlest_core(usable_cores(), sample_s=0.5) != busy
-    finally:
-        spin.kill()
-        spin.wait()
+    """Core 0 kept busy (its idle counter barely moves), core 1 idle: core 1 is chosen, and
+    with the loads swapped core 0; unreadable counters fall back to the first core."""
+    samples = iter([{0: 100, 1: 100}, {0: 101, 1: 150}, {0: 100, 1: 100}, {0: 160, 1: 102}])
+    assert idlest_core([0, 1], sample_s=0.0, idle=lambda: next(samples)) == 1
+    assert idlest_core([0, 1], sample_s=0.0, idle=lambda: next(samples)) == 0
+
+    def unreadable():
+        raise OSError("no /proc/stat")
+    assert idlest_core([3, 1], sample_s=0.0, idle=unreadable) == 3
