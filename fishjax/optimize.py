@@ -210,7 +210,7 @@ def check_tracking_setup(cfg: dict) -> None:
         _require(ok, name, f"{'an integer' if integer else 'a finite number'} {allowed}", v)
         check_range(name, v, lo=lo, lo_open=lo_open, allowed=allowed)
 
-    number("pop_size", 4, ">= 4", integer=True)
+    number("pop_size", 3, ">= 3", integer=True)            # one per objective at least
     number("n_gen", 1, ">= 1", integer=True)
     number("seed", 0, ">= 0", integer=True)
     for name in ("t_end", "dt_c", "alpha_max"):

@@ -176,8 +176,8 @@ def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
 
 
 @pytest.mark.parametrize("argv,message", [
-    (["--pop-size", "0"], "pop_size must be >= 4; got 0"),
-    (["--pop-size", "-4"], "pop_size must be >= 4; got -4"),
+    (["--pop-size", "0"], "pop_size must be >= 3; got 0"),
+    (["--pop-size", "-4"], "pop_size must be >= 3; got -4"),
     (["--n-gen", "0"], "n_gen must be >= 1; got 0"),
     (["--dtype", "float16"], "dtype must be one of ('float32', 'float64'); got 'float16'"),
     (["--dt", "0.1"], "dt = 0.1 is above the estimated stable limit"),
