@@ -17,9 +17,11 @@ repeats none that finished. A log whose configuration or genomes do not match ra
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import sys
 import time
 import warnings
 
@@ -125,8 +127,9 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
     log = RunLog(out, meta, pop_size)
     done = log.generations()
     problem = Problem(n_var=6, n_obj=3, n_ieq_constr=1, xl=lower, xu=upper)
-    algo = UNSGA3(reference_directions(pop_size), pop_size=pop_size, n_offsprings=pop_size)
-    algo.setup(problem, termination=("n_gen", n_gen), seed=seed)
+    with contextlib.redirect_stdout(sys.stderr):     # pymoo prints its notices; stdout is the result's
+        algo = UNSGA3(reference_directions(pop_size), pop_size=pop_size, n_offsprings=pop_size)
+        algo.setup(problem, termination=("n_gen", n_gen), seed=seed)
 
     def tell(pop, F, flags):
         G = np.where(flags[: len(F)] != 0, 1.0, -1.0)[:, None]

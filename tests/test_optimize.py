@@ -125,7 +125,9 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
             "--t-end", "0.06", "--cells-per-length", "16", "--box", "2", "1", "--dtype",
             "float64", "--no-progress"]
     assert main(args) == 0
-    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    stdout = capsys.readouterr().out.strip().splitlines()
+    assert len(stdout) == 1                          # only the result: notices go to stderr
+    res = json.loads(stdout[0])
     assert res["final_population"] == 4 and res["infeasible"] == 0
     with h5py.File(out) as f:
         assert f.attrs["complete"] == 2
