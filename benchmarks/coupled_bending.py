@@ -37,6 +37,7 @@ from fishjax.grid import Grid  # noqa: E402
 from fishjax.material import Material  # noqa: E402
 from fishjax.rollout import describe, rollout  # noqa: E402
 from fishjax.solid import fit_circle, max_frequency, solve_equilibrium  # noqa: E402
+from fishjax.solid_update import Explicit  # noqa: E402
 
 from fluid_step import write_readme_section  # noqa: E402
 
@@ -63,7 +64,8 @@ def one(n, kernel, alpha, t_end=3.0, re=50.0, dtype="float32"):
     k_solid = curvature(mesh, xs)
     grid = Grid(2 * n, int(1.5 * n), 2.0, 1.5)
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit"), mesh=mesh,
-                           actuation=Actuation("constant"), kernel=kernel, frame="fixed")
+                           actuation=Actuation("constant"), kernel=kernel, frame="fixed",
+                           solid_update=Explicit())
     dt = 0.5 / max_frequency(mesh, mat)        # half the explicit coupled limit 1/omega_max
     params = SwimParams(re=jnp.asarray(re), dt=jnp.asarray(dt), material=mat,
                         alpha_l=jnp.asarray(alpha), alpha_r=jnp.asarray(0.0))

@@ -30,7 +30,7 @@ import numpy as np
 
 from .controller import GAIN_NAMES
 from .grid import _require
-from .params import check_range
+from .params import check_number
 
 #: Axis labels of the three objectives ([S] eqs. 12-14).
 OBJECTIVE_LABELS = ("tracking error e", "cost of transport C_ot", "strain energy E")
@@ -206,20 +206,13 @@ def check_tracking_setup(cfg: dict) -> None:
     :meth:`fishjax.swim.SwimSetup.check` and the preflight's stability bound on dt."""
     from .swim import preflight
 
-    def number(name, lo, allowed, integer=False, lo_open=False):
-        v = cfg[name]
-        ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-        ok = ok and np.isfinite(v) and (not integer or float(v).is_integer())
-        _require(ok, name, f"{'an integer' if integer else 'a finite number'} {allowed}", v)
-        check_range(name, v, lo=lo, lo_open=lo_open, allowed=allowed)
-
-    number("pop_size", 3, ">= 3", integer=True)            # one per objective at least
-    number("n_gen", 1, ">= 1", integer=True)
-    number("seed", 0, ">= 0", integer=True)
-    for name in ("t_end", "dt_c", "alpha_max"):
-        number(name, 0, "> 0", lo_open=True)
-    number("target_speed", 0, ">= 0")
-    number("target_amplitude", 0, ">= 0")
+    for name, lo, bounds, integer in (("pop_size", 3, "[]", True),   # one per objective at least
+                                      ("n_gen", 1, "[]", True), ("seed", 0, "[]", True),
+                                      ("t_end", 0, "()", False), ("dt_c", 0, "()", False),
+                                      ("alpha_max", 0, "()", False),
+                                      ("target_speed", 0, "[]", False),
+                                      ("target_amplitude", 0, "[]", False)):
+        check_number(name, cfg[name], lo, None, bounds, integer)
     _require(cfg["target"] in ("straight", "sinusoidal"), "target", "'straight' or 'sinusoidal'",
              cfg["target"])
     setup, swimmer, params = _swim_setup(cfg)

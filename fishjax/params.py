@@ -43,6 +43,27 @@ def check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False
         raise ValueError(f"{name} must be {allowed}; got {shown!r}")
 
 
+def check_number(name: str, value, lo=None, hi=None, bounds: str = "[]",
+                 integer: bool = False) -> None:
+    """Raise ``ValueError`` unless ``value`` is one finite real number (an integer when
+    ``integer``) within ``lo``/``hi`` (``None`` = unbounded), ``bounds`` saying which ends
+    are closed (``"[]"``, ``"[)"``, ``"(]"``, ``"()"``): for user input, which may be of any
+    type. The message words the range as ``> 0``, ``>= 8`` or ``in [0, 1)``."""
+    lo_open, hi_open = bounds[0] == "(", bounds[1] == ")"
+    if hi is None:
+        allowed = f"{'>' if lo_open else '>='} {lo:g}" if lo is not None else "finite"
+    elif lo is None:
+        allowed = f"{'<' if hi_open else '<='} {hi:g}"
+    else:
+        allowed = f"in {bounds[0]}{lo:g}, {hi:g}{bounds[1]}"
+    real = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if integer and not (real and float(value).is_integer()):
+        raise ValueError(f"{name} must be an integer {allowed}; got {value!r}")
+    if not (real and np.isfinite(value)):
+        raise ValueError(f"{name} must be a finite number {allowed}; got {value!r}")
+    check_range(name, value, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, allowed=allowed)
+
+
 def check_positive(name: str, value, allowed: str | None = None) -> None:
     """``value > 0`` (and finite), elementwise."""
     check_range(name, value, lo=0, lo_open=True, allowed=allowed or "> 0")

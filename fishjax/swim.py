@@ -26,7 +26,7 @@ from .coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state,
 from .diagnostics import vorticity
 from .grid import Grid, _require
 from .material import Material
-from .params import check_range
+from .params import check_number, check_range
 from .rollout import Status, describe, jit_rollout, rollout
 from .solid import max_frequency
 from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
@@ -78,20 +78,15 @@ class SwimSetup:
     def check(self) -> None:
         """Raise ``ValueError`` naming the first field outside its allowed range (by the
         name the user gave it), before anything is built or compiled."""
-        for name, kind, lo, hi, allowed in _RANGES:
+        for name, kind, lo, hi, bounds in _RANGES:
             value = getattr(self, name)
             if value is None and name in ("dt", "cg_iterations"):
                 continue
             if kind is str:
                 ok = isinstance(value, str) and (value in lo if lo else bool(value))
                 _require(ok, name, f"one of {lo}" if lo else "a file path", value)
-                continue
-            number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-            if kind is int:
-                _require(number and float(value).is_integer(), name, f"an integer {allowed}", value)
-            _require(number and np.isfinite(value), name, f"a finite number {allowed}", value)
-            check_range(name, value, lo=lo, hi=hi, lo_open=allowed.startswith(("> ", "in (")),
-                        hi_open=allowed.endswith(")"), allowed=allowed)
+            else:
+                check_number(name, value, lo, hi, bounds, integer=kind is int)
         _require(isinstance(self.box, (tuple, list)) and len(self.box) == 2, "box",
                  "two lengths (lx, ly)", self.box)
         for length in self.box:
@@ -110,22 +105,22 @@ class SwimSetup:
         return float(a_l), float(a_r)
 
 
-#: Allowed values of the fields of :class:`SwimSetup`: (name, type, lo or choices, hi,
-#: wording). Geometry that depends on other fields (delta, the head) is checked by
-#: :class:`~fishjax.beam.BeamGeometry`.
-_RANGES = (("re", float, 0, None, "> 0"), ("G", float, 0, None, "> 0"),
-           ("K0", float, 0, None, ">= 0"), ("alpha0", float, 0, 1, "in [0, 1)"),
-           ("beta", float, -1, 1, "in (-1, 1)"), ("period", float, 0, None, "> 0"),
+#: Allowed values of the fields of :class:`SwimSetup`: (name, type, lo or the choices, hi,
+#: which ends are closed). Geometry that depends on other fields (delta, the head) is
+#: checked by :class:`~fishjax.beam.BeamGeometry`.
+_RANGES = (("re", float, 0, None, "()"), ("G", float, 0, None, "()"),
+           ("K0", float, 0, None, "[]"), ("alpha0", float, 0, 1, "[)"),
+           ("beta", float, -1, 1, "()"), ("period", float, 0, None, "()"),
            ("first_face", str, ("left", "right"), None, ""),
-           ("delta", float, 0, 0.9, "in (0, 0.9]"), ("thickness", float, 0, 1, "in (0, 1)"),
-           ("cells_per_length", int, 8, None, ">= 8"),
+           ("delta", float, 0, 0.9, "(]"), ("thickness", float, 0, 1, "()"),
+           ("cells_per_length", int, 8, None, "[]"),
            ("kernel", str, ("peskin4", "bilinear"), None, ""),
            ("solid_update", str, SOLID_UPDATES, None, ""),
-           ("cg_iterations", int, 1, None, ">= 1"), ("dt", float, 0, None, "> 0"),
+           ("cg_iterations", int, 1, None, "[]"), ("dt", float, 0, None, "()"),
            ("dtype", str, ("float32", "float64"), None, ""),
-           ("fringe_width", float, 0, 0.5, "in (0, 0.5)"),
-           ("fringe_strength", float, 0, None, "> 0"), ("t_end", float, 0, None, "> 0"),
-           ("snapshot_every", float, 0, None, "> 0"), ("chunk", float, 0, None, "> 0"),
+           ("fringe_width", float, 0, 0.5, "()"),
+           ("fringe_strength", float, 0, None, "()"), ("t_end", float, 0, None, "()"),
+           ("snapshot_every", float, 0, None, "()"), ("chunk", float, 0, None, "()"),
            ("out", str, None, None, ""))
 
 
