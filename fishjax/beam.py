@@ -10,7 +10,7 @@ Segments [S]: passive head ``s < head`` (0.1 L), active ``head <= s <= head + de
 passive tail beyond. Element edges fall on both segment ends, so the discontinuous
 actuation never cuts an element.
 
-Element types (``element=``):
+Element types (``element=``, :mod:`fishjax.mesh`):
 
 - ``"q1-sri"`` (default): bilinear quadrilaterals, selective-reduced integration: the
   isochoric term at 2x2 Gauss points, the volumetric term at the element centre. Free of
@@ -18,6 +18,9 @@ Element types (``element=``):
   ``docs/validation.md``, which measured it against full 2x2 Q1 and P1).
 - ``"q1"``: the same element with full 2x2 integration of both terms (locks at large K0/G).
 - ``"p1"``: each quad split into two linear triangles, one point (locks).
+
+The mesh numbers its nodes station by station along the body (``n_across + 1`` nodes per
+station), the layout of every :class:`~fishjax.mesh.FEMesh`.
 """
 
 from __future__ import annotations
@@ -28,8 +31,7 @@ import equinox as eqx
 import numpy as np
 
 from .grid import _require
-
-ELEMENTS = ("q1-sri", "q1", "p1")
+from .mesh import ELEMENTS, FEMesh, lumped_areas, quadratures
 
 
 class BeamGeometry(eqx.Module):
@@ -65,32 +67,12 @@ class BeamGeometry(eqx.Module):
 
 
 @dataclass(frozen=True, eq=False)
-class Quadrature:
-    """One set of quadrature points over the mesh (numpy, static).
+class BeamMesh(FEMesh):
+    """A structured mesh of the beam, a :class:`~fishjax.mesh.FEMesh` (`X`, `area`, `iso`,
+    `vol`, `stations` = ``n_along + 1``, `per_station` = ``n_across + 1``) with:
 
-    - `conn`: (Ne, nen) node indices of each element.
-    - `dN`: (Ne, nq, nen, 2) gradients of the shape functions w.r.t. reference (x, y).
-    - `N`: (nq, nen) shape function values at the points.
-    - `w`: (Ne, nq) weights (reference area).
-    - `s`, `Y`: (Ne, nq) reference body coordinates of the points.
-    """
-
-    conn: np.ndarray
-    dN: np.ndarray
-    N: np.ndarray
-    w: np.ndarray
-    s: np.ndarray
-    Y: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class BeamMesh:
-    """A structured mesh of the beam (numpy arrays; closed over by jitted functions).
-
-    - `X`: (Nn, 2) reference node positions; `s`, `Y`: (Nn,) body coordinates.
-    - `area`: (Nn,) lumped nodal areas (quadrature weights for coupling; nodal mass at
-      density 1).
-    - `iso`, `vol`: the :class:`Quadrature` sets of the isochoric and volumetric terms.
+    - `geometry`, `n_along`, `n_across` (elements along and across);
+    - `s`, `Y`: (Nn,) body coordinates of the nodes;
     - `right`, `left`: (n_along+1,) node indices of the R (Y = 0) and L (Y = h) faces,
       head to tail; `head_face`, `tail_face`: node indices of the end faces.
     - `mid_a`, `mid_b`: (n_along+1,) the node rows whose mean is the FE position of the
@@ -98,29 +80,16 @@ class BeamMesh:
     """
 
     geometry: BeamGeometry
-    element: str
     n_along: int
     n_across: int
-    X: np.ndarray
     s: np.ndarray
     Y: np.ndarray
-    area: np.ndarray
-    iso: Quadrature
-    vol: Quadrature
     right: np.ndarray
     left: np.ndarray
     head_face: np.ndarray
     tail_face: np.ndarray
     mid_a: np.ndarray
     mid_b: np.ndarray
-
-    @property
-    def n_nodes(self) -> int:
-        return self.X.shape[0]
-
-    @property
-    def n_elements(self) -> int:
-        return self.iso.conn.shape[0]
 
     def midline(self, x):
         """Deformed material midline Y = h/2 at the node stations, (n_along+1, 2)."""
@@ -137,37 +106,6 @@ def _stations(geom: BeamGeometry, n_along: int) -> np.ndarray:
         m = max(1, int(round(n_along * (b - a) / geom.length)))
         pieces.append(np.linspace(a, b, m + 1)[:-1])
     return np.concatenate(pieces + [np.array([geom.length])])
-
-
-_GAUSS = np.array([-1.0, 1.0]) / np.sqrt(3.0)
-_QUAD_CORNERS = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], float)
-
-
-def _q1_quadrature(Xe, Se, Ye, conn, points, weights):
-    """Isoparametric Q1 quadrature at natural ``points`` (nq, 2) with ``weights`` (nq,)."""
-    xi, eta = points[:, 0], points[:, 1]
-    N = 0.25 * (1 + xi[:, None] * _QUAD_CORNERS[:, 0]) * (1 + eta[:, None] * _QUAD_CORNERS[:, 1])
-    dxi = 0.25 * _QUAD_CORNERS[:, 0] * (1 + eta[:, None] * _QUAD_CORNERS[:, 1])
-    deta = 0.25 * _QUAD_CORNERS[:, 1] * (1 + xi[:, None] * _QUAD_CORNERS[:, 0])
-    dNnat = np.stack([dxi, deta], axis=-1)                       # (nq, 4, 2)
-    jac = np.einsum("eai,qaj->eqij", Xe, dNnat)                   # dX/dxi, (Ne, nq, 2, 2)
-    det = np.linalg.det(jac)
-    dN = np.einsum("qaj,eqji->eqai", dNnat, np.linalg.inv(jac))  # dN/dX
-    w = np.abs(det) * weights[None, :]
-    return Quadrature(conn=conn, dN=dN, N=N, w=w, s=np.einsum("qa,ea->eq", N, Se),
-                      Y=np.einsum("qa,ea->eq", N, Ye))
-
-
-def _p1_quadrature(Xe, Se, Ye, conn):
-    """Linear triangles at their centroids."""
-    e1, e2 = Xe[:, 1] - Xe[:, 0], Xe[:, 2] - Xe[:, 0]
-    jac = np.stack([e1, e2], axis=-1)                             # (Ne, 2, 2)
-    det = np.linalg.det(jac)
-    dNnat = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
-    dN = np.einsum("aj,eji->eai", dNnat, np.linalg.inv(jac))[:, None]
-    N = np.full((1, 3), 1 / 3)
-    return Quadrature(conn=conn, dN=dN, N=N, w=0.5 * np.abs(det)[:, None],
-                      s=Se.mean(1, keepdims=True), Y=Ye.mean(1, keepdims=True))
 
 
 def make_beam_mesh(geometry: BeamGeometry | None = None, n_along: int = 80, n_across: int = 4,
@@ -196,18 +134,10 @@ def make_beam_mesh(geometry: BeamGeometry | None = None, n_along: int = 80, n_ac
     i, j = np.meshgrid(np.arange(len(s1) - 1), np.arange(n_across), indexing="ij")
     a = (i * m + j).ravel()
     quads = np.stack([a, a + m, a + m + 1, a + 1], axis=1)      # (s,Y) counter-clockwise
-    if element == "p1":
-        conn = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
-        iso = vol = _p1_quadrature(X[conn], s_n[conn], Y_n[conn], conn)
-    else:
-        pts = np.array([[x, y] for y in _GAUSS for x in _GAUSS])
-        iso = _q1_quadrature(X[quads], s_n[quads], Y_n[quads], quads, pts, np.ones(4))
-        vol = iso if element == "q1" else _q1_quadrature(
-            X[quads], s_n[quads], Y_n[quads], quads, np.zeros((1, 2)), np.array([4.0]))
-    area = np.zeros(len(s_n))
-    np.add.at(area, iso.conn, np.einsum("eq,qa->ea", iso.w, iso.N))
+    iso, vol = quadratures(element, X, quads, np.stack([s_n, Y_n], axis=1))
     idx = np.arange(len(s_n)).reshape(len(s1), m)
-    return BeamMesh(geometry=geom, element=element, n_along=len(s1) - 1, n_across=n_across,
-                    X=X, s=s_n, Y=Y_n, area=area, iso=iso, vol=vol, right=idx[:, 0],
+    return BeamMesh(element=element, X=X, area=lumped_areas(iso, len(s_n)), iso=iso, vol=vol,
+                    stations=len(s1), per_station=m, geometry=geom, n_along=len(s1) - 1,
+                    n_across=n_across, s=s_n, Y=Y_n, right=idx[:, 0],
                     left=idx[:, -1], head_face=idx[0], tail_face=idx[-1],
                     mid_a=idx[:, n_across // 2], mid_b=idx[:, (n_across + 1) // 2])

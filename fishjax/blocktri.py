@@ -1,11 +1,11 @@
 """Block-tridiagonal systems of the beam's tangent: assembly, product, exact solve.
 
-The beam's structured mesh numbers its nodes station by station along the body
-(``node = station * m + j``, ``m = n_across + 1``), and every element joins two
-neighbouring stations, so with the dofs ordered ``(node, component)`` any symmetric
-matrix assembled from element matrices is block tridiagonal: ``n = n_along + 1`` diagonal
-blocks ``D_i`` and upper blocks ``U_i`` (coupling station i to i+1; the lower ones are
-``U_i^T``), each ``b x b`` with ``b = 2 m``.
+A body mesh (:class:`~fishjax.mesh.FEMesh`) numbers its nodes station by station
+(``node = station * m + j``, ``m = per_station``: along the beam, across the strip), and
+every element joins two neighbouring stations, so with the dofs ordered ``(node,
+component)`` any symmetric matrix assembled from element matrices is block tridiagonal:
+``n = stations`` diagonal blocks ``D_i`` and upper blocks ``U_i`` (coupling station i to
+i+1; the lower ones are ``U_i^T``), each ``b x b`` with ``b = 2 m``.
 
 :func:`solve` is block cyclic reduction (Heller, SIAM J. Numer. Anal. 13, 1976; Golub &
 Van Loan, *Matrix Computations*): each level eliminates the odd-numbered blocks with one
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from .beam import BeamMesh
+from .mesh import FEMesh
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,11 +49,11 @@ class BlockPattern:
     slot: np.ndarray
 
 
-def beam_pattern(mesh: BeamMesh) -> BlockPattern:
+def station_pattern(mesh: FEMesh) -> BlockPattern:
     """The block layout of ``mesh``'s dofs; raises ``ValueError`` for a mesh whose
     elements do not repeat station by station, or join stations more than one apart."""
-    m = mesh.n_across + 1
-    n, b = mesh.n_along + 1, 2 * m
+    m = mesh.per_station
+    n, b = mesh.stations, 2 * m
     conn = mesh.iso.conn
     dof = (2 * conn[:, :, None] + np.arange(2)).reshape(conn.shape[0], -1)    # (Ne, 2 nen)
     station = dof // b
@@ -97,12 +97,23 @@ def matvec(D, U, x):
     return y.at[1:].add(jnp.einsum("nji,nj->ni", U, x[:-1]))
 
 
+#: Blocks larger than this are inverted by LAPACK's batched inverse: the unrolled
+#: elimination's program grows with b (measured in float64 on one core: b = 40, 10 blocks
+#: 1.2 ms against 0.37 ms, compiled in 6.3 s against 1.1 s; b = 160, 20 blocks 180 ms
+#: against 38 ms, compiled in 28 s against 1.6 s). The beam's blocks (10 at h_E = 1/64,
+#: 18 at 1/128) stay below it; the slab's strip (2 n_x, 80 at 64 cells) goes above.
+GJ_MAX_BLOCK = 24
+
+
 def _inverse(A):
     """Batched inverse (..., b, b) by Gauss-Jordan elimination without pivoting (for
     symmetric positive definite blocks), in place: step k is the rank-one update
     ``A -= (A[:, k] - e_k) (A[k, :] + e_k)^T / A[k, k]``, which leaves the pivot row
-    divided by the pivot, the pivot column ``-A[:, k] / p`` and the pivot ``1/p``."""
+    divided by the pivot, the pivot column ``-A[:, k] / p`` and the pivot ``1/p``; blocks
+    above :data:`GJ_MAX_BLOCK` go to ``jnp.linalg.inv``."""
     b = A.shape[-1]
+    if b > GJ_MAX_BLOCK:
+        return jnp.linalg.inv(A)
     eye = np.eye(b, dtype=A.dtype)
     for k in range(b):
         col = A[..., :, k] - eye[k]

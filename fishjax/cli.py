@@ -1,4 +1,4 @@
-"""The ``fishjax`` command line: ``demo``, ``swim``, ``optimize``, ``validate``."""
+"""The ``fishjax`` command line: ``demo``, ``swim``, ``optimize``, ``report``, ``validate``."""
 
 from __future__ import annotations
 
@@ -107,7 +107,7 @@ def _negative_values(argv: list[str]) -> list[str]:
 def _swim(args, extra) -> int:
     import dataclasses
 
-    from .swim import SwimSetup, plot_swim, run_swim, stored_setup
+    from .swim import SwimSetup, field_help, plot_swim, run_swim, stored_setup
 
     fields = {f.name: f for f in dataclasses.fields(SwimSetup)}
     p = argparse.ArgumentParser(prog="fishjax swim", description="Run a free-swimming or "
@@ -119,15 +119,16 @@ def _swim(args, extra) -> int:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--allow-unstable-dt", action="store_true",
                    help="warn instead of failing when dt exceeds the preflight estimate")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="skip the wake and trajectory PNGs")
     p.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     for name, f in fields.items():
         if name == "box":
-            p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"))
+            p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"), help=field_help(name))
         else:
             typ = {"int": int, "float": float, "str": str}.get(
                 str(f.type).split("|")[0].strip(), float)
-            p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
+            p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name,
+                           help=field_help(name))
     ns = p.parse_args(_negative_values(extra))
     try:
         values = _toml(ns.config)
@@ -156,14 +157,18 @@ def _swim(args, extra) -> int:
 
 
 def _optimize(args, extra) -> int:
-    from .optimize import PRESETS, make_population_evaluator, optimize, tracking_setup
+    from .optimize import (PRESETS, SETTING_HELP, make_population_evaluator, optimize,
+                           tracking_setup)
+    from .swim import FIELD_HELP
 
     p = argparse.ArgumentParser(prog="fishjax optimize", description="U-NSGA-III over the six "
                                 "PID gains; the whole population is one batched rollout.")
-    p.add_argument("--preset", default="quick", choices=sorted(PRESETS))
+    p.add_argument("--preset", default="quick", choices=sorted(PRESETS),
+                   help="quick: a smoke run of minutes; study: the reduced tracking study of "
+                        "docs/tracking_study.md; paper: the seed's scale (a GPU's work)")
     p.add_argument("--out", default="fishjax-out/run.h5", help="HDF5 run file (resumed if it exists)")
     p.add_argument("--config", help="TOML file of settings (keys as the flags below)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--processes", type=int, default=None,
                    help="worker processes, one pinned per core (default: every usable core "
                         "on a CPU-only host, 1 on a GPU host)")
@@ -175,8 +180,11 @@ def _optimize(args, extra) -> int:
                       ("cells_per_length", int), ("target", str), ("dt", float), ("G", float), ("K0", float),
                       ("delta", float), ("alpha_max", float), ("dtype", str),
                       ("solid_update", str)):
-        p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name)
-    p.add_argument("--box", type=float, nargs=2)
+        what = SETTING_HELP.get(name) or FIELD_HELP[name]
+        p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name,
+                       help=f"{what}; default: the preset's")
+    p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"),
+                   help=f"{FIELD_HELP['box']}; default: the preset's")
     p.add_argument("--target-offset", type=float, nargs=2, dest="target_offset",
                    help="the target's start relative to the swimmer's CoM (default 1 0)")
     ns = p.parse_args(_negative_values(extra))
@@ -227,12 +235,15 @@ def _report(args, extra) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="fishjax", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="fishjax", description="fishjax: soft robotic fish with muscle-like active strain in "
+        "incompressible flow, and multi-objective PID controller optimisation. "
+        "`fishjax COMMAND --help` describes each command's options.")
     sub = parser.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="flow demo: double shear layer -> PNG + HDF5")
-    d.add_argument("--out", default="fishjax-out", help="output folder")
-    d.add_argument("--n", type=int, default=256, help="grid cells per side (even)")
-    d.add_argument("--t-end", type=float, default=1.0, help="final time")
+    d.add_argument("--out", default="fishjax-out", help="output folder (default fishjax-out)")
+    d.add_argument("--n", type=int, default=256, help="grid cells per side (default 256; even, >= 16)")
+    d.add_argument("--t-end", type=float, default=1.0, help="final time (default 1.0; > 0)")
     d.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     d.set_defaults(func=_demo)
     r = sub.add_parser("report", help="figures of an optimisation run file", add_help=False)

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import fluid
 from .actuation import Actuation, active_stretch, check_amplitudes
-from .beam import BeamMesh
+from .mesh import FEMesh
 from .diagnostics import kinetic_energy, max_cfl
 from .grid import _require
 from .kernels import KERNELS, interpolate, spread, stencil
@@ -44,23 +44,27 @@ from .solid_update import Explicit, Implicit, ImplicitCG, Inertia
 class SwimmerConfig(eqx.Module):
     """Static description of a coupled scene.
 
-    - `flow`: the :class:`~fishjax.fluid.FlowConfig` (grid, viscosity, advection, fringe).
-    - `mesh`: the beam's :class:`~fishjax.beam.BeamMesh`; `actuation`: its law.
+    - `flow`: the :class:`~fishjax.fluid.FlowConfig` (grid, viscosity, advection, fringe,
+      body force).
+    - `mesh`: the body's :class:`~fishjax.mesh.FEMesh` (the swimmer's
+      :class:`~fishjax.beam.BeamMesh`, or e.g. a :class:`~fishjax.strip.StripMesh`).
+    - `actuation`: the beam's active-strain law, or ``None`` for a passive body (no
+      active-strain term in the compiled step; the mesh need not be a beam).
     - `kernel`: ``"peskin4"`` (default) or ``"bilinear"`` ([YS07]).
     - `neutral`: ``rho_r = 1`` (default): inertia and gravity terms are compiled out.
     - `frame`: ``"follow"`` (default) or ``"fixed"``; `frame_tau`: the follow filter's
       time constant (default: the actuation period).
     - `cfl_max`: the CFL number above which a rollout is flagged as failed.
-    - `solid_update`: a :mod:`fishjax.solid_update` module: ``Implicit()`` (default),
-      ``ImplicitCG(iterations)`` or ``Explicit()`` (the only one for ``rho_r != 1``).
+    - `solid_update`: a :mod:`fishjax.solid_update` module: ``Implicit()`` (default, any
+      ``rho_r``), ``ImplicitCG(iterations)`` (``rho_r = 1`` only) or ``Explicit()``.
       The implicit updates trade an interface loss (the body-side work exceeds the work
       done on the fluid: 13%, 10%, 8% at h_E = 1/32, 1/48, 1/64 in the power-balance case
       at dt omega_max = 8) for stability at any dt.
     """
 
     flow: fluid.FlowConfig
-    mesh: BeamMesh = eqx.field(static=True)
-    actuation: Actuation
+    mesh: FEMesh = eqx.field(static=True)
+    actuation: Actuation | None
     kernel: str = eqx.field(static=True, default="peskin4")
     neutral: bool = eqx.field(static=True, default=True)
     frame: str = eqx.field(static=True, default="follow")
@@ -73,7 +77,7 @@ class SwimmerConfig(eqx.Module):
                  "Explicit(), Implicit() or ImplicitCG(...) (fishjax.solid_update)",
                  self.solid_update)
         _require(not self.solid_update.neutral_only or self.neutral, "solid_update",
-                 "Explicit() when rho_r != 1", self.solid_update)
+                 "Explicit() or Implicit() when rho_r != 1", self.solid_update)
         _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)
         _require(self.frame in ("follow", "fixed"), "frame", "'follow' or 'fixed'", self.frame)
         if self.frame_tau is not None:
@@ -88,31 +92,36 @@ class SwimParams(eqx.Module):
     """Traced parameters of a coupled scene (vmappable, differentiable).
 
     - `re`: Reynolds number ``f_c L^2 / nu`` (> 0); `dt` (> 0).
-    - `material`: G, K0. `alpha_l`, `alpha_r`: contraction amplitudes in [0, 1).
+    - `material`: G, K0. `alpha_l`, `alpha_r`: contraction amplitudes in [0, 1) (``None``
+      for a passive body).
     - `rho_r`, `froude`, `gravity`: density ratio (> 0), Froude number (>= 0) and the unit
       gravity direction (2,); used only when the config is not neutral.
+    - `force`: the flow's body force density (2, nx, ny), when the flow config has
+      ``body_force=True``.
     """
 
     re: jax.Array
     dt: jax.Array
     material: Material
-    alpha_l: jax.Array
-    alpha_r: jax.Array
+    alpha_l: jax.Array | None = None
+    alpha_r: jax.Array | None = None
     rho_r: jax.Array | None = None
     froude: jax.Array | None = None
     gravity: jax.Array | None = None
+    force: jax.Array | None = None
 
     def __check_init__(self):
         check_positive("re", self.re)
         check_positive("dt", self.dt)
-        check_amplitudes(self.alpha_l, self.alpha_r)
+        if self.alpha_l is not None or self.alpha_r is not None:
+            check_amplitudes(self.alpha_l, self.alpha_r)
         if self.rho_r is not None:
             check_positive("rho_r", self.rho_r)
         if self.froude is not None:
             check_range("froude", self.froude, lo=0, allowed=">= 0")
 
     def flow_params(self) -> fluid.FlowParams:
-        return fluid.FlowParams(re=self.re, dt=self.dt)
+        return fluid.FlowParams(re=self.re, dt=self.dt, force=self.force)
 
 
 class Accumulators(eqx.Module):
@@ -146,7 +155,7 @@ class SwimState(eqx.Module):
         return self.flow.n
 
 
-def place_body(mesh: BeamMesh, head=(0.0, 0.0), heading: float = 0.0):
+def place_body(mesh: FEMesh, head=(0.0, 0.0), heading: float = 0.0):
     """Reference node positions with the head at ``head``, rotated to ``heading`` (rad)."""
     c, s = np.cos(heading), np.sin(heading)
     return mesh.X @ np.array([[c, s], [-s, c]]) + np.asarray(head)
@@ -158,6 +167,8 @@ def init_swim_state(config: SwimmerConfig, params: SwimParams, x0=None, u0=None,
     the box centre plus L/2, so the body is centred), multipliers zero."""
     grid = config.flow.grid
     if x0 is None:
+        _require(hasattr(config.mesh, "geometry"), "x0", "the node positions (Nn, 2) of a body "
+                 "that is not a beam", None)
         L = config.mesh.geometry.length
         x0 = place_body(config.mesh, head=(0.5 * grid.lx + 0.5 * L, 0.5 * grid.ly))
     x0 = jnp.asarray(x0, dtype)
@@ -170,9 +181,16 @@ def init_swim_state(config: SwimmerConfig, params: SwimParams, x0=None, u0=None,
 
 
 def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
-    """``lambda_a`` at the isochoric quadrature points at time ``t``."""
+    """``lambda_a`` at the isochoric quadrature points at time ``t`` (``None`` for a
+    passive body)."""
+    if config.actuation is None:
+        return None
     q = config.mesh.iso
     return active_stretch(config.actuation, config.mesh.geometry, q.s, q.Y, t, alpha_l, alpha_r)
+
+
+def _cast(lam_a, dtype):
+    return None if lam_a is None else lam_a.astype(dtype)
 
 
 def make_swim_step(config: SwimmerConfig):
@@ -187,7 +205,7 @@ def make_swim_step(config: SwimmerConfig):
         dv = jnp.asarray(mesh.area, dtype)
         t1 = (fs.n + 1) * dt
         st = stencil(config.kernel, grid, state.x, fs.x0)
-        lam_a = active_field(config, t1, p.alpha_l, p.alpha_r).astype(dtype)
+        lam_a = _cast(active_field(config, t1, p.alpha_l, p.alpha_r), dtype)
         inertia = None if config.neutral else Inertia(p.rho_r, p.froude, p.gravity)
         # 1. fluid predictor with the previous multiplier as a body force
         u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(st, grid, state.lam, dv))
@@ -246,7 +264,7 @@ def observe(config: SwimmerConfig):
         dv = jnp.asarray(mesh.area, dtype)
         m = jnp.sum(dv)
         t = state.flow.n * p.dt
-        lam_a = active_field(config, t, p.alpha_l, p.alpha_r).astype(dtype)
+        lam_a = _cast(active_field(config, t, p.alpha_l, p.alpha_r), dtype)
         return {"t": t,
                 "com": jnp.sum(dv[:, None] * state.x, 0) / m,
                 "u_com": jnp.sum(dv[:, None] * state.v, 0) / m,

@@ -258,6 +258,8 @@ class FlowConfig(eqx.Module):
     - `advection`: ``"conservative"`` (default) or ``"skew"``.
     - `body_force`: whether :class:`FlowParams` carries a constant force field ``f``.
     - `fringe`: a :class:`Fringe`, or ``None`` for none.
+    - `force_frequency`: with `body_force`, the force oscillates as ``f(x) sin(2 pi
+      force_frequency t)``; ``None`` (default): constant in time.
     """
 
     grid: Grid
@@ -265,12 +267,17 @@ class FlowConfig(eqx.Module):
     advection: str = eqx.field(static=True, default="conservative")
     body_force: bool = eqx.field(static=True, default=False)
     fringe: Fringe | None = None
+    force_frequency: float | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         _require(self.viscous in ("crank-nicolson", "explicit"), "viscous",
                  "'crank-nicolson' or 'explicit'", self.viscous)
         _require(self.advection in ("conservative", "skew"), "advection",
                  "'conservative' or 'skew'", self.advection)
+        if self.force_frequency is not None:
+            _require(self.body_force, "force_frequency", "None unless body_force=True",
+                     self.force_frequency)
+            _require(self.force_frequency > 0, "force_frequency", "> 0", self.force_frequency)
 
 
 class FlowParams(eqx.Module):
@@ -314,12 +321,17 @@ class FlowState(eqx.Module):
     n: jax.Array
 
 
-def explicit_tendency(config: FlowConfig, u, frame_u, params: FlowParams):
-    """Terms integrated by AB2: ``-N + f`` (+ viscosity when explicit)."""
+def explicit_tendency(config: FlowConfig, u, frame_u, params: FlowParams, t):
+    """Terms integrated by AB2 at time `t`: ``-N + f`` (+ viscosity when explicit)."""
     up = _pad(u)
     g = -_advection_padded(up, frame_u, config.grid, config.advection)
     if config.body_force:
-        g = g + params.force
+        _require(params.force is not None, "force", "a (2, nx, ny) field in the parameters "
+                 "when the flow config has body_force=True", None)
+        if config.force_frequency is None:
+            g = g + params.force
+        else:
+            g = g + params.force * jnp.sin(2 * jnp.pi * config.force_frequency * t)
     if config.viscous == "explicit":
         g = g + _laplacian_padded(up, config.grid) / params.re
     return g
@@ -334,7 +346,7 @@ def init_flow_state(config: FlowConfig, u0, params: FlowParams, frame_u=(0.0, 0.
              u0.shape)
     u0, _ = project(u0, config.grid)
     frame_u = jnp.asarray(frame_u, u0.dtype)
-    return FlowState(u=u0, n_prev=explicit_tendency(config, u0, frame_u, params),
+    return FlowState(u=u0, n_prev=explicit_tendency(config, u0, frame_u, params, 0.0),
                      x0=jnp.asarray(x0, u0.dtype), frame_u=frame_u, frame_u_prev=frame_u,
                      n=jnp.zeros((), jnp.int32))
 
@@ -368,7 +380,7 @@ def predict(config: FlowConfig, state: FlowState, params: FlowParams, force=None
     multiplier, is added at the current level (not extrapolated). Returns ``(u*, g)`` with
     ``g`` the tendency to keep as the next AB2 history."""
     u = apply_fringe(config, state.u, params.dt)
-    g = explicit_tendency(config, u, state.frame_u, params)
+    g = explicit_tendency(config, u, state.frame_u, params, state.n * params.dt)
     g_ab = 1.5 * g - 0.5 * state.n_prev
     u_star, _ = predictor(config, u, g_ab if force is None else g_ab + force, params)
     return u_star, g

@@ -24,6 +24,16 @@ def _attr(value):
     return json.dumps(value)
 
 
+def label(dataset, dims, units: str, description: str):
+    """Make a dataset explain itself: its dimensions' labels (one name per axis) and
+    ``units`` and ``description`` attributes. Returns the dataset."""
+    for axis, name in zip(dataset.dims, dims):
+        axis.label = name
+    dataset.attrs["units"] = units
+    dataset.attrs["description"] = description
+    return dataset
+
+
 def write_series(path, config: dict, time, series: dict, compression="gzip") -> None:
     """Write one run: ``config`` (JSON-able dict, also flattened into attributes),
     ``time`` (T,) and ``series`` name -> array (T, ...)."""

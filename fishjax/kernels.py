@@ -4,8 +4,13 @@
 
 - ``"bilinear"``: ``phi(r) = max(0, 1 - |r|)``, support 2 cells (Yu & Shao 2007, the seed's
   method);
+- ``"roma3"``: the 3-point kernel of Roma, Peskin & Berger (1999), ``(1 + sqrt(1 - 3
+  r^2)) / 3`` for ``|r| <= 1/2`` and ``(5 - 3|r| - sqrt(1 - 3 (1 - |r|)^2)) / 6`` for ``1/2
+  <= |r| <= 3/2``, support 3 cells: zero first moment and ``sum phi^2 = 1/2`` at every
+  position (no grid locking), narrower than Peskin-4;
 - ``"peskin4"``: Peskin's 4-point cosine kernel ``phi(r) = (1 + cos(pi r / 2)) / 4`` for
-  ``|r| <= 2``, support 4 cells (smoother, wider).
+  ``|r| <= 2``, support 4 cells (smoother, wider; its first moment is not zero, up to
+  0.021 cells).
 
 Interpolation ``I[u]_l = sum_ij u_ij phi phi`` and spreading
 ``S[lam]_ij = sum_l lam_l dV_l phi phi / (hx hy)`` use the same weights at the same points,
@@ -32,7 +37,7 @@ import jax.numpy as jnp
 
 from .grid import Grid
 
-KERNELS = {"bilinear": 2, "peskin4": 4}
+KERNELS = {"bilinear": 2, "roma3": 3, "peskin4": 4}
 
 _GATHER = jax.lax.GatherDimensionNumbers(offset_dims=(1, 2, 3), collapsed_slice_dims=(),
                                          start_index_map=(1, 2))
@@ -41,9 +46,14 @@ _SCATTER = jax.lax.ScatterDimensionNumbers(update_window_dims=(1, 2, 3), inserte
 
 
 def _phi(kind: str, r):
+    a = jnp.abs(r)
     if kind == "bilinear":
-        return jnp.maximum(0.0, 1.0 - jnp.abs(r))
-    return jnp.where(jnp.abs(r) <= 2.0, 0.25 * (1.0 + jnp.cos(0.5 * jnp.pi * r)), 0.0)
+        return jnp.maximum(0.0, 1.0 - a)
+    if kind == "roma3":
+        inner = (1.0 + jnp.sqrt(jnp.maximum(0.0, 1.0 - 3.0 * a**2))) / 3.0
+        outer = (5.0 - 3.0 * a - jnp.sqrt(jnp.maximum(0.0, 1.0 - 3.0 * (1.0 - a) ** 2))) / 6.0
+        return jnp.where(a <= 0.5, inner, jnp.where(a <= 1.5, outer, 0.0))
+    return jnp.where(a <= 2.0, 0.25 * (1.0 + jnp.cos(0.5 * jnp.pi * r)), 0.0)
 
 
 class Stencil(eqx.Module):
@@ -65,7 +75,7 @@ def stencil(kind: str, grid: Grid, points, x0) -> Stencil:
     whose node (0, 0) sits at ``x0`` (2,)."""
     width = KERNELS[kind]
     xi = (points - x0) / jnp.asarray([grid.hx, grid.hy], points.dtype)
-    base = jnp.floor(xi).astype(jnp.int32) - (width // 2 - 1)           # (Nl, 2)
+    base = jnp.floor(xi + 0.5 * (width % 2)).astype(jnp.int32) - (width - 1) // 2   # (Nl, 2)
     k = jnp.arange(width, dtype=jnp.int32)
     w = _phi(kind, xi[:, None, :] - (base[:, None, :] + k[None, :, None]).astype(points.dtype))
     base = base % jnp.asarray([grid.nx, grid.ny], jnp.int32)

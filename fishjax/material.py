@@ -22,7 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .beam import BeamMesh, Quadrature
+from .mesh import FEMesh, Quadrature
 from .params import check_range
 
 
@@ -39,8 +39,10 @@ class Material(eqx.Module):
 
 
 def deformation_gradient(q: Quadrature, x):
-    """``F = sum_a x_a (x) grad N_a`` at every point, (Ne, nq, 2, 2), from nodes x (Nn, 2)."""
-    return jnp.einsum("eai,eqaj->eqij", x[q.conn], jnp.asarray(q.dN, x.dtype))
+    """``F = sum_a x_a (x) grad N_a`` at every point, (Ne, nq, 2, 2), from nodes x (Nn, 2)
+    (plus the constant ``q.F0`` of elements that wrap around a periodic mesh)."""
+    F = jnp.einsum("eai,eqaj->eqij", x[q.conn], jnp.asarray(q.dN, x.dtype))
+    return F if q.F0 is None else F + jnp.asarray(q.F0, x.dtype)
 
 
 def _det(F):
@@ -48,7 +50,10 @@ def _det(F):
 
 
 def isochoric_energy_density(F, lam, G):
-    """``G/2 (tr(F C_a^{-1} F^T) - 2)`` with ``C_a^{-1} = diag(lam^-2, lam^2)``."""
+    """``G/2 (tr(F C_a^{-1} F^T) - 2)`` with ``C_a^{-1} = diag(lam^-2, lam^2)``; ``lam=None``
+    is a passive material (``C_a = I``, ``tr(F F^T)``)."""
+    if lam is None:
+        return 0.5 * G * (jnp.sum(F**2, axis=(-2, -1)) - 2)
     tr = (F[..., 0, 0] ** 2 + F[..., 1, 0] ** 2) / lam**2 + (F[..., 0, 1] ** 2 + F[..., 1, 1] ** 2) * lam**2
     return 0.5 * G * (tr - 2)
 
@@ -59,11 +64,12 @@ def volumetric_energy_density(F, G, K0):
     return -G * lnj + 0.5 * K0 * lnj**2
 
 
-def total_energy(mesh: BeamMesh, x, material: Material, lam_iso, lam_vol=None):
+def total_energy(mesh: FEMesh, x, material: Material, lam_iso, lam_vol=None):
     """Total elastic energy (per unit depth) of the configuration ``x`` (Nn, 2).
 
     `lam_iso`, `lam_vol`: active stretch at the ``iso`` and ``vol`` points, shapes
-    (Ne, nq); the volumetric part does not depend on it (``det F_a = 1``).
+    (Ne, nq), or ``None`` for a passive body; the volumetric part does not depend on it
+    (``det F_a = 1``).
     """
     del lam_vol
     Fi = deformation_gradient(mesh.iso, x)
@@ -73,17 +79,18 @@ def total_energy(mesh: BeamMesh, x, material: Material, lam_iso, lam_vol=None):
             + jnp.sum(wv * volumetric_energy_density(Fv, material.G, material.K0)))
 
 
-def _scatter(mesh: BeamMesh, q: Quadrature, P):
+def _scatter(mesh: FEMesh, q: Quadrature, P):
     """``-sum_q w_q P grad N_a`` assembled to nodes, (Nn, 2)."""
     fe = -jnp.einsum("eq,eqij,eqaj->eai", jnp.asarray(q.w, P.dtype), P, jnp.asarray(q.dN, P.dtype))
     return jnp.zeros((mesh.n_nodes, 2), P.dtype).at[q.conn].add(fe)
 
 
-def internal_forces(mesh: BeamMesh, x, material: Material, lam_iso):
-    """Internal nodal forces ``-dPi/dx`` (Nn, 2); they sum to zero and exert no torque."""
+def internal_forces(mesh: FEMesh, x, material: Material, lam_iso):
+    """Internal nodal forces ``-dPi/dx`` (Nn, 2); they sum to zero and exert no torque.
+    ``lam_iso=None``: a passive body (no active strain term in the compiled function)."""
     Fi = deformation_gradient(mesh.iso, x)
-    scale = jnp.stack([1 / lam_iso**2, lam_iso**2], axis=-1)[..., None, :]   # C_a^{-1} diagonal
-    f = _scatter(mesh, mesh.iso, material.G * Fi * scale)
+    FC = Fi if lam_iso is None else Fi * jnp.stack([1 / lam_iso**2, lam_iso**2], axis=-1)[..., None, :]
+    f = _scatter(mesh, mesh.iso, material.G * FC)                            # G F C_a^-1
     Fv = Fi if mesh.vol is mesh.iso else deformation_gradient(mesh.vol, x)
     J = _det(Fv)
     inv_t = jnp.stack([jnp.stack([Fv[..., 1, 1], -Fv[..., 1, 0]], -1),
@@ -100,7 +107,7 @@ def kirchhoff_stress(F, lam, material: Material):
     return material.G * (Be - eye) + (material.K0 * jnp.log(_det(F)))[..., None, None] * eye
 
 
-def strain_energy(mesh: BeamMesh, x, material: Material, lam_iso, isochoric: bool = True):
+def strain_energy(mesh: FEMesh, x, material: Material, lam_iso, isochoric: bool = True):
     """The seed's strain-energy objective ``E = int G (tr B_e - 2) dV`` ([S] eq. 14 and the
     line after it: no factor 1/2, "for an incompressible neo-Hookean material"), over the
     reference area with the ``iso`` points.
@@ -118,12 +125,12 @@ def strain_energy(mesh: BeamMesh, x, material: Material, lam_iso, isochoric: boo
     return jnp.sum(jnp.asarray(mesh.iso.w, x.dtype) * dens)
 
 
-def jacobians(mesh: BeamMesh, x):
+def jacobians(mesh: FEMesh, x):
     """``J = det F`` at the ``iso`` points, (Ne, nq)."""
     return _det(deformation_gradient(mesh.iso, x))
 
 
-def element_tangents(mesh: BeamMesh, x, material: Material, lam_iso):
+def element_tangents(mesh: FEMesh, x, material: Material, lam_iso):
     """Element tangent stiffness matrices ``K_e = d^2 Pi_e / dx_e^2``, (Ne, 2 nen, 2 nen)
     with local dofs ordered ``(node a, component i)``, the exact Hessian of
     :func:`total_energy` (so ``K = -d(internal_forces)/dx`` assembled).
@@ -138,8 +145,12 @@ def element_tangents(mesh: BeamMesh, x, material: Material, lam_iso):
     dtype = x.dtype
     iso, vol = mesh.iso, mesh.vol
     dN = jnp.asarray(iso.dN, dtype)
-    c = jnp.stack([1 / lam_iso**2, lam_iso**2], axis=-1)                     # (Ne, nq, 2)
-    k_iso = material.G * jnp.einsum("eq,eqaj,eqj,eqbj->eab", jnp.asarray(iso.w, dtype), dN, c, dN)
+    wi = jnp.asarray(iso.w, dtype)
+    if lam_iso is None:                                                      # passive: c = (1, 1)
+        k_iso = material.G * jnp.einsum("eq,eqaj,eqbj->eab", wi, dN, dN)
+    else:
+        c = jnp.stack([1 / lam_iso**2, lam_iso**2], axis=-1)                 # (Ne, nq, 2)
+        k_iso = material.G * jnp.einsum("eq,eqaj,eqj,eqbj->eab", wi, dN, c, dN)
     nen = k_iso.shape[-1]
     eye = jnp.eye(2, dtype=dtype)
     K = jnp.einsum("eab,ik->eaibk", k_iso, eye)

@@ -29,11 +29,15 @@ import h5py
 import numpy as np
 
 from .controller import GAIN_NAMES
+from .io import label
+from .population import OBJECTIVES, PENALTY
+from .rollout import REASONS
 from .grid import _require
 from .params import check_number
 
 #: Axis labels of the three objectives ([S] eqs. 12-14).
-OBJECTIVE_LABELS = ("tracking error e", "cost of transport C_ot", "strain energy E")
+OBJECTIVE_LABELS = ("tracking error e (L + rad)", "cost of transport C_ot (rho_f U_c^2 L)",
+                    "strain energy E (rho_f U_c^2 L^2)")
 
 #: Default gain bounds **[R]** (design/method.md 3.3; the seed gives none), in GAIN_NAMES order.
 DEFAULT_LOWER = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -50,10 +54,24 @@ def reference_directions(pop_size: int):
     return get_reference_directions("das-dennis", 3, n_partitions=p)
 
 
+#: The run file's datasets: name -> (dimension labels, units, meaning[, column names]).
+RUN_DATASETS = {
+    "X": (("generation", "genome", "gain"), "see columns (PID gains of the two loops)",
+          "the genomes evaluated", GAIN_NAMES),
+    "F": (("generation", "genome", "objective"),
+          "tracking error: L (plus rad, as the seed); C_ot: rho_f U_c^2 L; E: rho_f U_c^2 L^2",
+          f"the objectives, minimised; {PENALTY:g} for a failed rollout", OBJECTIVES),
+    "flags": (("generation", "genome"), "1",
+              "rollout health code: " + ", ".join(f"{k} = {v}" for k, v in REASONS.items())),
+    "seconds": (("generation",), "s", "wall time of the generation's evaluation"),
+}
+
+
 class RunLog:
     """The HDF5 run file: attrs ``config_json`` and ``complete`` (generations logged);
     datasets ``X`` (gen, pop, 6), ``F`` (gen, pop, 3), ``flags`` (gen, pop), ``seconds``
-    (gen,), each one generation per chunk."""
+    (gen,), each one generation per chunk and labelled (:data:`RUN_DATASETS`: dimension
+    names, ``units``, ``description``, ``columns``)."""
 
     def __init__(self, path: str, config: dict, pop_size: int):
         self.path, self.config, self.pop = path, config, pop_size
@@ -66,8 +84,11 @@ class RunLog:
                 f.attrs["gain_names"] = json.dumps(GAIN_NAMES)
                 for name, shape, dtype in (("X", (pop_size, 6), "f8"), ("F", (pop_size, 3), "f8"),
                                            ("flags", (pop_size,), "i4"), ("seconds", (), "f8")):
-                    f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape,
-                                     chunks=(1,) + shape, dtype=dtype)
+                    d = f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape,
+                                         chunks=(1,) + shape, dtype=dtype)
+                    label(d, *RUN_DATASETS[name][:3])
+                    if len(RUN_DATASETS[name]) > 3:
+                        d.attrs["columns"] = json.dumps(RUN_DATASETS[name][3])
 
     def _check(self):
         try:
@@ -198,6 +219,17 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     cfg["target_offset"] = list(cfg["target_offset"])
     check_tracking_setup(cfg)
     return cfg
+
+
+#: Meaning and allowed values of the run's own settings, for the command line's help (the
+#: swimmer's settings are described by :data:`fishjax.swim.FIELD_HELP`).
+SETTING_HELP = {
+    "pop_size": "population size (an integer >= 3)", "n_gen": "generations (an integer >= 1)",
+    "seed": "random seed (an integer >= 0)", "t_end": "rollout length of each genome (> 0)",
+    "target": "target path: straight or sinusoidal", "target_speed": "target speed (>= 0)",
+    "target_amplitude": "amplitude of the sinusoidal target (>= 0)",
+    "alpha_max": "largest contraction amplitude the controllers may set (> 0)",
+}
 
 
 def check_tracking_setup(cfg: dict) -> None:

@@ -43,6 +43,15 @@ def check_range(name: str, value, lo=None, hi=None, lo_open=False, hi_open=False
         raise ValueError(f"{name} must be {allowed}; got {shown!r}")
 
 
+def allowed_range(lo=None, hi=None, bounds: str = "[]") -> str:
+    """A range in words: ``> 0``, ``>= 8``, ``in [0, 1)`` or ``finite``."""
+    if hi is None:
+        return f"{'>' if bounds[0] == '(' else '>='} {lo:g}" if lo is not None else "finite"
+    if lo is None:
+        return f"{'<' if bounds[1] == ')' else '<='} {hi:g}"
+    return f"in {bounds[0]}{lo:g}, {hi:g}{bounds[1]}"
+
+
 def check_number(name: str, value, lo=None, hi=None, bounds: str = "[]",
                  integer: bool = False) -> None:
     """Raise ``ValueError`` unless ``value`` is one finite real number (an integer when
@@ -50,12 +59,7 @@ def check_number(name: str, value, lo=None, hi=None, bounds: str = "[]",
     are closed (``"[]"``, ``"[)"``, ``"(]"``, ``"()"``): for user input, which may be of any
     type. The message words the range as ``> 0``, ``>= 8`` or ``in [0, 1)``."""
     lo_open, hi_open = bounds[0] == "(", bounds[1] == ")"
-    if hi is None:
-        allowed = f"{'>' if lo_open else '>='} {lo:g}" if lo is not None else "finite"
-    elif lo is None:
-        allowed = f"{'<' if hi_open else '<='} {hi:g}"
-    else:
-        allowed = f"in {bounds[0]}{lo:g}, {hi:g}{bounds[1]}"
+    allowed = allowed_range(lo, hi, bounds)
     real = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
     if integer and not (real and float(value).is_integer()):
         raise ValueError(f"{name} must be an integer {allowed}; got {value!r}")

@@ -108,36 +108,57 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     os.makedirs(out_dir, exist_ok=True)
     F, X, triv = s["F"], s["X"], s["trivial_mask"]
     lab = OBJECTIVE_LABELS
-    fig = plt.figure(figsize=(14, 3.8))
+    groups = [(~triv, "o", "swimmers"), (triv, "x", "trivial (non-swimmers)")]
+
+    def scatter(ax, x, y):
+        for mask, marker, label in groups:
+            if mask.any():                     # a legend names only what is drawn
+                ax.scatter(x[mask], y[mask], s=10, marker=marker, label=f"{label}: {mask.sum()}")
+        ax.legend(fontsize=7)
+
+    fig = plt.figure(figsize=(15, 4.2))
     ax = fig.add_subplot(1, 4, 1, projection="3d")
-    ax.scatter(F[:, 0], F[:, 1], F[:, 2], c=F[:, 2], s=12)
-    ax.set(xlabel=lab[0], ylabel=lab[1], zlabel=lab[2])
+    pts = ax.scatter(F[:, 0], F[:, 1], F[:, 2], c=F[:, 2], s=12)
+    ax.set(xlabel="e", ylabel="C_ot", zlabel="E")   # short: the 2D panels carry the units
+    ax.tick_params(labelsize=6)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
     ax.set_box_aspect(None, zoom=0.8)               # keep the z label inside its panel
+    fig.colorbar(pts, ax=ax, shrink=0.6, pad=0.12).set_label(lab[2], fontsize=7)
     for i, (a, b) in enumerate(((0, 1), (2, 0), (1, 2))):
         ax2 = fig.add_subplot(1, 4, i + 2)
-        ax2.scatter(F[~triv, a], F[~triv, b], s=10, label="swimmers")
-        ax2.scatter(F[triv, a], F[triv, b], s=10, marker="x", label="trivial")
+        scatter(ax2, F[:, a], F[:, b])
         ax2.set(xlabel=lab[a], ylabel=lab[b])
-    ax2.legend(fontsize=7)
-    fig.suptitle("non-dominated controllers over all generations")
+    fig.suptitle(f"non-dominated controllers over all generations ({len(F)} of "
+                 f"{s['evaluated']} evaluated, {s['infeasible']} infeasible)")
     fig.tight_layout()
     files = {"pareto": os.path.join(out_dir, "pareto.png")}
     fig.savefig(files["pareto"], dpi=110)
     plt.close(fig)
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
     names = ["e - C_ot", "e - E", "C_ot - E"]
-    ax.bar(names, [s["pearson"][k] for k in ("error_cot", "error_energy", "cot_energy")])
+    keys = ("error_cot", "error_energy", "cot_energy")
+    w = 0.38
+    ax.bar(np.arange(3) - w / 2, [s["pearson"][k] for k in keys], w,
+           label=f"non-trivial non-dominated ({int((~triv).sum())})")
+    ax.bar(np.arange(3) + w / 2, [s["pearson_all"][k] for k in keys], w,
+           label=f"every feasible genome ({s['evaluated'] - s['infeasible']})")
+    ax.set_xticks(np.arange(3), names)
     ax.axhline(0, color="k", lw=0.5)
     ax.set(ylim=(-1.05, 1.05), ylabel="Pearson rho", title="objective correlations")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     files["correlations"] = os.path.join(out_dir, "correlations.png")
     fig.savefig(files["correlations"], dpi=110)
     plt.close(fig)
-    fig, ax = plt.subplots(figsize=(4.5, 3.2))
-    ax.scatter(F[~triv, 0], X[~triv, 0], s=10, label="swimmers")
-    ax.scatter(F[triv, 0], X[triv, 0], s=10, marker="x", label="trivial")
-    ax.axvline(0.5 * F[:, 0].max(), ls="--", color="k", lw=0.8)
-    ax.set(xlabel=lab[0], ylabel="k_p,position")
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    scatter(ax, F[:, 0], X[:, 0])
+    ax.axvline(0.5 * F[:, 0].max(), ls="--", color="k", lw=0.8,
+               label="half the largest error (the seed's trivial cut)")
+    if s["still_error"] is not None:
+        ax.axvline(s["still_error"], ls=":", color="0.4", lw=0.8,
+                   label="error of a swimmer that stays put")
+    ax.set(xlabel=lab[0], ylabel="k_p,position (gain)")
     ax.legend(fontsize=7)
     fig.tight_layout()
     files["kp_vs_error"] = os.path.join(out_dir, "kp_vs_error.png")

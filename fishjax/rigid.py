@@ -50,7 +50,13 @@ class PointCloud:
 
 
 class RigidConfig(eqx.Module):
-    """Static rigid-body scene: flow config, the body's :class:`PointCloud`, the kernel."""
+    """Static rigid-body scene: flow config, the body's :class:`PointCloud`, the kernel.
+
+    Default kernel for rigid bodies: ``"bilinear"`` (the seed's), the one inside the
+    cylinder's published bands from D/h = 10 (docs/validation.md; Peskin-4 widens the body
+    and sits high in drag). Elastic swimmers default to ``"peskin4"`` instead
+    (:class:`~fishjax.coupling.SwimmerConfig`), which avoids the grid locking of the
+    bilinear kernel on their fine Lagrangian mesh."""
 
     flow: fluid.FlowConfig
     body: PointCloud = eqx.field(static=True)
@@ -61,16 +67,21 @@ class RigidConfig(eqx.Module):
 
 
 class RigidParams(eqx.Module):
-    """Traced: Reynolds number (based on the body size and the reference speed), dt, and
-    the prescribed body velocity (2,)."""
+    """Traced: Reynolds number (based on the body size and the reference speed), dt, the
+    prescribed body velocity (2,), and the flow's body force (2, nx, ny) when its config
+    has ``body_force=True``."""
 
     re: jax.Array
     dt: jax.Array
     velocity: jax.Array
+    force: jax.Array | None = None
 
     def __check_init__(self):
         check_positive("re", self.re)
         check_positive("dt", self.dt)
+
+    def flow_params(self) -> fluid.FlowParams:
+        return fluid.FlowParams(re=self.re, dt=self.dt, force=self.force)
 
 
 class RigidState(eqx.Module):
@@ -86,7 +97,7 @@ class RigidState(eqx.Module):
 def init_rigid_state(config: RigidConfig, params: RigidParams, u0=None, dtype="float64"):
     grid = config.flow.grid
     u0 = jnp.zeros((2,) + grid.shape, dtype) if u0 is None else jnp.asarray(u0, dtype)
-    fs = fluid.init_flow_state(config.flow, u0, fluid.FlowParams(re=params.re, dt=params.dt))
+    fs = fluid.init_flow_state(config.flow, u0, params.flow_params())
     x = jnp.asarray(config.body.points, dtype)
     return RigidState(flow=fs, x=x, lam=jnp.zeros_like(x))
 
@@ -99,9 +110,8 @@ def make_rigid_step(config: RigidConfig):
         p = cast_floats(p, state.x.dtype)
         fs, dt = state.flow, p.dt
         dv = jnp.asarray(config.body.weights, state.x.dtype)
-        fp = fluid.FlowParams(re=p.re, dt=dt)
         st = stencil(config.kernel, grid, state.x, fs.x0)
-        u_star, g = fluid.predict(flow, fs, fp, spread(st, grid, state.lam, dv))
+        u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(st, grid, state.lam, dv))
         lam = (p.velocity - interpolate(st, u_star)) / dt + state.lam
         u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
         return RigidState(flow=fluid.advance(fs, u_new, g, dt), x=state.x + dt * p.velocity,
@@ -117,10 +127,11 @@ def body_force(config: RigidConfig, state: RigidState):
 
 def cylinder_scene(d_over_h: int = 20, lx: float = 32.0, ly: float = 16.0, x_c: float = 8.0,
                    fringe_width: float = 0.1, fringe_strength: float = 2.0,
-                   kernel: str = "peskin4") -> RigidConfig:
+                   kernel: str = "bilinear") -> RigidConfig:
     """A fixed cylinder of diameter 1 at ``(x_c, ly/2)`` in a periodic ``lx x ly`` box; a
     fringe on the two x-edges (``fringe_width`` of lx each) relaxes the flow to the free
-    stream ``(1, 0)``, which acts as inflow and removes the wake before it re-enters."""
+    stream ``(1, 0)``, which acts as inflow and removes the wake before it re-enters.
+    `kernel`: bilinear, as every rigid scene (:class:`RigidConfig`)."""
     n = int(round(lx * d_over_h / 2)) * 2, int(round(ly * d_over_h / 2)) * 2
     grid = Grid(n[0], n[1], lx, ly)
     fringe = fluid.Fringe(width=fringe_width, strength=fringe_strength, velocity=(1.0, 0.0),
@@ -151,7 +162,7 @@ def run_cylinder(config: RigidConfig, re: float = 100.0, t_end: float = 200.0, c
     check = flow_check(grid, cfl_max=1.0)
     _, status, forces = jit_rollout(lambda s: rollout(
         step, s, params, n_chunks, every, lambda s, p: body_force(config, s),
-        lambda s, p: check(s.flow, fluid.FlowParams(re=p.re, dt=p.dt))))(state)
+        lambda s, p: check(s.flow, p.flow_params())))(state)
     times = dt * every * np.arange(1, n_chunks + 1)
     return times, np.asarray(forces, float), status, dt
 

@@ -3,10 +3,9 @@ dynamics with lumped mass. Neither needs a fluid; a scene that uses them compile
 fluid code.
 
 - :func:`solve_equilibrium`: Newton's method on the total energy with the exact tangent
-  (element Hessians from ``jax.hessian``, assembled sparse, solved directly), load
-  stepping in the active strain and a backtracking line search. The free body's three
-  rigid modes are removed by pinning (x, y) of the head's R-face node and y of the tail's
-  R-face node; internal forces are self-equilibrated, so the pins carry no reaction.
+  (closed-form element tangents, assembled sparse, solved directly), load stepping in the
+  active strain and the external loads, and a backtracking line search; clamped nodes, or
+  for a free body three pinned dofs that carry no reaction.
 - :func:`make_solid_step`: symplectic Euler with lumped mass ``rho * area`` and optional
   mass-proportional damping ``c``: ``v += dt (f/m - c v); x += dt v``.
 """
@@ -22,8 +21,9 @@ import scipy.sparse.linalg as spla
 
 from .actuation import Actuation, active_stretch, check_amplitudes
 from .beam import BeamMesh
-from .material import (Material, internal_forces, isochoric_energy_density, jacobians,
-                       total_energy, volumetric_energy_density)
+from .grid import _require
+from .material import Material, element_tangents, internal_forces, jacobians, total_energy
+from .mesh import FEMesh
 from .params import check_positive, check_range
 from .rollout import INVERTED, NONFINITE, first_failure
 
@@ -33,80 +33,82 @@ from .rollout import INVERTED, NONFINITE, first_failure
 # ------------------------------------------------------------------------------------
 
 
-def _element_hessians(mesh: BeamMesh, material: Material, lam_iso):
-    """Element tangent matrices (Ne, 2 nen, 2 nen) of the isochoric and volumetric sets."""
+def solve_equilibrium(mesh: FEMesh, material: Material, lam_iso, x0=None, n_load: int = 4,
+                      tol: float = 1e-9, max_iter: int = 40, clamped=None, loads=None):
+    """Static equilibrium of the body under the active stretch ``lam_iso`` (Ne, nq; or
+    ``None`` for a passive body) and external nodal ``loads``.
 
-    def elem(density):
-        def energy(xe, dN, w, *extra):
-            F = jnp.einsum("ai,qaj->qij", xe, dN)
-            return jnp.sum(w * density(F, *extra))
+    - `x0`: start (default the reference shape); clamped nodes stay where it puts them.
+    - `clamped`: node indices held fixed (e.g. ``mesh.head_face`` for a cantilever);
+      ``None``: a free body, its three rigid modes removed by pinning (x, y) of the head's
+      R-face node and y of the tail's R-face node (the internal forces are
+      self-equilibrated, so those pins carry no reaction; a free body needs no loads).
+    - `loads`: (Nn, 2) external nodal forces (per unit depth, dead loads), e.g. a face
+      traction times the nodes' shares of the face length.
+    - `n_load`: load steps (active strain and loads ramped together); `tol`: the relative
+      residual each step must reach; `max_iter`: Newton iterations allowed per step.
 
-        return energy
-
-    iso = elem(lambda F, lam: isochoric_energy_density(F, lam, material.G))
-    vol = elem(lambda F: volumetric_energy_density(F, material.G, material.K0))
-    hess = lambda f: jax.jit(jax.vmap(jax.hessian(f)))
-    return iso, vol, hess
-
-
-def solve_equilibrium(mesh: BeamMesh, material: Material, lam_iso, x0=None, n_load: int = 4,
-                      tol: float = 1e-9, max_iter: int = 40):
-    """Static equilibrium of the free beam under the active stretch ``lam_iso`` (Ne, nq).
+    Newton's method on ``Pi(x) - loads . x`` with the exact tangent
+    (:func:`~fishjax.material.element_tangents`, sparse assembly, direct solve), so it
+    converges quadratically near the solution; a backtracking line search (on the energy,
+    or the residual where the energy change is below round-off) only acts far from it.
 
     **Returns:** ``(x, info)``: nodes (Nn, 2) and a dict with the Newton iterations per load
-    step and the final relative residual ``max|f| / max|f at first iterate|``.
-    Raises ``RuntimeError`` if Newton does not converge.
+    step and the final relative residual ``max|r| / max|r at first iterate|``.
+    Raises ``RuntimeError`` if a load step does not converge in ``max_iter`` iterations.
     """
-    lam_iso = np.asarray(lam_iso, float)
-    x = np.array(mesh.X if x0 is None else x0, float)
+    _require(isinstance(n_load, int) and n_load >= 1, "n_load", "an integer >= 1", n_load)
+    _require(isinstance(max_iter, int) and max_iter >= 1, "max_iter", "an integer >= 1", max_iter)
     nn = mesh.n_nodes
-    fixed = np.array([2 * mesh.right[0], 2 * mesh.right[0] + 1, 2 * mesh.right[-1] + 1])
+    lam_iso = None if lam_iso is None else np.asarray(lam_iso, float)
+    x = np.array(mesh.X if x0 is None else x0, float)
+    loads = np.zeros((nn, 2)) if loads is None else np.asarray(loads, float)
+    _require(loads.shape == (nn, 2), "loads", f"an array of shape ({nn}, 2)", loads.shape)
+    if clamped is None:
+        _require(not loads.any(), "loads", "zero on a free body (pass clamped nodes)", "nonzero")
+        fixed = np.array([2 * mesh.right[0], 2 * mesh.right[0] + 1, 2 * mesh.right[-1] + 1])
+    else:
+        nodes = np.unique(np.asarray(clamped, int))
+        _require(nodes.size > 0 and nodes.min() >= 0 and nodes.max() < nn, "clamped",
+                 f"node indices in [0, {nn})", clamped)
+        fixed = (2 * nodes[:, None] + np.arange(2)).ravel()
     free = np.setdiff1d(np.arange(2 * nn), fixed)
-    iso, vol, hess = _element_hessians(mesh, material, lam_iso)
-    h_iso, h_vol = hess(iso), hess(vol)
-    conn_i, conn_v = mesh.iso.conn, mesh.vol.conn
-
-    def dofs(conn):
-        return (2 * conn[:, :, None] + np.arange(2)).reshape(conn.shape[0], -1)
-
-    di, dv = dofs(conn_i), dofs(conn_v)
-    energy = jax.jit(lambda x, lam: total_energy(mesh, x, material, lam))
-    forces = jax.jit(lambda x, lam: internal_forces(mesh, x, material, lam))
+    conn = mesh.iso.conn
+    dofs = (2 * conn[:, :, None] + np.arange(2)).reshape(conn.shape[0], -1)
+    rows, cols = np.repeat(dofs, dofs.shape[1], 1).ravel(), np.tile(dofs, dofs.shape[1]).ravel()
+    energy = jax.jit(lambda x, lam, f: total_energy(mesh, x, material, lam) - jnp.sum(f * x))
+    residual = jax.jit(lambda x, lam, f: internal_forces(mesh, x, material, lam) + f)
+    tangents = jax.jit(lambda x, lam: element_tangents(mesh, x, material, lam))
     iters, rel = [], 1.0
     for k in range(1, n_load + 1):
-        lam = 1 + (lam_iso - 1) * k / n_load
+        lam = None if lam_iso is None else 1 + (lam_iso - 1) * k / n_load
+        f_ext = loads * k / n_load
         r0 = None
-        for it in range(max_iter):
-            f = np.asarray(forces(x, lam)).ravel()
-            r0 = np.max(np.abs(f[free])) if r0 is None else r0
-            rel = np.max(np.abs(f[free])) / max(r0, 1e-300)
-            if rel < tol or np.max(np.abs(f[free])) < 1e-14 * float(material.G):
+        for it in range(max_iter + 1):
+            r = np.asarray(residual(x, lam, f_ext)).ravel()
+            r0 = np.max(np.abs(r[free])) if r0 is None else r0
+            rel = np.max(np.abs(r[free])) / max(r0, 1e-300)
+            if rel < tol or np.max(np.abs(r[free])) < 1e-14 * float(material.G):
                 break
-            Ki = np.asarray(h_iso(x[conn_i], mesh.iso.dN, mesh.iso.w, lam))
-            Kv = np.asarray(h_vol(x[conn_v], mesh.vol.dN, mesh.vol.w))
-            rows = np.concatenate([np.repeat(di, di.shape[1], 1).ravel(),
-                                   np.repeat(dv, dv.shape[1], 1).ravel()])
-            cols = np.concatenate([np.tile(di, di.shape[1]).ravel(), np.tile(dv, dv.shape[1]).ravel()])
-            K = sp.csr_matrix((np.concatenate([Ki.ravel(), Kv.ravel()]), (rows, cols)),
+            if it == max_iter:
+                raise RuntimeError(f"Newton did not converge at load step {k}/{n_load} in "
+                                   f"max_iter = {max_iter} iterations (relative residual "
+                                   f"{rel:.2e}); raise n_load or max_iter")
+            K = sp.csr_matrix((np.asarray(tangents(x, lam)).ravel(), (rows, cols)),
                               shape=(2 * nn, 2 * nn))
             step = np.zeros(2 * nn)
-            step[free] = spla.spsolve(K[free][:, free].tocsc(), f[free])
-            if np.max(np.abs(step)) < 1e-13 * mesh.geometry.length:
-                break
+            step[free] = spla.spsolve(K[free][:, free].tocsc(), r[free])
             # backtrack until the energy or the residual decreases (near convergence the
             # energy change is below round-off, the residual is not)
-            e0, r_now, a = float(energy(x, lam)), np.linalg.norm(f[free]), 1.0
+            e0, r_now, a = float(energy(x, lam, f_ext)), np.linalg.norm(r[free]), 1.0
             while a > 1e-4:
                 trial = x + a * step.reshape(nn, 2)
-                e1 = float(energy(trial, lam))
+                e1 = float(energy(trial, lam, f_ext))
                 if np.isfinite(e1) and (e1 < e0 or np.linalg.norm(
-                        np.asarray(forces(trial, lam)).ravel()[free]) < r_now):
+                        np.asarray(residual(trial, lam, f_ext)).ravel()[free]) < r_now):
                     break
                 a *= 0.5
             x = trial
-        else:
-            raise RuntimeError(f"Newton did not converge at load step {k}/{n_load} "
-                               f"(relative residual {rel:.2e})")
         iters.append(it)
     return x, {"iterations": iters, "relative_residual": float(rel)}
 

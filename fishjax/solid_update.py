@@ -24,6 +24,15 @@ In force density units (per unit reference area, nodal areas ``dV`` as the lumpe
 the implicit system is ``(M + dt^2 K) V^{n+1} = M [u*_l + dt (f_e(X^n) - lam^n)]`` with
 ``K = -d F_int / dX`` at ``X^n``; then ``lam^{n+1} = f_e(X^n) - dt M^-1 K V^{n+1}`` and the
 body moves to ``X^{n+1} = X^n + dt V^{n+1}``, where the force was taken (energy-stable).
+At a density ratio ``rho_r != 1`` the body's excess mass ``(rho_r - 1) M`` joins the
+system (:class:`Implicit`)::
+
+    (rho_r M + dt^2 K) V^{n+1} = M [u*_l + (rho_r - 1) V^n + dt (f_e - lam^n + (rho_r - 1) Fr g)]
+
+from the two equations of the step, the excess mass
+``(rho_r - 1)(V^{n+1} - V^n)/dt = f_e(X^{n+1}) - lam^{n+1} + (rho_r - 1) Fr g`` with the
+force linearised at ``X^n``, and the fluid inside the body
+``V^{n+1} = u*_l + dt (lam^{n+1} - lam^n)``, which then gives ``lam^{n+1}``.
 It damps every body mode with ``dt omega >> 1``: the sub-kernel modes that the fluid
 cannot see and that slowly grow under the explicit update (docs/method.md 3.4).
 """
@@ -37,7 +46,7 @@ import jax
 import jax.numpy as jnp
 
 from . import blocktri
-from .beam import BeamMesh
+from .mesh import FEMesh
 from .grid import _require
 from .material import Material, element_tangents, internal_forces
 
@@ -63,7 +72,7 @@ class Explicit(eqx.Module):
 
     neutral_only = False
 
-    def __call__(self, mesh: BeamMesh, material: Material, lam_a, x, v, lam, us, dt, dv,
+    def __call__(self, mesh: FEMesh, material: Material, lam_a, x, v, lam, us, dt, dv,
                  inertia: Inertia | None = None):
         f_e = internal_forces(mesh, x, material, lam_a) / dv[:, None]
         if inertia is None:
@@ -104,26 +113,35 @@ class ImplicitCG(eqx.Module):
 class Implicit(eqx.Module):
     """The implicit scheme (module docstring) with the tangent assembled exactly
     (:func:`fishjax.material.element_tangents`) and solved by block cyclic reduction
-    (:mod:`fishjax.blocktri`): one solve per step at any dt, no iteration count.
-    `tolerance`: the largest relative residual ``|A V - r| / |r|`` a rollout accepts (a
-    solve above it, e.g. a singular system, is a health failure). Neutral buoyancy only."""
+    (:mod:`fishjax.blocktri`): one solve per step at any dt, no iteration count, any
+    density ratio. `tolerance`: the largest relative residual ``|A V - r| / |r|`` a
+    rollout accepts (a solve above it, e.g. a singular system, is a health failure)."""
 
     tolerance: float = 1e-3
-    neutral_only = True
+    neutral_only = False
 
     def __call__(self, mesh, material, lam_a, x, v, lam, us, dt, dv, inertia=None):
         pattern = _pattern(mesh)
         f_e = internal_forces(mesh, x, material, lam_a) / dv[:, None]
         mass = jnp.repeat(dv, 2).reshape(pattern.n, pattern.b)
+        rhs = us + dt * (f_e - lam)
+        if inertia is None:
+            diag = mass
+        else:
+            rho = inertia.rho_r
+            diag = rho * mass
+            rhs = rhs + (rho - 1) * (v + dt * inertia.froude * inertia.gravity)
         D, U = blocktri.assemble(pattern, dt**2 * element_tangents(mesh, x, material, lam_a),
-                                 mass.ravel())
-        r = mass * (us + dt * (f_e - lam)).reshape(mass.shape)
-        v_new = blocktri.solve(D, U, r)
-        av = blocktri.matvec(D, U, v_new)
+                                 diag.ravel())
+        r = mass * rhs.reshape(mass.shape)
+        vb = blocktri.solve(D, U, r)
+        av = blocktri.matvec(D, U, vb)
         res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
-        # dt M^-1 K V = (A V - M V) / (dt M), from the product taken for the residual
-        lam_new = f_e - ((av - mass * v_new) / (dt * mass)).reshape(x.shape)
-        v_new = v_new.reshape(x.shape)
+        v_new = vb.reshape(x.shape)
+        if inertia is None:      # dt M^-1 K V = (A V - M V) / (dt M), from the residual's product
+            lam_new = f_e - ((av - mass * vb) / (dt * mass)).reshape(x.shape)
+        else:                    # the fluid inside the body: V = u*_l + dt (lam^{n+1} - lam^n)
+            lam_new = lam + (v_new - us) / dt
         return v_new, lam_new, x + dt * v_new, res
 
 
@@ -141,9 +159,9 @@ def from_name(name: str, cg_iterations: int | None = None):
 
 
 @functools.lru_cache(maxsize=16)
-def _pattern(mesh: BeamMesh) -> blocktri.BlockPattern:
+def _pattern(mesh: FEMesh) -> blocktri.BlockPattern:
     """The mesh's block pattern, built once per mesh (meshes hash by identity)."""
-    return blocktri.beam_pattern(mesh)
+    return blocktri.station_pattern(mesh)
 
 
 def _cg(apply, b, m, iterations: int):

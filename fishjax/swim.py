@@ -24,9 +24,11 @@ from .beam import BeamGeometry, make_beam_mesh
 from .coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state,
                        make_swim_step, observe, swim_check)
 from .diagnostics import vorticity
+from .io import label
 from .grid import Grid, _require
+from .kernels import KERNELS
 from .material import Material
-from .params import check_number, check_range
+from .params import allowed_range, check_number, check_range
 from .rollout import Status, describe, jit_rollout, rollout
 from .solid import max_frequency
 from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
@@ -105,6 +107,41 @@ class SwimSetup:
         return float(a_l), float(a_r)
 
 
+#: What each :class:`SwimSetup` field means, for the command line's help (units: body
+#: length L, velocity U_c, time L/U_c, stress rho_f U_c^2).
+FIELD_HELP = {
+    "re": "Reynolds number", "G": "shear modulus", "K0": "bulk-like modulus",
+    "alpha0": "contraction amplitude of the active faces",
+    "beta": "left/right bias: alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2",
+    "period": "actuation period T", "first_face": "the face that contracts first",
+    "delta": "active length (L)", "thickness": "beam thickness h (L; the seed does not state it)",
+    "cells_per_length": "grid cells per body length, 1/h_E", "box": "box size LX LY (L)",
+    "kernel": "Eulerian-Lagrangian transfer kernel",
+    "solid_update": "solid sub-problem of the coupled step",
+    "cg_iterations": "CG iterations of implicit-cg, by default from dt",
+    "dt": "time step, by default from the solid's highest frequency within the flow's limits",
+    "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",
+    "fringe_strength": "fringe relaxation rate (1/time)", "t_end": "run length",
+    "snapshot_every": "time between vorticity snapshots",
+    "chunk": "time between time-series samples", "out": "HDF5 output file",
+}
+
+
+def field_help(name: str) -> str:
+    """``meaning (default D; allowed)`` for a :class:`SwimSetup` field."""
+    default = {f.name: f.default for f in dataclasses.fields(SwimSetup)}[name]
+    rng = {r[0]: r[1:] for r in _RANGES}.get(name)
+    if rng is None:
+        allowed = "two lengths > thickness" if name == "box" else None
+    elif rng[0] is str:
+        allowed = f"one of {', '.join(rng[1])}" if rng[1] else None
+    else:
+        allowed = ("an integer " if rng[0] is int else "") + allowed_range(*rng[1:])
+    shown = " ".join(f"{v:g}" for v in default) if isinstance(default, tuple) else default
+    parts = ([] if default is None else [f"default {shown}"]) + ([allowed] if allowed else [])
+    return f"{FIELD_HELP[name]} ({'; '.join(parts)})"
+
+
 #: Allowed values of the fields of :class:`SwimSetup`: (name, type, lo or the choices, hi,
 #: which ends are closed). Geometry that depends on other fields (delta, the head) is
 #: checked by :class:`~fishjax.beam.BeamGeometry`.
@@ -114,7 +151,7 @@ _RANGES = (("re", float, 0, None, "()"), ("G", float, 0, None, "()"),
            ("first_face", str, ("left", "right"), None, ""),
            ("delta", float, 0, 0.9, "(]"), ("thickness", float, 0, 1, "()"),
            ("cells_per_length", int, 8, None, "[]"),
-           ("kernel", str, ("peskin4", "bilinear"), None, ""),
+           ("kernel", str, tuple(KERNELS), None, ""),
            ("solid_update", str, SOLID_UPDATES, None, ""),
            ("cg_iterations", int, 1, None, "[]"), ("dt", float, 0, None, "()"),
            ("dtype", str, ("float32", "float64"), None, ""),
@@ -272,42 +309,81 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
 # HDF5: series appended per chunk, snapshots, and the full state for restarts.
 # --------------------------------------------------------------------------------------
 
-SERIES = ("t", "com", "u_com", "head", "tail", "strain_energy", "power", "work", "work_pos",
-          "work_fluid", "strain_integral", "solve_residual", "fluid_momentum", "kinetic_energy",
-          "j_min", "cfl")
+#: Every time series of a run file: name -> (dimension labels, units, meaning), in
+#: fishjax's units (lengths in body lengths L, velocities in U_c, time in L/U_c, stresses
+#: in rho_f U_c^2, energies per unit depth in rho_f U_c^2 L^2); written as the datasets'
+#: ``dims`` labels and ``units``/``description`` attributes.
+SERIES_INFO = {
+    "t": (("t",), "L/U_c", "time of the sample"),
+    "com": (("t", "xy"), "L", "centre of mass (x, y) in the lab frame"),
+    "u_com": (("t", "xy"), "U_c", "centre-of-mass velocity"),
+    "head": (("t", "xy"), "L", "mean position of the head face"),
+    "tail": (("t", "xy"), "L", "mean position of the tail face"),
+    "strain_energy": (("t",), "rho_f U_c^2 L^2", "the seed's strain energy E (eq. 14)"),
+    "power": (("t",), "rho_f U_c^3 L", "multiplier power at the body's velocity, sum lam . V dV"),
+    "work": (("t",), "rho_f U_c^2 L^2", "time integral of power"),
+    "work_pos": (("t",), "rho_f U_c^2 L^2", "time integral of the positive part of power"),
+    "work_fluid": (("t",), "rho_f U_c^2 L^2", "work of the multiplier on the fluid, int sum lam . I[u] dV dt"),
+    "strain_integral": (("t",), "rho_f U_c^2 L^2 L/U_c", "time integral of strain_energy"),
+    "solve_residual": (("t",), "1", "largest relative residual of the solid solve so far"),
+    "fluid_momentum": (("t", "xy"), "rho_f U_c L^2", "total momentum of the box's fluid"),
+    "kinetic_energy": (("t",), "rho_f U_c^2 L^2", "kinetic energy of the box's fluid"),
+    "j_min": (("t",), "1", "smallest element Jacobian det F"),
+    "cfl": (("t",), "1", "largest |u - U| dt / h"),
+}
+SERIES = tuple(SERIES_INFO)
+#: The snapshot datasets: name -> (dimension labels, units, meaning).
+SNAPSHOT_INFO = {
+    "t": (("snapshot",), "L/U_c", "time of the snapshot"),
+    "vorticity": (("snapshot", "x", "y"), "U_c/L", "vorticity at the cell centres, grid frame"),
+    "x": (("snapshot", "node", "xy"), "L", "FE node positions, lab frame"),
+    "frame_x0": (("snapshot", "xy"), "L", "lab position of the grid's node (0, 0)"),
+}
 
 
-def _append(group, name, arr):
+def _append(group, name, arr, info=None):
     arr = np.asarray(arr)
     if name not in group:
-        group.create_dataset(name, data=arr, maxshape=(None,) + arr.shape[1:],
-                             chunks=(max(1, min(len(arr), 256)),) + arr.shape[1:])
+        d = group.create_dataset(name, data=arr, maxshape=(None,) + arr.shape[1:],
+                                 chunks=(max(1, min(len(arr), 256)),) + arr.shape[1:])
+        if info is not None:
+            label(d, *info)
     else:
         d = group[name]
         d.resize(d.shape[0] + len(arr), axis=0)
         d[-len(arr):] = arr
 
 
+def _leaf_names(tree) -> list[str]:
+    """Dataset names of a pytree's leaves from their paths, e.g. ``state.flow.u``."""
+    paths = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return [jax.tree_util.keystr(p, simple=True, separator=".") for p, _ in paths]
+
+
 def _save_state(f, state: SwimState, status: Status):
+    """The full state for a restart, one dataset per leaf named by its path
+    (``state.flow.u``, ``state.x``, ..., ``status.code``)."""
     if "state" in f:
         del f["state"]
     g = f.create_group("state")
-    leaves, _ = jax.tree.flatten((state, status))
-    for i, leaf in enumerate(leaves):
-        g.create_dataset(f"leaf{i:02d}", data=np.asarray(leaf))
+    tree = {"state": state, "status": status}
+    for name, leaf in zip(_leaf_names(tree), jax.tree.leaves(tree)):
+        g.create_dataset(name, data=np.asarray(leaf))
 
 
 def load_state(path, config: SwimmerConfig, params: SwimParams):
     """The last saved :class:`SwimState` and :class:`Status` of a run file."""
-    template = (init_swim_state(config, params), Status.healthy())
+    template = {"state": init_swim_state(config, params), "status": Status.healthy()}
+    names = _leaf_names(template)
+    want, treedef = jax.tree.flatten(template)
     with h5py.File(path, "r") as f:
         g = f["state"]
-        leaves = [g[f"leaf{i:02d}"][...] for i in range(len(g))]
-    want, treedef = jax.tree.flatten(template)
-    if len(leaves) != len(want) or any(a.shape != b.shape for a, b in zip(leaves, want)):
+        leaves = [g[n][...] if n in g else None for n in names]
+    if any(a is None or a.shape != b.shape for a, b in zip(leaves, want)):
         raise ValueError(f"restart must hold a state of this scene; {path} does not (saved by "
                          f"another version or for another grid or body)")
-    return jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
+    tree = jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
+    return tree["state"], tree["status"]
 
 
 #: The fields a restart may change: how long the run goes on, and where it writes.
@@ -401,8 +477,10 @@ def run_swim(setup: SwimSetup, restart: str | None = None, progress: bool = True
         state, status = init_swim_state(config, params, dtype=setup.dtype), Status.healthy()
         with h5py.File(setup.out, "w") as f:
             f.attrs["fishjax_version"] = _version()
-            f.create_dataset("mesh_X", data=config.mesh.X)
-            f.create_dataset("mesh_area", data=config.mesh.area)
+            label(f.create_dataset("mesh_X", data=config.mesh.X), ("node", "xy"), "L",
+                  "reference FE node positions (head at the origin, facing +x)")
+            label(f.create_dataset("mesh_area", data=config.mesh.area), ("node",), "L^2",
+                  "lumped nodal areas")
     with h5py.File(setup.out, "a") as f:                 # a restart records its new run length
         f.attrs["config_json"] = json.dumps(cfg)
         for k, v in cfg.items():
@@ -415,11 +493,10 @@ def run_swim(setup: SwimSetup, restart: str | None = None, progress: bool = True
         for _ in range(done, n_snaps):
             state, status, obs = advance(state, status)
             for k in SERIES:
-                _append(series, k, obs[k])
-            _append(snaps, "t", np.asarray(state.flow.n * params.dt)[None])
-            _append(snaps, "vorticity", np.asarray(vorticity(state.flow.u, grid))[None])
-            _append(snaps, "x", np.asarray(state.x)[None])
-            _append(snaps, "frame_x0", np.asarray(state.flow.x0)[None])
+                _append(series, k, obs[k], SERIES_INFO[k])
+            for k, v in (("t", state.flow.n * params.dt), ("vorticity", vorticity(state.flow.u, grid)),
+                         ("x", state.x), ("frame_x0", state.flow.x0)):
+                _append(snaps, k, np.asarray(v)[None], SNAPSHOT_INFO[k])
             _save_state(f, state, status)
             f.attrs["status"] = describe(status, dt)
             f.flush()
@@ -451,7 +528,7 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
       velocity, and `C_ot = E_f / d`.
 
     A failed run's frozen tail (repeated times) is ignored; with fewer than two samples
-    every figure is NaN.
+    every figure is NaN. A figure that is undefined (NaN) says why in ``notes``.
     """
     t = np.asarray(series["t"])
     n = len(t) if len(t) < 2 or np.all(np.diff(t) > 0) else int(np.argmax(np.diff(t) <= 0)) + 1
@@ -461,7 +538,7 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
     if n < 2 or t_end <= 0:
         return {"t_end": t_end, **{k: float("nan") for k in (
             "U", "E_mean", "E_f", "E_f_body", "interface_loss", "P_mean", "path_length", "C_ot",
-            "work_positive")}}
+            "work_positive")}, "notes": {"all": "fewer than two samples in the run"}}
     dt_s = float(np.median(np.diff(t)))
     w = max(1, int(round(period / dt_s)))
     out = {"t_end": t_end}
@@ -479,6 +556,17 @@ def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
                 "P_mean": ef / t_end, "path_length": d,
                 "C_ot": ef / d if d and d > 0 else float("nan"),
                 "work_positive": float(series["work_pos"][-1])})
+    notes = {}
+    if len(ucom) < w:
+        notes["path_length"] = notes["C_ot"] = (
+            f"undefined before one actuation period ({period:g}): the path length follows the "
+            f"one-period moving average of the CoM velocity; the run has {t_end:g}")
+    elif not d > 0:
+        notes["C_ot"] = "undefined: the body did not move (path length 0)"
+    if k == 0:
+        notes["U"] = "undefined: fewer than two samples"
+    if notes:
+        out["notes"] = notes
     return out
 
 
@@ -572,8 +660,9 @@ def plot_swim(path: str, out_prefix: str | None = None, snapshot: int = -1) -> l
     lx, ly = cfg["box"]
     lim = float(np.percentile(np.abs(w), 99.5)) or 1.0
     fig, ax = plt.subplots(figsize=(8, 8 * ly / lx + 0.6))
-    ax.imshow(w.T, origin="lower", extent=(x0[0], x0[0] + lx, x0[1], x0[1] + ly), cmap="RdBu_r",
-              vmin=-lim, vmax=lim)
+    im = ax.imshow(w.T, origin="lower", extent=(x0[0], x0[0] + lx, x0[1], x0[1] + ly),
+                   cmap="RdBu_r", vmin=-lim, vmax=lim)
+    fig.colorbar(im, ax=ax, shrink=0.8, label="vorticity (U_c / L; clipped at its 99.5th percentile)")
     xb = x0 + np.mod(x - x0, [lx, ly])
     ax.plot(xb[:, 0], xb[:, 1], ".", color="k", ms=1.5)
     ax.set(title=f"vorticity at t = {ts:.2f}, alpha0 = {cfg['alpha0']}, beta = {cfg['beta']}, "
@@ -585,7 +674,8 @@ def plot_swim(path: str, out_prefix: str | None = None, snapshot: int = -1) -> l
     fig, ax = plt.subplots(figsize=(7, 4))
     for arr, lab in ((com, "centre of mass"), (head, "head"), (tail, "tail")):
         ax.plot(arr[:, 0], arr[:, 1], lw=1 if lab != "centre of mass" else 2, label=lab)
-    ax.set(xlabel="x / L", ylabel="y / L", aspect="equal", title="trajectories")
+    ax.set(xlabel="x / L", ylabel="y / L", aspect="equal",
+           title=f"trajectories, t = 0 to {float(ts):.2f} (L / U_c)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     traj = out_prefix + "_trajectory.png"

@@ -20,7 +20,7 @@ from fishjax.validation.coupled_cases import _params, small_scene
 from fishjax.validation.flow_cases import random_solenoidal
 
 
-@pytest.mark.parametrize("kind", ["bilinear", "peskin4"])
+@pytest.mark.parametrize("kind", ["bilinear", "roma3", "peskin4"])
 def test_kernels_are_adjoint_and_conserve_momentum(kind):
     grid = Grid(32, 24, 2.0, 1.5)
     rng = np.random.default_rng(0)
@@ -41,7 +41,24 @@ def test_kernels_are_adjoint_and_conserve_momentum(kind):
     np.testing.assert_allclose(interpolate(st, lin), np.tile([1.0, 0.3], (50, 1)), atol=1e-13)
 
 
-@pytest.mark.parametrize("kind", ["bilinear", "peskin4"])
+def test_kernel_moments():
+    """Over 200 positions in a cell: every kernel sums to one; the bilinear and Roma
+    kernels have zero first moment (linear fields are interpolated exactly), the Peskin-4
+    cosine kernel does not (up to 0.021 cells); Roma's sum of squares is 1/2 everywhere."""
+    from fishjax.kernels import _phi
+
+    xi = np.linspace(0, 1, 200, endpoint=False)
+    r = xi[:, None] - np.arange(-3, 5)[None]
+    phi = {k: np.asarray(_phi(k, jnp.asarray(r))) for k in ("bilinear", "roma3", "peskin4")}
+    for k, p in phi.items():
+        np.testing.assert_allclose(p.sum(1), 1.0, atol=1e-14)
+    for k in ("bilinear", "roma3"):
+        assert np.abs((phi[k] * r).sum(1)).max() < 1e-14
+    assert 0.020 < np.abs((phi["peskin4"] * r).sum(1)).max() < 0.022
+    np.testing.assert_allclose((phi["roma3"] ** 2).sum(1), 0.5, atol=1e-14)
+
+
+@pytest.mark.parametrize("kind", ["bilinear", "roma3", "peskin4"])
 def test_windowed_transfer_matches_the_kernel_sum(kind):
     """Interpolation and spreading against the kernel sums written out with numpy over
     every node, periodic images included (points across the box edges)."""
@@ -237,7 +254,7 @@ def test_block_tridiagonal_assembly_and_cyclic_reduction_are_exact(n_along):
     x = jnp.asarray(mesh.X + 0.002 * rng.standard_normal(mesh.X.shape))
     mat = Material(G=jnp.asarray(1e3), K0=jnp.asarray(1e4))
     Ke = element_tangents(mesh, x, mat, jnp.ones_like(jnp.asarray(mesh.iso.w)))
-    pattern = blocktri.beam_pattern(mesh)
+    pattern = blocktri.station_pattern(mesh)
     mass = jnp.repeat(jnp.asarray(mesh.area), 2)
     D, U = blocktri.assemble(pattern, 1e-4 * Ke, mass)       # M + dt^2 K at dt = 1e-2
     dofs = (2 * mesh.iso.conn[:, :, None] + np.arange(2)).reshape(len(mesh.iso.conn), -1)

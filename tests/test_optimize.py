@@ -134,6 +134,10 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
         cfg = json.loads(f.attrs["config_json"])
         assert cfg["preset"] == "quick" and cfg["t_end"] == 0.06 and cfg["pop_size"] == 4
         F = f["F"][...]
+        assert json.loads(f["F"].attrs["columns"]) == ["tracking_error", "cost_of_transport",
+                                                       "strain_energy"]
+        assert [d.label for d in f["X"].dims] == ["generation", "genome", "gain"]
+        assert "kp_position" in f["X"].attrs["columns"] and "units" in f["flags"].attrs
     assert np.all(np.isfinite(F)) and np.all(F[..., 0] > 0.5)      # about the 1 L offset
     # rerunning the same command resumes a finished run at once; other settings are refused
     assert main(args) == 0

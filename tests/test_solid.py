@@ -217,3 +217,30 @@ def test_active_bending_cli(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["parameters"]["alpha"] == 0.02 and out["passed"]
     assert abs(out["metrics"]["kappa_h_over_alpha"] - 0.8326) < 0.02 * 0.8326
+
+
+def test_clamped_cantilever_under_a_tip_load_matches_timoshenko():
+    """Head face clamped, a dead load F spread over the tail face: the tip deflects by
+    Timoshenko's ``F L^3 / (3 E' I) + F L / (kappa G h)`` (plane strain ``E' = 4 G (G + K0)
+    / (2 G + K0)``, the linearised Lame constants being G and K0) to 0.1% at 160 x 8
+    elements, and Newton with the exact tangent needs three iterations."""
+    G, K0, h, F = 1e3, 1e4, 0.05, 1e-3
+    mesh = make_beam_mesh(BeamGeometry(thickness=h), 160, 8)
+    w = np.ones(len(mesh.tail_face))
+    w[[0, -1]] = 0.5
+    loads = np.zeros((mesh.n_nodes, 2))
+    loads[mesh.tail_face, 1] = -F * w / w.sum()
+    mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
+    x, info = solve_equilibrium(mesh, mat, None, clamped=mesh.head_face, loads=loads, n_load=1)
+    tip = x[mesh.tail_face, 1].mean() - mesh.X[mesh.tail_face, 1].mean()
+    E = 4 * G * (G + K0) / (2 * G + K0)
+    timoshenko = -F / (3 * E * h**3 / 12) - F / (5 / 6 * G * h)
+    assert abs(tip / timoshenko - 1) < 1e-3, tip / timoshenko
+    assert info["iterations"] == [3]
+    np.testing.assert_allclose(x[mesh.head_face], mesh.X[mesh.head_face], atol=0)
+    with pytest.raises(ValueError, match="loads must be zero on a free body"):
+        solve_equilibrium(mesh, mat, None, loads=loads)
+    with pytest.raises(ValueError, match="clamped must be node indices"):
+        solve_equilibrium(mesh, mat, None, clamped=[mesh.n_nodes], loads=loads)
+    with pytest.raises(RuntimeError, match="max_iter = 1 iterations"):
+        solve_equilibrium(mesh, mat, None, clamped=mesh.head_face, loads=loads, max_iter=1)

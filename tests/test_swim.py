@@ -25,6 +25,14 @@ def test_swim_writes_series_snapshots_and_plots(tmp_path, capsys):
         assert abs(t[-1] - 0.1) < 0.011 and f["series/com"].shape == (len(t), 2)
         assert f["snapshots/vorticity"].shape[0] == 2
         assert f["snapshots/x"].shape[1:] == f["mesh_X"].shape
+        # every dataset names its dimensions and units; the restart state names its leaves
+        assert [d.label for d in f["series/com"].dims] == ["t", "xy"]
+        assert f["series/com"].attrs["units"] == "L" and f["series/t"].attrs["units"] == "L/U_c"
+        assert [d.label for d in f["snapshots/vorticity"].dims] == ["snapshot", "x", "y"]
+        assert all("units" in f[g][k].attrs for g in ("series", "snapshots") for k in f[g])
+        assert {"state.flow.u", "state.x", "state.lam", "status.code"} <= set(f["state"])
+    # a run shorter than one period (T = 2) has no path length, and says why
+    assert np.isnan(summary["C_ot"]) and "one actuation period" in summary["notes"]["C_ot"]
     for png in summary["plots"]:
         assert (tmp_path / png.split("/")[-1]).stat().st_size > 5000
 
@@ -37,7 +45,7 @@ def test_restart_continues_exactly(tmp_path):
     with h5py.File(tmp_path / "full.h5") as a, h5py.File(tmp_path / "part.h5") as b:
         np.testing.assert_array_equal(a["series/t"][...], b["series/t"][...])
         np.testing.assert_allclose(a["series/com"][...], b["series/com"][...], rtol=0, atol=1e-6)
-        np.testing.assert_allclose(a["state/leaf00"][...], b["state/leaf00"][...], atol=1e-6)
+        np.testing.assert_allclose(a["state/state.flow.u"][...], b["state/state.flow.u"][...], atol=1e-6)
     assert abs(full["E_f"] - cont["E_f"]) < 1e-6 * abs(full["E_f"])
 
 
@@ -121,6 +129,7 @@ def test_swim_metrics_ignore_a_failed_runs_frozen_tail():
     assert m["t_end"] == 4.0 and abs(m["U"] - np.sqrt(2)) < 1e-9 and abs(m["P_mean"] - 1) < 1e-12
     early = swim_metrics({k: v[-2:] for k, v in s.items()}, period=2.0)     # failed at once
     assert early["t_end"] == 4.0 and np.isnan(early["U"]) and np.isnan(early["C_ot"])
+    assert "two samples" in early["notes"]["all"] and "notes" not in m
 
 
 @pytest.mark.parametrize("jet", [1.0, -1.0])

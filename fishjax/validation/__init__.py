@@ -17,5 +17,6 @@ from .registry import CASES, case, run_case
 from . import flow_cases as _flow_cases  # noqa: F401  (registers the cases)
 from . import solid_cases as _solid_cases  # noqa: F401
 from . import coupled_cases as _coupled_cases  # noqa: F401
+from . import fsi_cases as _fsi_cases  # noqa: F401
 
 __all__ = ["CASES", "case", "run_case"]

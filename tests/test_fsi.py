@@ -1,0 +1,170 @@
+"""Dynamic elastic FSI: the periodic strip, passive bodies in a forced flow, the implicit
+update at any density ratio, and the slab in oscillatory shear against its exact solution."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fishjax import blocktri, fluid
+from fishjax.coupling import make_swim_step
+from fishjax.grid import Grid
+from fishjax.material import Material, deformation_gradient, internal_forces, kirchhoff_stress
+from fishjax.rigid import PointCloud, RigidConfig, RigidParams, init_rigid_state, make_rigid_step
+from fishjax.solid_update import Explicit, Implicit, Inertia
+from fishjax.strip import make_strip_mesh
+from fishjax.validation import run_case
+from fishjax.validation.fsi_cases import SLAB_PARAMETERS, slab_amplitude, slab_scene
+from fishjax.validation.registry import fitted_order
+
+
+def test_strip_wraps_and_carries_a_uniform_shear_exactly():
+    """Simple shear of the periodic strip: F is the imposed one in every element (the
+    wrapped column included), the stress is the exact neo-Hookean one, the interior nodes
+    are free of force and each face carries the traction -/+ G gamma per unit length."""
+    mesh = make_strip_mesh(0.5, 0.3, 0.55, 8, 5)
+    g, G = 0.3, 2.0
+    x = mesh.X + np.stack([g * (mesh.X[:, 1] - 0.3), 0 * mesh.X[:, 1]], 1)
+    F = np.asarray(deformation_gradient(mesh.iso, jnp.asarray(x)))
+    np.testing.assert_allclose(F, np.broadcast_to([[1, g], [0, 1]], F.shape), atol=1e-14)
+    mat = Material(G=jnp.asarray(G), K0=jnp.asarray(10 * G))
+    tau = np.asarray(kirchhoff_stress(jnp.asarray(F), jnp.ones(F.shape[:2]), mat))
+    np.testing.assert_allclose(tau[..., 0, 1], G * g, rtol=1e-14)
+    f = np.asarray(internal_forces(mesh, jnp.asarray(x), mat, None))
+    interior = np.setdiff1d(np.arange(mesh.n_nodes), np.concatenate([mesh.bottom, mesh.top]))
+    assert np.abs(f[interior]).max() < 1e-13
+    dx = 0.5 / 8
+    np.testing.assert_allclose(f[mesh.top], np.tile([-G * g * dx, 0.0], (8, 1)), atol=1e-14)
+    np.testing.assert_allclose(f[mesh.bottom], np.tile([G * g * dx, 0.0], (8, 1)), atol=1e-14)
+    assert abs(mesh.area.sum() - 0.5 * 0.25) < 1e-14
+    pattern = blocktri.station_pattern(mesh)
+    assert (pattern.n, pattern.b) == (6, 16)
+
+
+def test_strip_tangent_is_block_tridiagonal_and_solved_exactly():
+    """The wrapped elements stay inside the station blocks; with blocks above
+    ``GJ_MAX_BLOCK`` the cyclic reduction inverts them by LAPACK, and the solve matches a
+    dense one."""
+    from fishjax.material import element_tangents
+
+    mesh = make_strip_mesh(0.5, 0.3, 0.55, 16, 7)
+    assert 2 * mesh.per_station > blocktri.GJ_MAX_BLOCK
+    rng = np.random.default_rng(2)
+    x = jnp.asarray(mesh.X + 0.003 * rng.standard_normal(mesh.X.shape))
+    Ke = element_tangents(mesh, x, Material(G=jnp.asarray(10.0), K0=jnp.asarray(100.0)), None)
+    pattern = blocktri.station_pattern(mesh)
+    mass = jnp.repeat(jnp.asarray(mesh.area), 2)
+    D, U = blocktri.assemble(pattern, 1e-3 * Ke, mass)
+    dofs = (2 * mesh.iso.conn[:, :, None] + np.arange(2)).reshape(len(mesh.iso.conn), -1)
+    A = np.diag(np.asarray(mass))
+    for e, d in enumerate(dofs):
+        A[np.ix_(d, d)] += 1e-3 * np.asarray(Ke[e])
+    r = rng.standard_normal((pattern.n, pattern.b))
+    x_ref = np.linalg.solve(A, r.ravel())
+    np.testing.assert_allclose(np.asarray(blocktri.solve(D, U, jnp.asarray(r))).ravel(), x_ref,
+                               rtol=0, atol=1e-10 * np.abs(x_ref).max())
+
+
+def _slab_fe(n, rho_r, G, re, omega=2 * np.pi):
+    """The slab's amplitude by linear elements with lumped mass on n periodic nodes (the
+    faces on nodes), a dense solve."""
+    y = np.arange(n) / n
+    mid = y + 0.5 / n                                              # cell k = [y_k, y_k+1]
+    solid = (mid >= 0.30) & (mid <= 0.55)
+    kap = 1 / re + np.where(solid, G / (1j * omega), 0)
+    rho = np.where(solid, rho_r, 1.0)
+    k = np.arange(n)
+    A = np.zeros((n, n), complex)
+    A[k, (k + 1) % n] += kap * n**2
+    A[k, (k - 1) % n] += kap[(k - 1) % n] * n**2
+    A[k, k] -= (kap + kap[(k - 1) % n]) * n**2 + 0.5j * omega * (rho + rho[(k - 1) % n])
+    return y, np.linalg.solve(A, -np.sin(2 * np.pi * y))
+
+
+def test_slab_amplitude_solves_its_boundary_value_problem():
+    """The closed form against an independent 1D solve of the same frequency-domain
+    problem: the difference falls at second order (x4 per halving) to about 1e-5 of
+    max |v| at 2000 nodes."""
+    for rho_r, G, re in SLAB_PARAMETERS.values():
+        errs = []
+        for n in (1000, 2000):
+            y, v_fe = _slab_fe(n, rho_r, G, re)
+            v = slab_amplitude(y, rho_r, G, re)
+            errs.append(np.abs(v - v_fe).max() / np.abs(v).max())
+        assert errs[1] < 2e-5 and 3.6 < errs[0] / errs[1] < 4.4, (rho_r, G, re, errs)
+
+
+def test_periodic_force_is_evaluated_at_the_step_time():
+    grid = Grid(8, 8, 1.0, 1.0)
+    with pytest.raises(ValueError, match="force_frequency"):
+        fluid.FlowConfig(grid, force_frequency=1.0)
+    config = fluid.FlowConfig(grid, body_force=True, force_frequency=2.0, viscous="explicit")
+    force = jnp.ones((2, 8, 8))
+    p = fluid.FlowParams(re=jnp.asarray(10.0), dt=jnp.asarray(0.01), force=force)
+    u = jnp.zeros((2, 8, 8))
+    g = fluid.explicit_tendency(config, u, jnp.zeros(2), p, 0.125)   # sin(2 pi 2 / 8) = 1
+    np.testing.assert_allclose(g, force, atol=1e-15)
+    with pytest.raises(ValueError, match="force"):
+        fluid.explicit_tendency(config, u, jnp.zeros(2), fluid.FlowParams(
+            re=jnp.asarray(10.0), dt=jnp.asarray(0.01)), 0.0)
+
+
+def test_rigid_step_composes_with_a_body_force():
+    """A uniform force on a box holding a small fixed disk: each step the fluid's momentum
+    gains the force on the whole box and the multiplier's force ``sum lam dV``, exactly."""
+    grid = Grid(16, 16, 1.0, 1.0)
+    pts, dv = np.array([[0.5, 0.5], [0.52, 0.5]]), np.array([1e-3, 1e-3])
+    config = RigidConfig(flow=fluid.FlowConfig(grid, body_force=True), body=PointCloud(pts, dv))
+    dt = 1e-3
+    p = RigidParams(re=jnp.asarray(10.0), dt=jnp.asarray(dt), velocity=jnp.zeros(2),
+                    force=jnp.stack([jnp.ones((16, 16)), jnp.zeros((16, 16))]))
+    s = init_rigid_state(config, p)
+    step = make_rigid_step(config)
+    expected = np.zeros(2)
+    for _ in range(5):
+        s = step(s, p)
+        expected += dt * (np.array([1.0, 0.0]) + np.asarray(jnp.sum(s.lam * dv[:, None], 0)))
+    np.testing.assert_allclose(jnp.sum(s.flow.u, axis=(1, 2)) * grid.cell_area, expected, atol=1e-15)
+    assert float(jnp.sum(s.lam[:, 0])) < 0                  # the disk is held against the force
+    with pytest.raises(ValueError, match="force"):
+        step(s, dataclasses.replace(p, force=None))
+
+
+def test_implicit_update_at_any_density_ratio():
+    """Through its inertia branch at rho_r = 1 the implicit update gives the neutral
+    update's step to round-off; at rho_r = 2 it agrees with the explicit update at small
+    dt on the slab (both first order in dt: their difference halves with dt)."""
+    config, params, state, _ = slab_scene("c", cells=16, dt=1e-3)
+    mesh, material = config.mesh, params.material
+    dv = jnp.asarray(mesh.area)
+    rng = np.random.default_rng(0)
+    us = jnp.asarray(rng.standard_normal(state.x.shape) * 0.01)
+    update = jax.jit(lambda inertia: Implicit()(mesh, material, None, state.x, state.v,
+                                                state.lam, us, 1e-3, dv, inertia))
+    a, b = update(None), update(Inertia(jnp.asarray(1.0), jnp.asarray(0.0), jnp.zeros(2)))
+    for p, q in zip(a[:3], b[:3]):
+        np.testing.assert_allclose(p, q, atol=1e-12 * float(jnp.abs(p).max()))
+    v = {}
+    for name, update in (("implicit", Implicit()), ("explicit", Explicit())):
+        step = make_swim_step(dataclasses.replace(config, solid_update=update))
+        run = jax.jit(lambda s, p, n: jax.lax.fori_loop(0, n, lambda _, s: step(s, p), s))
+        v[name] = [run(state, dataclasses.replace(params, dt=jnp.asarray(dt)), int(round(2e-3 / dt))).v
+                   for dt in (2e-5, 1e-5)]
+    diffs = [float(jnp.abs(a - b).max()) for a, b in zip(v["implicit"], v["explicit"])]
+    assert diffs[1] < 0.6 * diffs[0] and diffs[0] < 1e-3 * float(jnp.abs(state.v).max()), diffs
+
+
+def test_slab_error_is_first_order_in_h():
+    """Case (rho_r, G, Re) = (1, 1, 10), explicit update, Peskin-4: the L-inf error of the
+    velocity over the third period falls at first order or better (measured 0.160, 0.067
+    at 16 and 32 cells, slope 1.25; 0.036 at 64, docs/validation.md), and peaks within two
+    cells of a face."""
+    res = [run_case("slab-shear", parameters="a", cells=n) for n in (16, 32)]
+    err = [r["metrics"]["error"] for r in res]
+    assert all(r["metrics"]["status"] == "ok" for r in res)
+    assert 0.8 < fitted_order([1 / 16, 1 / 32], err) < 2.0, err
+    assert 0.05 < err[1] < 0.08, err
+    assert res[1]["metrics"]["error_from_face"] < 2.0
+    assert res[1]["metrics"]["max_uy"] < 1e-10                      # the flow stays 1D
