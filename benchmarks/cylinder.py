@@ -46,7 +46,7 @@ def main():
     lines = ["## Cylinder at Re = 100 (`benchmarks/cylinder.py`)", "",
              "Fixed cylinder held by the multiplier, periodic box with a "
              "fringe on the x-edges (10% of Lx each, strength 2), t = 200 D/U, statistics over "
-             "t > 100. Bands: St 0.160-0.175, C_D 1.30-1.46 (validation.md 2.2).", "",
+             "t > 100. Bands: St 0.160-0.175, C_D 1.30-1.46 (the spread of published results, docs/validation.md).", "",
              "| D/h | Lx/D x Ly/D | kernel | St | C_D mean | C_L amplitude | in bands | wall s |",
              "|---|---|---|---|---|---|---|---|"]
     for r in recs:

@@ -15,7 +15,7 @@ gains, the population evaluated by one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
 interrupted resumes from its last complete generation. The report (``docs/tracking_study.md``
 table, ``benchmarks/results/tracking_study.json``) checks the seed's claims S10-S13 of
-design/validation.md section 6 on each scene's non-dominated set, with the scale stated.
+docs/validation.md (the seed's claims) on each scene's non-dominated set, with the scale stated.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def run_scene(name: str, preset: str, overrides: dict) -> str:
 
 
 def claims(summaries: dict) -> dict:
-    """S10-S13 on the scenes' non-dominated sets (design/validation.md section 6)."""
+    """S10-S13 on the scenes' non-dominated sets (the seed's claims, docs/validation.md)."""
     out = {}
     rho = {k: s["pearson"] for k, s in summaries.items()}
     out["S10 rho(e, E) < -0.9 in every dataset"] = {

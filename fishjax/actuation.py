@@ -1,6 +1,6 @@
 """The active stretch field lambda_a(s, Y, t): the seed's muscle model ([S] eq. 3, 8).
 
-Sinusoidal law, with the typos of [S] eq. 3 corrected as design/method.md 2.2 explains
+Sinusoidal law, with the typos of [S] eq. 3 corrected as docs/method.md 2.4 explains
 (inactive means ``lambda_a = 1``, not 0; the R half-period uses ``|sin|``; the R decay is
 measured from the R face)::
 

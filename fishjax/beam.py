@@ -1,4 +1,4 @@
-"""The beam's reference geometry and its finite-element mesh (method.md 2.2-2.3).
+"""The beam's reference geometry and its finite-element mesh (docs/method.md 2.1-2.2).
 
 Reference coordinates: ``s`` along the body measured from the head (0 <= s <= L) and
 ``Y`` across the thickness from the right (R) face (Y = 0) to the left (L) face

@@ -1,5 +1,5 @@
 """Feedback control of the swimmer: two PID loops on the contraction amplitude and bias
-([S] section 3.1, eqs. 8-11; design/method.md 3.3).
+([S] section 3.1, eqs. 8-11; docs/method.md 4.1).
 
 - Amplitude/bias split (eq. 8): ``alpha_R = alpha0 + beta/2``, ``alpha_L = alpha0 - beta/2``
   with ``0 <= alpha0 <= alpha_max`` and ``|beta| <= beta_max``. The part of the bias that

@@ -1,7 +1,7 @@
 """The flow demo: a double shear layer rolling up (Bell, Colella & Glaz 1989).
 
 Box [0, 1]^2, u = tanh(rho (y - 1/4)) for y <= 1/2 and tanh(rho (3/4 - y)) above,
-v = delta sin(2 pi (x + 1/4)), with rho = 30, delta = 0.05, Re = 1e4 (validation.md 1.4).
+v = delta sin(2 pi (x + 1/4)), with rho = 30, delta = 0.05, Re = 1e4 (Bell, Colella & Glaz 1989; Minion & Brown 1997).
 """
 
 from __future__ import annotations

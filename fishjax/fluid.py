@@ -1,6 +1,6 @@
 """Incompressible Navier-Stokes on a doubly periodic box that moves with the swimmer.
 
-Equations (dimensionless, [S] eq. 4-5 in strong form; method.md 1.1). The unknown is the
+Equations (dimensionless, [S] eq. 4-5 in strong form; docs/method.md 1.1). The unknown is the
 *absolute* velocity ``u``; the grid moves with the frame velocity ``U(t)``:
 
     du/dt + ((u - U) . grad) u = -grad p + (1/Re) lap u + f,      div u = 0.
@@ -8,7 +8,7 @@ Equations (dimensionless, [S] eq. 4-5 in strong form; method.md 1.1). The unknow
 This is exact for any ``U(t)`` (no fictitious forces), because only the advecting
 velocity changes when the coordinates move.
 
-Discretisation (method.md 1.2, 1.4 step 1), half-staggered layout of :mod:`fishjax.grid`:
+Discretisation (docs/method.md 1.2, 1.4 step 1), half-staggered layout of :mod:`fishjax.grid`:
 
 - second-order central advection, in conservative (flux) form ``div((u-U) (x) u)``
   (default: conserves total momentum to round-off) or skew-symmetric form
@@ -68,7 +68,7 @@ def _at(fp, i: int, j: int, lo: int = 1, hi: int = 1):
 
 
 def divergence(u, grid: Grid):
-    """Discrete divergence ``D u``, nodes -> centres (method.md 1.2)::
+    """Discrete divergence ``D u``, nodes -> centres (docs/method.md 1.2)::
 
         (Du)_{i+1/2,j+1/2} = [u_{i+1,j} + u_{i+1,j+1} - u_{i,j} - u_{i,j+1}] / (2 hx)
                            + [v_{i,j+1} + v_{i+1,j+1} - v_{i,j} - v_{i+1,j}] / (2 hy)
@@ -152,7 +152,7 @@ def advection(u, U, grid: Grid, form: AdvectionForm = "conservative"):
 
 @functools.lru_cache(maxsize=32)
 def _symbols(grid: Grid, real_dtype: str):
-    """Fourier symbols on the rfft2 layout (method.md 1.2), numpy constants.
+    """Fourier symbols on the rfft2 layout (docs/method.md 1.2), numpy constants.
 
     Returns ``(Dx, Dy, inv_DG, L)``: the node->centre divergence symbols, the inverse of
     the symbol of ``D G`` with zeros at its null modes (0, 0) and (pi, pi), and the
@@ -361,7 +361,7 @@ def apply_fringe(config: FlowConfig, u, dt):
 
 
 def predictor(config: FlowConfig, u, g_ab, params: FlowParams):
-    """Fluid sub-problem (method.md 1.4, step 1): from ``u^n`` and the AB2-extrapolated
+    """Fluid sub-problem (docs/method.md 1.4, step 1): from ``u^n`` and the AB2-extrapolated
     explicit tendency ``g_ab`` (2, nx, ny) return the projected ``u*`` and the centre
     potential ``phi`` (``p = phi/dt``)."""
     grid, dt = config.grid, params.dt

@@ -1,12 +1,12 @@
 """Swimming gait: the midline's lateral deflection in the swimming frame and the seed's
-travelling-wave fit ([S] eq. 15, Fig. 3b; design/validation.md S2).
+travelling-wave fit ([S] eq. 15, Fig. 3b; the seed's claim S2, docs/validation.md).
 
 The seed fits the midline of a quasi-steady swimmer by
 
     y(x, t) = (a x^2 + b x + c) sin[2 pi (k x + omega t) + phi]          ([S] eq. 15)
 
-with x the distance from the head along the swimming direction and, as validation.md
-section 6 reads its coefficients, t in periods (omega = 1.0 for T = 2), y the lateral
+with x the distance from the head along the swimming direction and, as the seed's
+coefficients must be read, t in periods (omega = 1.0 for T = 2), y the lateral
 deflection about the mean swimming line. :func:`swimming_frame` builds (x, y) from
 snapshots of the body; :func:`fit_travelling_wave` fits eq. 15 by a grid over (k, phi)
 with the envelope (a, b, c) solved by linear least squares at each grid point, then a
@@ -147,7 +147,7 @@ def run_gait(path: str, periods: float = 1.0) -> dict:
 
 
 def turning(t, com, head, tail, period: float, t_from: float | None = None) -> dict:
-    """Turning figures of a run ([S] Fig. 4, design/validation.md S6-S7).
+    """Turning figures of a run ([S] Fig. 4; the seed's claims S6-S7, docs/validation.md).
 
     The CoM and the tail-to-head chord are averaged over one period (a moving average, so
     the beat is removed); over ``t >= t_from`` (default: after the first two periods):

@@ -1,6 +1,6 @@
 """HDF5 output: parameters as attributes, time series as resizable datasets.
 
-Layout (following Dedalus/CF practice, conventions.md B4)::
+Layout (following Dedalus/CF practice)::
 
     file.h5
       attrs: fishjax_version, jax_version, created, config_json, plus scalar parameters

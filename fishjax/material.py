@@ -1,4 +1,4 @@
-"""Compressible neo-Hookean material with active strain (method.md 2.1; [S] eqs. 1-2, 6, 14).
+"""Compressible neo-Hookean material with active strain (docs/method.md 2.3; [S] eqs. 1-2, 6, 14).
 
 Multiplicative split ``F = F_e F_a`` with ``F_a = diag(lambda_a, 1/lambda_a)`` in the body
 axes, so ``B_e = F C_a^{-1} F^T`` with ``C_a^{-1} = diag(lambda_a^-2, lambda_a^2)``. The

@@ -1,5 +1,5 @@
 """U-NSGA-III over the six PID gains, with a per-generation HDF5 log that survives
-interruption ([S] section 3.2; design/conventions.md B1).
+interruption ([S] section 3.2).
 
 The optimiser (pymoo's ``UNSGA3``, Das-Dennis reference directions, SBX + polynomial
 mutation) runs in ask/tell form; each generation's population is evaluated by one call
@@ -39,7 +39,7 @@ from .params import check_number
 OBJECTIVE_LABELS = ("tracking error e (L + rad)", "cost of transport C_ot (rho_f U_c^2 L)",
                     "strain energy E (rho_f U_c^2 L^2)")
 
-#: Default gain bounds **[R]** (design/method.md 3.3; the seed gives none), in GAIN_NAMES order.
+#: Default gain bounds **[R]** (docs/method.md 4.3; the seed gives none), in GAIN_NAMES order.
 DEFAULT_LOWER = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 DEFAULT_UPPER = (0.5, 0.05, 2.0, 0.2, 0.02, 1.0)
 

@@ -8,6 +8,11 @@ correction ``u^{n+1} = u* + dt S[lam^{n+1} - lam^n]``; the points move with ``V_
 
 The hydrodynamic force on a body whose interior is at rest (or moves uniformly) is
 ``F = -sum_l lam_l dV_l``: the multiplier's force on the fluid, reversed.
+
+A body held at rest in a slow (low-Re or nearly steady) flow approaches its steady state
+only at the rate of the smallest eigenvalues of interpolation-after-spreading, ``I S``,
+which are near zero for patterns of the points finer than the kernel: a steady drag needs
+a long run (watch the force's drift over the last part), and fishjax has no steady solver.
 """
 
 from __future__ import annotations

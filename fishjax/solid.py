@@ -44,7 +44,7 @@ def solve_equilibrium(mesh: FEMesh, material: Material, lam_iso, x0=None, n_load
       R-face node and y of the tail's R-face node (the internal forces are
       self-equilibrated, so those pins carry no reaction; a free body needs no loads).
     - `loads`: (Nn, 2) external nodal forces (per unit depth, dead loads), e.g. a face
-      traction times the nodes' shares of the face length.
+      traction by :func:`face_loads`.
     - `n_load`: load steps (active strain and loads ramped together); `tol`: the relative
       residual each step must reach; `max_iter`: Newton iterations allowed per step.
 
@@ -54,7 +54,8 @@ def solve_equilibrium(mesh: FEMesh, material: Material, lam_iso, x0=None, n_load
     or the residual where the energy change is below round-off) only acts far from it.
 
     **Returns:** ``(x, info)``: nodes (Nn, 2) and a dict with the Newton iterations per load
-    step and the final relative residual ``max|r| / max|r at first iterate|``.
+    step, the relative residuals ``max|r| / max|r at first iterate|`` of every iterate
+    (``history``, one list per load step) and the final one (``relative_residual``).
     Raises ``RuntimeError`` if a load step does not converge in ``max_iter`` iterations.
     """
     _require(isinstance(n_load, int) and n_load >= 1, "n_load", "an integer >= 1", n_load)
@@ -79,15 +80,17 @@ def solve_equilibrium(mesh: FEMesh, material: Material, lam_iso, x0=None, n_load
     energy = jax.jit(lambda x, lam, f: total_energy(mesh, x, material, lam) - jnp.sum(f * x))
     residual = jax.jit(lambda x, lam, f: internal_forces(mesh, x, material, lam) + f)
     tangents = jax.jit(lambda x, lam: element_tangents(mesh, x, material, lam))
-    iters, rel = [], 1.0
+    iters, history, rel = [], [], 1.0
     for k in range(1, n_load + 1):
         lam = None if lam_iso is None else 1 + (lam_iso - 1) * k / n_load
         f_ext = loads * k / n_load
         r0 = None
+        history.append([])
         for it in range(max_iter + 1):
             r = np.asarray(residual(x, lam, f_ext)).ravel()
             r0 = np.max(np.abs(r[free])) if r0 is None else r0
             rel = np.max(np.abs(r[free])) / max(r0, 1e-300)
+            history[-1].append(float(rel))
             if rel < tol or np.max(np.abs(r[free])) < 1e-14 * float(material.G):
                 break
             if it == max_iter:
@@ -110,7 +113,23 @@ def solve_equilibrium(mesh: FEMesh, material: Material, lam_iso, x0=None, n_load
                 a *= 0.5
             x = trial
         iters.append(it)
-    return x, {"iterations": iters, "relative_residual": float(rel)}
+    return x, {"iterations": iters, "relative_residual": float(rel), "history": history}
+
+
+def face_loads(mesh: FEMesh, nodes, traction) -> np.ndarray:
+    """Nodal loads (Nn, 2) of a uniform dead traction `traction` (2,), force per unit
+    length, on the face through `nodes` (node indices in order along it): each node
+    carries the traction times half the reference length of each face segment it ends.
+    E.g. ``face_loads(mesh, mesh.tail_face, (0, -F / h))`` puts a total force F on the
+    beam's tail."""
+    nodes = np.asarray(nodes, int)
+    seg = np.linalg.norm(np.diff(mesh.X[nodes], axis=0), axis=1)
+    share = np.zeros(len(nodes))
+    share[:-1] += 0.5 * seg
+    share[1:] += 0.5 * seg
+    loads = np.zeros((mesh.n_nodes, 2))
+    np.add.at(loads, nodes, share[:, None] * np.asarray(traction, float))
+    return loads
 
 
 def fit_circle(points) -> tuple[float, np.ndarray]:

@@ -518,7 +518,7 @@ def _version():
 
 
 def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
-    """Swimming figures from time series (method.md 3.4, [S] eqs. 13-14):
+    """Swimming figures from time series (docs/method.md 3.5, [S] eqs. 13-14):
 
     - `U`: mean CoM speed over the last ``last_periods`` periods (net displacement / time);
     - `E_mean`: ``(1/t) int E dt``; `P_mean`: ``E_f / t`` with ``E_f = int P_f dt`` the work
@@ -586,7 +586,7 @@ def last_snapshots(path: str, periods: float = 1.0, fields=("t", "x")):
 
 
 def wake_metrics(path: str, periods: float = 1.0, behind=(0.2, 1.2), half_width: float = 0.2) -> dict:
-    """Wake type of a run ([S] Fig. 3a, design/validation.md S1), from the vorticity
+    """Wake type of a run ([S] Fig. 3a; the seed's claim S1, docs/validation.md), from the vorticity
     snapshots of the last ``periods`` periods.
 
     The velocity is recovered from each snapshot (:func:`~fishjax.diagnostics.velocity_from_vorticity`)

@@ -5,8 +5,8 @@ share of the genomes as one jitted, vmapped rollout (:class:`CorePool`).
 Why not one process: in JAX 0.10 the CPU FFT runs on one thread even for a batched
 transform, and XLA's forced host devices share one thread pool, so a vmapped population
 in one process keeps about one core busy (benchmarks/README.md, population table).
-design/performance.md measured 2.3x the vmap(16) throughput of the flow step from two
-processes pinned to one core each. For the quick-preset swimmer two pinned workers
+Two processes pinned to one core each were measured at 2.3x the vmap(16) throughput
+of the flow step. For the quick-preset swimmer two pinned workers
 evaluate 8 genomes in 0.47x the time of one process (6.7 s against 14.2 s for t = 0.5);
 on one core, vmap beat ``lax.map`` for this scene (7.1 s against 9.0 s for 4 genomes),
 unlike the flow step alone, so each worker vmaps its share. On a GPU host none of this

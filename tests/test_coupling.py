@@ -265,7 +265,7 @@ def test_block_tridiagonal_assembly_and_cyclic_reduction_are_exact(n_along):
     np.testing.assert_allclose(np.asarray(blocktri.matvec(D, U, jnp.asarray(r))).ravel(), A @ r.ravel(),
                                rtol=1e-12, atol=1e-12 * np.abs(A).max())
     x_ref = np.linalg.solve(A, r.ravel())
-    x = np.asarray(blocktri.solve(D, U, jnp.asarray(r))).ravel()
+    x = np.asarray(jax.jit(blocktri.solve)(D, U, jnp.asarray(r))).ravel()
     assert np.max(np.abs(x - x_ref)) < 1e-9 * np.max(np.abs(x_ref)), np.linalg.cond(A)
 
 

@@ -53,7 +53,8 @@ def test_strip_tangent_is_block_tridiagonal_and_solved_exactly():
     assert 2 * mesh.per_station > blocktri.GJ_MAX_BLOCK
     rng = np.random.default_rng(2)
     x = jnp.asarray(mesh.X + 0.003 * rng.standard_normal(mesh.X.shape))
-    Ke = element_tangents(mesh, x, Material(G=jnp.asarray(10.0), K0=jnp.asarray(100.0)), None)
+    mat = Material(G=jnp.asarray(10.0), K0=jnp.asarray(100.0))
+    Ke = jax.jit(lambda x: element_tangents(mesh, x, mat, None))(x)
     pattern = blocktri.station_pattern(mesh)
     mass = jnp.repeat(jnp.asarray(mesh.area), 2)
     D, U = blocktri.assemble(pattern, 1e-3 * Ke, mass)
@@ -63,8 +64,8 @@ def test_strip_tangent_is_block_tridiagonal_and_solved_exactly():
         A[np.ix_(d, d)] += 1e-3 * np.asarray(Ke[e])
     r = rng.standard_normal((pattern.n, pattern.b))
     x_ref = np.linalg.solve(A, r.ravel())
-    np.testing.assert_allclose(np.asarray(blocktri.solve(D, U, jnp.asarray(r))).ravel(), x_ref,
-                               rtol=0, atol=1e-10 * np.abs(x_ref).max())
+    x = np.asarray(jax.jit(blocktri.solve)(D, U, jnp.asarray(r))).ravel()
+    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-10 * np.abs(x_ref).max())
 
 
 def _slab_fe(n, rho_r, G, re, omega=2 * np.pi):

@@ -9,8 +9,8 @@ from fishjax.actuation import Actuation, active_stretch
 from fishjax.beam import BeamGeometry, make_beam_mesh
 from fishjax.material import Material, internal_forces, jacobians, strain_energy, total_energy
 from fishjax.rollout import INVERTED, NONFINITE, OK, rollout
-from fishjax.solid import (SolidParams, fit_circle, init_solid_state, make_solid_step,
-                           max_frequency, solid_check, solve_equilibrium)
+from fishjax.solid import (SolidParams, face_loads, fit_circle, init_solid_state,
+                           make_solid_step, max_frequency, solid_check, solve_equilibrium)
 from fishjax.validation import run_case
 from fishjax.validation.solid_cases import LINEAR_KAPPA_H_OVER_ALPHA
 
@@ -77,7 +77,7 @@ def test_forces_are_minus_energy_gradient(element):
 
 
 def test_uniform_active_strain_is_stress_free():
-    """Uniform F_a on a free body: equilibrium F = F_a, energy 0 (validation.md 4.4.3)."""
+    """Uniform F_a on a free body: equilibrium F = F_a, energy 0 (a patch test)."""
     mesh = make_beam_mesh(BeamGeometry(), 40, 4)
     lam = np.full(mesh.iso.w.shape, 0.9)
     x, _ = solve_equilibrium(mesh, MAT, lam, n_load=2)
@@ -226,10 +226,8 @@ def test_clamped_cantilever_under_a_tip_load_matches_timoshenko():
     elements, and Newton with the exact tangent needs three iterations."""
     G, K0, h, F = 1e3, 1e4, 0.05, 1e-3
     mesh = make_beam_mesh(BeamGeometry(thickness=h), 160, 8)
-    w = np.ones(len(mesh.tail_face))
-    w[[0, -1]] = 0.5
-    loads = np.zeros((mesh.n_nodes, 2))
-    loads[mesh.tail_face, 1] = -F * w / w.sum()
+    loads = face_loads(mesh, mesh.tail_face, (0.0, -F / h))
+    np.testing.assert_allclose(loads.sum(0), [0.0, -F], rtol=1e-14)
     mat = Material(G=jnp.asarray(G), K0=jnp.asarray(K0))
     x, info = solve_equilibrium(mesh, mat, None, clamped=mesh.head_face, loads=loads, n_load=1)
     tip = x[mesh.tail_face, 1].mean() - mesh.X[mesh.tail_face, 1].mean()
@@ -237,6 +235,8 @@ def test_clamped_cantilever_under_a_tip_load_matches_timoshenko():
     timoshenko = -F / (3 * E * h**3 / 12) - F / (5 / 6 * G * h)
     assert abs(tip / timoshenko - 1) < 1e-3, tip / timoshenko
     assert info["iterations"] == [3]
+    h1 = info["history"][0]                         # relative residuals: quadratic at the end
+    assert h1[-1] < 1e-7 and h1[-1] < 10 * h1[-2] ** 2, h1
     np.testing.assert_allclose(x[mesh.head_face], mesh.X[mesh.head_face], atol=0)
     with pytest.raises(ValueError, match="loads must be zero on a free body"):
         solve_equilibrium(mesh, mat, None, loads=loads)

@@ -164,7 +164,7 @@ def test_wake_metrics_read_a_synthetic_jet_and_its_vortex_rows(tmp_path, jet):
                                                 (0.02, -0.1, (0.1, 0.0))])
 def test_swim_setup_splits_the_bias_with_the_seeds_envelope_shift(alpha0, beta, want):
     """alpha_{R,L} = alpha0 +- beta/2; a side below zero is set to 0 and the other to |beta|
-    ([S] eq. 8, design/validation.md S7: bias alone drives one face)."""
+    ([S] eq. 8, the seed's claim S7: bias alone drives one face)."""
     assert SwimSetup(alpha0=alpha0, beta=beta).alphas() == pytest.approx(want, abs=1e-7)
 
 

@@ -1,4 +1,5 @@
-"""Validation of the coupled FD/active-strain step (validation.md 1.5, 4.4)."""
+"""Validation of the coupled FD/active-strain step: invariants (momentum, power) and the
+cylinder at Re = 100 (docs/validation.md)."""
 
 from __future__ import annotations
 
@@ -148,7 +149,7 @@ def cylinder_re100(d_over_h: int = 20, lx: float = 32.0, ly: float = 16.0, t_end
                    kernel: str = "bilinear"):
     """A fixed cylinder (diameter 1, the seed's bilinear kernel, points filling the disk) at
     x = lx/4 in a periodic box with a fringe on the x-edges relaxing to the free stream.
-    Statistics over the second half of the run. Bands (validation.md 2.2-2.3): St in
+    Statistics over the second half of the run. Bands (the spread of published results, docs/validation.md): St in
     [0.160, 0.175], mean C_D in [1.30, 1.46] (body-fitted to immersed-boundary spread; a
     diffuse interface sits high in C_D)."""
     from ..rigid import cylinder_scene, run_cylinder, shedding_metrics

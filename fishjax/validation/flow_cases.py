@@ -1,4 +1,4 @@
-"""Validation of the periodic flow solver (validation.md sections 1.1, 1.2, 1.5)."""
+"""Validation of the periodic flow solver (docs/validation.md: exact solutions and invariants)."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def _advance(config, state, params, n_steps, frame_of_t=None):
 
 
 def _tgv(X, Y, t, re):
-    """Taylor-Green velocity (2, ...) at time t for viscosity 1/re (validation.md 1.1)."""
+    """Taylor-Green velocity (2, ...) at time t for viscosity 1/re (exact)."""
     f = np.exp(-2 * t / re)
     return np.stack([np.sin(X) * np.cos(Y), -np.cos(X) * np.sin(Y)]) * f
 
@@ -148,7 +148,7 @@ def shear_wave(k: int = 4, ppw=(16, 32, 64), v0: float = 1.0, amplitude: float =
     match that semi-discrete prediction and fall at second order. In the frame moving
     with ``(0, V0)`` the wave does not move on the grid and the phase error is round-off.
 
-    The band of validation.md 1.2 (below 1% of a wavelength at 16 points per wavelength)
+    The band first proposed for this case (below 1% of a wavelength at 16 points per wavelength)
     is not reachable by any second-order central scheme on this problem: the transit is
     ``k`` wavelengths long, and the lag is ``k (1 - sin(kh)/(kh))`` wavelengths, 10% at 16
     points per wavelength for k = 4. The metric ``ppw_for_1pct`` reports what it takes."""

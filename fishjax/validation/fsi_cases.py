@@ -158,7 +158,8 @@ def slab_shear(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     ``|u_x - v|`` over the grid nodes and the last period's samples, over the largest
     ``|v|``; ``body_error`` the same for the nodes' velocities; ``error_y`` where the
     fluid error peaks and ``error_from_face`` its distance to the nearer face in cells.
-    Band (at 64 cells): ``error`` below 1%."""
+    Band: ``error`` below 1% at 64 cells, scaled at first order to other grids
+    (``0.01 * 64 / cells``)."""
     config, params, state, every = slab_scene(parameters, cells, kernel, solid_update, spacing, dt)
     grid, mesh = config.flow.grid, config.mesh
     obs = lambda s, p: {"t": s.n * p.dt, "u": s.flow.u[0], "uy": jnp.max(jnp.abs(s.flow.u[1])),
@@ -188,7 +189,7 @@ def slab_shear(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                "error_from_face": float(min(abs(y[j] - f) for f in SLAB_FACES) / h),
                "max_uy": float(o["uy"].max() / scale), "v_max": float(scale),
                "status": describe(status, float(params.dt)), "wall_s": wall}
-    bands = {"error": [0.0, 0.01]} if cells == 64 else {}
+    bands = {"error": [0.0, 0.01 * 64 / cells]}        # 1% at 64 cells, scaled at first order
     return result("slab-shear", metrics, bands,
                   {"parameters": parameters, "rho_r": rho_r, "G": G, "K0": 10 * G, "re": re,
                    "cells": cells, "kernel": kernel, "solid_update": solid_update,

@@ -1,4 +1,5 @@
-"""Validation of the active-strain neo-Hookean beam (validation.md 4.1, 4.4)."""
+"""Validation of the active-strain neo-Hookean beam: patch tests, exact arcs and the
+bimetal bending of a free strip (docs/validation.md)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from ..solid import fit_circle, solve_equilibrium
 from .registry import case, result
 
 #: kappa h / alpha of a free strip with eigenstrain -alpha exp(-(h - Y)/d0), d0 = h/3
-#: (Timoshenko bimetal theory, validation.md 4.1).
+#: (Timoshenko bimetal theory).
 LINEAR_KAPPA_H_OVER_ALPHA = 12 * ((1 / 6) * (1 - np.exp(-3)) - (1 / 9) * (1 - np.exp(-3) * 4))
 
 
@@ -86,7 +87,7 @@ def compatible_arc(kappa0: float = 2.0, element: str = "q1-sri", across=(2, 4, 8
                    G: float = 1e3, K0: float = 1e4):
     """``F_a = diag(sqrt(1 + 2 kappa0 y), 1/sqrt(...))``, y from the midline, is compatible:
     the exact solution is a circular arc with midline stretch 1 and zero elastic energy
-    (validation.md 4.1). The FE error of the curvature fitted to the material midline falls
+    (Timoshenko bimetal theory). The FE error of the curvature fitted to the material midline falls
     with the mesh, and so does the elastic energy left in the bent strip."""
     # this stretch field replaces the seed's profile, so d0 plays no part: d0 = h lets the
     # coarsest mesh have two elements across
