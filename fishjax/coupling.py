@@ -256,8 +256,10 @@ def swim_check(config: SwimmerConfig):
 
 
 def observe(config: SwimmerConfig):
-    """Diagnostics recorded after each rollout chunk."""
+    """Diagnostics recorded after each rollout chunk (``head`` and ``tail``, the mean
+    positions of the end faces, only for a beam)."""
     mesh, grid = config.mesh, config.flow.grid
+    beam = hasattr(mesh, "head_face")
 
     def obs(state: SwimState, p: SwimParams):
         dtype = state.x.dtype
@@ -265,11 +267,11 @@ def observe(config: SwimmerConfig):
         m = jnp.sum(dv)
         t = state.flow.n * p.dt
         lam_a = _cast(active_field(config, t, p.alpha_l, p.alpha_r), dtype)
+        ends = ({"head": jnp.mean(state.x[mesh.head_face], 0),
+                 "tail": jnp.mean(state.x[mesh.tail_face], 0)} if beam else {})
         return {"t": t,
                 "com": jnp.sum(dv[:, None] * state.x, 0) / m,
-                "u_com": jnp.sum(dv[:, None] * state.v, 0) / m,
-                "head": jnp.mean(state.x[mesh.head_face], 0),
-                "tail": jnp.mean(state.x[mesh.tail_face], 0),
+                "u_com": jnp.sum(dv[:, None] * state.v, 0) / m, **ends,
                 "strain_energy": strain_energy(mesh, state.x, p.material, lam_a),
                 "power": jnp.sum(dv[:, None] * state.lam * state.v),
                 "work": state.acc.work, "work_pos": state.acc.work_pos,

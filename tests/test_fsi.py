@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fishjax import blocktri, fluid
-from fishjax.coupling import make_swim_step
+from fishjax.coupling import make_swim_step, observe
 from fishjax.grid import Grid
 from fishjax.material import Material, deformation_gradient, internal_forces, kirchhoff_stress
 from fishjax.rigid import PointCloud, RigidConfig, RigidParams, init_rigid_state, make_rigid_step
@@ -169,3 +169,12 @@ def test_slab_error_is_first_order_in_h():
     assert 0.05 < err[1] < 0.08, err
     assert res[1]["metrics"]["error_from_face"] < 2.0
     assert res[1]["metrics"]["max_uy"] < 1e-10                      # the flow stays 1D
+
+
+def test_passive_body_observations_have_no_beam_terms():
+    """The swimmer's diagnostics run on any body; the end faces only exist on a beam, and a
+    passive body's step has no active-strain term."""
+    config, params, state, _ = slab_scene("a", cells=16, dt=1e-3)
+    o = observe(config)(make_swim_step(config)(state, params), params)
+    assert "head" not in o and "strain_energy" in o and float(o["strain_energy"]) > 0
+    assert config.actuation is None and params.alpha_l is None
