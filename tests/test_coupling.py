@@ -299,8 +299,8 @@ def test_frame_choice_is_within_discretisation_error():
             base = small_scene(n_per=n, frame=frame)
             cfg = SwimmerConfig(flow=base.flow, mesh=base.mesh, actuation=base.actuation,
                                 kernel=base.kernel, frame=frame, frame_tau=0.05)
-            p = _params(dt=1e-5)
-            _, st, o = jax.jit(lambda s: rollout(make_swim_step(cfg), s, p, 10, 3000, observe(cfg),
+            p = _params(dt=2e-4)                      # the default implicit update
+            _, st, o = jax.jit(lambda s: rollout(make_swim_step(cfg), s, p, 10, 150, observe(cfg),
                                                  swim_check(cfg)))(init_swim_state(cfg, p))
             assert int(st.code) == OK
             paths[n, frame] = np.concatenate([np.asarray(o["com"]), np.asarray(o["tail"])], 1)

@@ -136,7 +136,8 @@ def test_rigid_step_composes_with_a_body_force():
 def test_implicit_update_at_any_density_ratio():
     """Through its inertia branch at rho_r = 1 the implicit update gives the neutral
     update's step to round-off; at rho_r = 2 it agrees with the explicit update at small
-    dt on the slab (both first order in dt: their difference halves with dt)."""
+    dt on the slab (both first order in dt: their difference halves with dt). A passive
+    body's step has no active-strain term, and its diagnostics no beam terms."""
     config, params, state, _ = slab_scene("c", cells=16, dt=1e-3)
     mesh, material = config.mesh, params.material
     dv = jnp.asarray(mesh.area)
@@ -155,6 +156,10 @@ def test_implicit_update_at_any_density_ratio():
                    for dt in (2e-5, 1e-5)]
     diffs = [float(jnp.abs(a - b).max()) for a, b in zip(v["implicit"], v["explicit"])]
     assert diffs[1] < 0.6 * diffs[0] and diffs[0] < 1e-3 * float(jnp.abs(state.v).max()), diffs
+    # the swimmer's diagnostics run on any body; the end faces exist only on a beam
+    o = observe(config)(make_swim_step(config)(state, params), params)
+    assert "head" not in o and float(o["strain_energy"]) > 0
+    assert config.actuation is None and params.alpha_l is None
 
 
 def test_slab_error_is_first_order_in_h():
@@ -170,11 +175,3 @@ def test_slab_error_is_first_order_in_h():
     assert res[1]["metrics"]["error_from_face"] < 2.0
     assert res[1]["metrics"]["max_uy"] < 1e-10                      # the flow stays 1D
 
-
-def test_passive_body_observations_have_no_beam_terms():
-    """The swimmer's diagnostics run on any body; the end faces only exist on a beam, and a
-    passive body's step has no active-strain term."""
-    config, params, state, _ = slab_scene("a", cells=16, dt=1e-3)
-    o = observe(config)(make_swim_step(config)(state, params), params)
-    assert "head" not in o and "strain_energy" in o and float(o["strain_energy"]) > 0
-    assert config.actuation is None and params.alpha_l is None
