@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -168,5 +169,12 @@ def apply(levels: list, r):
 
 def solve(D, U, r):
     """Solve ``A x = r`` for the symmetric block-tridiagonal ``A`` (:func:`assemble`) and
-    ``r`` (n, b) by block cyclic reduction; returns x (n, b)."""
-    return apply(factor(D, U), r)
+    ``r`` (n, b) by block cyclic reduction; returns x (n, b).
+
+    Differentiated implicitly (``jax.lax.custom_linear_solve``): a tangent or cotangent
+    costs one more :func:`apply` of the same factorisation and a product with the blocks'
+    derivative, ``dx = A^-1 (dr - dA x)``, instead of the derivative of every elimination
+    step."""
+    levels = factor(D, U)
+    return jax.lax.custom_linear_solve(lambda x: matvec(D, U, x), r,
+                                       lambda _, b: apply(levels, b), symmetric=True)

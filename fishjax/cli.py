@@ -1,4 +1,5 @@
-"""The ``fishjax`` command line: ``demo``, ``swim``, ``optimize``, ``report``, ``validate``."""
+"""The ``fishjax`` command line: ``demo``, ``swim``, ``optimize``, ``refine``, ``report``,
+``validate``."""
 
 from __future__ import annotations
 
@@ -213,6 +214,42 @@ def _optimize(args, extra) -> int:
     return 0
 
 
+def _refine(args, extra) -> int:
+    from .gradients import METHODS, MODES, refine_run
+
+    p = argparse.ArgumentParser(prog="fishjax refine", description="Refine the front of a run "
+                                "file by gradient steps (optax) through the closed-loop rollout; "
+                                "appends every step to the file (resumable).")
+    p.add_argument("run", help="HDF5 run file written by fishjax optimize")
+    p.add_argument("--method", default="mgd", choices=METHODS,
+                   help="mgd: along a direction that lowers all three objectives (default); "
+                        "weighted: weighted sum; chebyshev: augmented Chebyshev; both with "
+                        "each member's own weights, toward the ideal point")
+    p.add_argument("--steps", type=int, default=10, help="gradient steps (default 10; >= 0)")
+    p.add_argument("--learning-rate", type=float, default=0.02, dest="learning_rate",
+                   help="step in gains scaled to [0, 1] by their bounds (default 0.02; > 0)")
+    p.add_argument("--clip", type=float, default=1.0,
+                   help="clip of each member's gradient norm (default 1; > 0)")
+    p.add_argument("--mode", default="forward", choices=MODES,
+                   help="forward (jacfwd, default) or reverse (jacrev, checkpointed) mode")
+    p.add_argument("--group", default="refine",
+                   help="HDF5 group of the file the refinement goes to (default refine, the "
+                        "one fishjax report draws)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
+    ns = p.parse_args(_negative_values(extra))
+    try:
+        with _cores(ns.all_cores):
+            summary = refine_run(ns.run, method=ns.method, steps=ns.steps,
+                                 learning_rate=ns.learning_rate, clip=ns.clip, mode=ns.mode,
+                                 group=ns.group, progress=not ns.no_progress)
+    except ValueError as e:
+        print(f"fishjax refine: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary))
+    return 0
+
+
 def _report(args, extra) -> int:
     from .report import make_report
 
@@ -248,6 +285,9 @@ def main(argv=None) -> int:
     d.set_defaults(func=_demo)
     r = sub.add_parser("report", help="figures of an optimisation run file", add_help=False)
     r.set_defaults(func=_report)
+    f = sub.add_parser("refine", help="gradient refinement of a run file's front (appended)",
+                       add_help=False)
+    f.set_defaults(func=_refine)
     o = sub.add_parser("optimize", help="U-NSGA-III over the PID gains -> HDF5 run file",
                        add_help=False)
     o.set_defaults(func=_optimize)
@@ -264,7 +304,7 @@ def main(argv=None) -> int:
     if args.command == "validate" and ("-h" in extra or "--help" in extra) and not args.case:
         v.print_help()
         return 0
-    if args.command in ("swim", "optimize", "report"):
+    if args.command in ("swim", "optimize", "refine", "report"):
         rest = list(argv if argv is not None else sys.argv[1:])
         rest.remove(args.command)
         return args.func(args, rest)

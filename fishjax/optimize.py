@@ -64,6 +64,9 @@ RUN_DATASETS = {
     "flags": (("generation", "genome"), "1",
               "rollout health code: " + ", ".join(f"{k} = {v}" for k, v in REASONS.items())),
     "seconds": (("generation",), "s", "wall time of the generation's evaluation"),
+    "J": (("generation", "genome", "objective", "gain"), "objective's units per gain unit",
+          "Jacobian dF_i/dk_j of the objectives (rows as F's columns) w.r.t. the gains "
+          "(columns as X's); zero where flagged"),
 }
 
 
@@ -71,54 +74,81 @@ class RunLog:
     """The HDF5 run file: attrs ``config_json`` and ``complete`` (generations logged);
     datasets ``X`` (gen, pop, 6), ``F`` (gen, pop, 3), ``flags`` (gen, pop), ``seconds``
     (gen,), each one generation per chunk and labelled (:data:`RUN_DATASETS`: dimension
-    names, ``units``, ``description``, ``columns``)."""
+    names, ``units``, ``description``, ``columns``).
 
-    def __init__(self, path: str, config: dict, pop_size: int):
+    `group`: keep the log in this group of the file instead of its root (a refinement in a
+    run file, :func:`fishjax.gradients.refine`), created when missing; `jacobian`: log
+    ``J`` (gen, pop, 3, 6) too."""
+
+    def __init__(self, path: str, config: dict, pop_size: int, group: str | None = None,
+                 jacobian: bool = False):
         self.path, self.config, self.pop = path, config, pop_size
-        if os.path.exists(path):
+        self.group, self.names = group or "/", ("X", "F", "flags") + (("J",) if jacobian else ())
+        if os.path.exists(path) and self._exists():
             self._check()
         else:
-            with h5py.File(path, "w") as f:
-                f.attrs["config_json"] = json.dumps(config, sort_keys=True)
-                f.attrs["complete"] = 0
-                f.attrs["gain_names"] = json.dumps(GAIN_NAMES)
+            with h5py.File(path, "a" if group else "w") as f:
+                node = f.require_group(self.group)
+                node.attrs["config_json"] = json.dumps(config, sort_keys=True)
+                node.attrs["complete"] = 0
+                node.attrs["gain_names"] = json.dumps(GAIN_NAMES)
                 for name, shape, dtype in (("X", (pop_size, 6), "f8"), ("F", (pop_size, 3), "f8"),
-                                           ("flags", (pop_size,), "i4"), ("seconds", (), "f8")):
-                    d = f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape,
-                                         chunks=(1,) + shape, dtype=dtype)
+                                           ("flags", (pop_size,), "i4"), ("seconds", (), "f8"),
+                                           ("J", (pop_size, 3, 6), "f8")):
+                    if name not in self.names + ("seconds",):
+                        continue
+                    d = node.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape,
+                                            chunks=(1,) + shape, dtype=dtype)
                     label(d, *RUN_DATASETS[name][:3])
                     if len(RUN_DATASETS[name]) > 3:
                         d.attrs["columns"] = json.dumps(RUN_DATASETS[name][3])
 
+    def _exists(self) -> bool:
+        if self.group == "/":
+            return True
+        try:
+            with h5py.File(self.path, "r") as f:
+                return self.group in f
+        except OSError as e:
+            raise ValueError(f"{self.path} is not a readable HDF5 file ({e}); it was left "
+                             f"untouched") from None
+
     def _check(self):
         try:
             with h5py.File(self.path, "r") as f:
-                stored = json.loads(f.attrs["config_json"])
-                _ = int(f.attrs["complete"]), f["X"].shape, f["F"].shape
+                node = f[self.group]
+                stored = json.loads(node.attrs["config_json"])
+                _ = int(node.attrs["complete"]), [node[n].shape for n in self.names]
         except Exception as e:  # noqa: BLE001 - any unreadable file is reported the same way
             raise ValueError(f"{self.path} is not a readable fishjax run file ({e}); "
                              f"it was left untouched") from None
         if stored != json.loads(json.dumps(self.config, sort_keys=True)):
             diff = sorted(k for k in set(stored) | set(self.config)
                           if stored.get(k) != json.loads(json.dumps(self.config)).get(k))
-            raise ValueError(f"{self.path} was written by a different configuration (differs in "
-                             f"{diff}); it was left untouched: use another --out or the same settings")
+            where = "" if self.group == "/" else f" (group {self.group})"
+            raise ValueError(f"{self.path}{where} was written by a different configuration "
+                             f"(differs in {diff}); it was left untouched: use another --out "
+                             f"or the same settings")
 
     def generations(self):
-        """The logged generations as a list of ``(X, F, flags)``."""
+        """The logged generations as a list of ``(X, F, flags)`` (``(X, F, flags, J)`` with
+        a Jacobian)."""
         with h5py.File(self.path, "r") as f:
-            n = int(f.attrs["complete"])
-            return [(f["X"][k], f["F"][k], f["flags"][k]) for k in range(n)]
+            node = f[self.group]
+            n = int(node.attrs["complete"])
+            return [tuple(node[name][k] for name in self.names) for k in range(n)]
 
-    def append(self, X, F, flags, seconds):
+    def append(self, X, F, flags, seconds, J=None):
         with h5py.File(self.path, "a") as f:
-            n = int(f.attrs["complete"])
-            for name, arr in (("X", X), ("F", F), ("flags", flags), ("seconds", seconds)):
-                d = f[name]
+            node = f[self.group]
+            n = int(node.attrs["complete"])
+            values = {"X": X, "F": F, "flags": flags, "seconds": seconds, "J": J}
+            for name in self.names + ("seconds",):
+                d = node[name]
                 d.resize(n + 1, axis=0)
-                d[n] = arr
+                d[n] = values[name]
             f.flush()
-            f.attrs["complete"] = n + 1      # last: a generation counts once fully written
+            node.attrs["complete"] = n + 1      # last: a generation counts once fully written
             f.flush()
 
 
@@ -219,6 +249,19 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     cfg["target_offset"] = list(cfg["target_offset"])
     check_tracking_setup(cfg)
     return cfg
+
+
+def run_setup(path: str, **overrides) -> dict:
+    """The run configuration stored in a run file (its preset's settings as the run used
+    them, dt included), with overrides; ``ValueError`` for a file that is not a run file."""
+    try:
+        with h5py.File(path, "r") as f:
+            stored = json.loads(f.attrs["config_json"])
+    except (OSError, KeyError) as e:
+        raise ValueError(f"{path} is not a readable fishjax run file ({e})") from None
+    keys = set(tracking_setup(stored.get("preset", "quick"))) - {"preset"}
+    return tracking_setup(stored.get("preset", "quick"),
+                          **{**{k: stored[k] for k in keys if k in stored}, **overrides})
 
 
 #: Meaning and allowed values of the run's own settings, for the command line's help (the

@@ -65,12 +65,20 @@ class TrackingScene(eqx.Module):
         return max(1, int(round(self.t_end / self.controller.dt_c)))
 
 
-def make_tracking_rollout(scene: TrackingScene):
+def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None):
     """``run(genome (6,), re, dt, G, K0) -> (objectives (3,), diagnostics, status)``.
 
     Pure and vmappable over every argument; ``dt`` must equal
     ``controller.dt_c / steps_per_control`` for the control clock to match the flow's.
+
+    `checkpoint`: what reverse mode keeps of the forward pass (no effect on a forward
+    evaluation or on forward mode; :func:`scan_checkpointed`): ``None``, every step's
+    residuals; ``1``, the state at each control interval; ``K > 1``, the state every K
+    intervals, and those of one segment while it is differentiated.
     """
+    if checkpoint is not None:
+        _require(isinstance(checkpoint, int) and checkpoint >= 1, "checkpoint",
+                 "None or an integer >= 1", checkpoint)
     cfg, ctrl = scene.swimmer, scene.controller
     mesh = cfg.mesh
     step = make_swim_step(cfg)
@@ -108,8 +116,8 @@ def make_tracking_rollout(scene: TrackingScene):
         zero = jnp.zeros((), state.x.dtype)
         carry0 = (state, init_controller(ctrl, state.x.dtype), Status.healthy(),
                   jnp.zeros((w, 2), state.x.dtype), zero)
-        (s, cs, st, _, d), (com, xt, al, ar) = jax.lax.scan(
-            interval, carry0, jnp.arange(scene.n_control))
+        (s, cs, st, _, d), (com, xt, al, ar) = scan_checkpointed(
+            interval, carry0, scene.n_control, checkpoint)
         t_end = scene.n_control * ctrl.dt_c
         obj = jnp.stack([(cs.abs_e1 + cs.abs_e2) / t_end,
                          s.acc.work_fluid / jnp.maximum(d, jnp.finfo(d.dtype).tiny),
@@ -120,3 +128,27 @@ def make_tracking_rollout(scene: TrackingScene):
         return obj, diag, st
 
     return run
+
+
+def scan_checkpointed(body, carry, n: int, checkpoint: int | None):
+    """``jax.lax.scan(body, carry, jnp.arange(n))`` with what reverse mode stores chosen by
+    `checkpoint` (see :func:`make_tracking_rollout`).
+
+    With ``checkpoint = K > 1`` the first ``(n // K) K`` iterations run as ``n // K``
+    rematerialised segments of K rematerialised iterations (two-level checkpointing:
+    about ``n / K + K`` stored carries and one extra forward pass), the rest one level deep.
+    """
+    ks = jnp.arange(n)
+    if checkpoint is None:
+        return jax.lax.scan(body, carry, ks)
+    one = jax.checkpoint(body, prevent_cse=False)
+    m = n // checkpoint if checkpoint > 1 else 0
+    if m == 0:
+        return jax.lax.scan(one, carry, ks)
+    segment = jax.checkpoint(lambda c, kk: jax.lax.scan(one, c, kk), prevent_cse=False)
+    carry, ys = jax.lax.scan(segment, carry, ks[: m * checkpoint].reshape(m, checkpoint))
+    ys = jax.tree.map(lambda a: a.reshape((m * checkpoint,) + a.shape[2:]), ys)
+    if m * checkpoint < n:
+        carry, rest = jax.lax.scan(one, carry, ks[m * checkpoint:])
+        ys = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), ys, rest)
+    return carry, ys

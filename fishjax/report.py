@@ -7,6 +7,8 @@
 - ``kp_vs_error.png``: k_p,position against the tracking error, with trivial non-swimmers
   (error above half the largest error, [S] 4.2.3, and no better than staying still:
   :func:`summarize`) marked (Fig. 9);
+- on the 2D projections, when the file holds a gradient refinement (``fishjax refine``):
+  each refined member's best step, joined to its start;
 - ``trajectories.png`` (with ``trajectories=True``): the CoM paths of the minimum-error
   controller and of the minimum-strain-energy controller among those with moderate error,
   against the target, re-simulated with the run's own configuration (Fig. 5).
@@ -103,7 +105,14 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .gradients import load_refinement
+
     s = summarize(path)
+    refined = load_refinement(path)
+    if refined is not None:
+        members = np.arange(refined["F"].shape[1])
+        refined["start_F"] = refined["F"][0]
+        refined["best_F"] = refined["F"][refined["best"], members]
     out_dir = out_dir or os.path.splitext(path)[0] + "_report"
     os.makedirs(out_dir, exist_ok=True)
     F, X, triv = s["F"], s["X"], s["trivial_mask"]
@@ -127,6 +136,12 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     fig.colorbar(pts, ax=ax, shrink=0.6, pad=0.12).set_label(lab[2], fontsize=7)
     for i, (a, b) in enumerate(((0, 1), (2, 0), (1, 2))):
         ax2 = fig.add_subplot(1, 4, i + 2)
+        if refined is not None:
+            start, end = refined["start_F"], refined["best_F"]
+            for p, q in zip(start, end):
+                ax2.plot([p[a], q[a]], [p[b], q[b]], color="0.6", lw=0.7, zorder=0)
+            ax2.scatter(end[:, a], end[:, b], s=28, marker="*", color="C3",
+                        label=f"refined, best step ({refined['config']['method']}): {len(end)}")
         scatter(ax2, F[:, a], F[:, b])
         ax2.set(xlabel=lab[a], ylabel=lab[b])
     fig.suptitle(f"non-dominated controllers over all generations ({len(F)} of "
@@ -168,6 +183,14 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
         files["trajectories"] = _trajectories(s, out_dir)
     summary = {k: v for k, v in s.items() if k not in ("X", "F", "trivial_mask")}
     summary["files"] = files
+    if refined is not None:
+        start, end = refined["start_F"], refined["best_F"]
+        ok = refined["flags"][refined["best"], np.arange(len(start))] == 0
+        dominate = ok & np.all(end <= start, axis=1) & np.any(end < start, axis=1)
+        summary["refined"] = {**{k: refined["config"][k] for k in ("method", "steps", "mode")},
+                              "steps_logged": len(refined["F"]) - 1, "members": len(start),
+                              "dominating_start": int(dominate.sum()),
+                              "start_F": start.tolist(), "best_F": end.tolist()}
     with open(os.path.join(out_dir, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     return summary

@@ -16,10 +16,11 @@ import jax
 import jax.numpy as jnp
 
 #: Reason codes stored in :attr:`Status.code`.
-OK, NONFINITE, CFL, INVERTED, SOLVE = 0, 1, 2, 3, 4
+OK, NONFINITE, CFL, INVERTED, SOLVE, GRADIENT = 0, 1, 2, 3, 4, 5
 REASONS = {OK: "ok", NONFINITE: "non-finite value", CFL: "CFL number above its bound",
            INVERTED: "inverted element (J <= 0)",
-           SOLVE: "solid solve residual above its tolerance"}
+           SOLVE: "solid solve residual above its tolerance",
+           GRADIENT: "non-finite gradient of a healthy rollout"}
 
 
 class Status(eqx.Module):

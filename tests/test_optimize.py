@@ -148,6 +148,22 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
     assert main(["report", out, "--trajectories"]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert os.path.getsize(rep["files"]["trajectories"]) > 5000
+    # gradient refinement of the front, appended to the run file, resumable, in the report
+    assert main(["refine", out, "--learning-rate", "-1"]) == 2       # refused before compiling
+    assert "learning_rate must be > 0" in capsys.readouterr().err
+    refine = ["refine", out, "--steps", "1", "--no-progress"]
+    assert main(refine) == 0
+    ref = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    with h5py.File(out) as f:
+        g = f["refine"]
+        assert g.attrs["complete"] == 2 and g["J"].shape == (2, ref["members"], 3, 6)
+        assert [d.label for d in g["J"].dims] == ["generation", "genome", "objective", "gain"]
+        np.testing.assert_allclose(g["F"][0], F.reshape(-1, 3)[json.loads(
+            g.attrs["config_json"])["members"]], rtol=1e-12)     # the front, re-evaluated
+    assert main(refine) == 0 and json.loads(capsys.readouterr().out)["members"] == ref["members"]
+    assert main(["report", out]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["refined"]["members"] == ref["members"] and rep["refined"]["steps_logged"] == 1
 
 
 def test_report_figures_and_correlations(tmp_path, capsys):

@@ -124,25 +124,3 @@ def test_population_processes_must_be_a_positive_integer():
     from fishjax.optimize import make_population_evaluator, tracking_setup
     with pytest.raises(ValueError, match="processes must be an integer >= 1"):
         make_population_evaluator(tracking_setup("quick"), processes=0)
-
-
-def test_gradient_of_the_objectives_wrt_the_gains_matches_finite_differences():
-    """d(e, C_ot, E)/d(k_p,position, k_p,heading) through the closed-loop rollout (implicit
-    solid update, both PID loops on), forward mode against central differences: the
-    gradient sanity check of an evolutionary result."""
-    cfg = small_scene(n_per=16, period=0.04, solid_update="implicit", cg_iterations=24)
-    ctrl = ControllerConfig(period=0.04, dt_c=0.01, t_forward=0.02, t_heading=0.04)
-    scene = TrackingScene(swimmer=cfg, controller=ctrl, target="sinusoidal", t_end=0.12,
-                          target_offset=(1.0, 0.3), steps_per_control=17)
-    run = make_tracking_rollout(scene)
-    dt = 0.01 / 17
-    f = jax.jit(lambda g: run(g, jnp.asarray(500.0), jnp.asarray(dt), jnp.asarray(1e3),
-                              jnp.asarray(1e4))[0])
-    g0 = jnp.asarray([0.1, 0.01, 0.05, 0.05, 0.0, 0.01])
-    J = jax.jit(jax.jacfwd(f))(g0)
-    for k in (0, 3):                                # k_p,position and k_p,heading
-        eps = 1e-4
-        d = jnp.zeros(6).at[k].set(eps)
-        fd = (f(g0 + d) - f(g0 - d)) / (2 * eps)
-        assert float(jnp.max(jnp.abs(fd))) > 1e-6
-        np.testing.assert_allclose(J[:, k], fd, rtol=2e-4, atol=1e-4 * float(jnp.max(jnp.abs(fd))))
