@@ -383,9 +383,10 @@ def refine_run(path: str, method: str = "mgd", steps: int = 10, learning_rate: f
     the same settings replays the logged steps and goes on; other settings raise
     ``ValueError`` and leave the file untouched).
 
-    **Returns:** a summary: members, steps, how many refined genomes dominate their start,
-    the rollout-equivalents spent (steps + 1 Jacobians per member, each measured in
-    forward rollouts by benchmarks/gradients.py).
+    **Returns:** a summary: members, steps, how many members' best steps
+    (:func:`best_steps`) dominate their start, how many are flagged at the end, the
+    Jacobians computed (steps + 1 per member; one costs about 7 forward rollouts,
+    docs/gradients.md) and the best steps' objectives.
     """
     import h5py
 
@@ -407,11 +408,14 @@ def refine_run(path: str, method: str = "mgd", steps: int = 10, learning_rate: f
     jacobian = jacobian_evaluator(cfg, mode)
     out = refine(jacobian, X0, lower, upper, method=method, steps=steps,
                  learning_rate=learning_rate, clip=clip, log=log, progress=progress)
-    F_end, ok = out["F"][-1], out["flags"][-1] == 0
-    dominates = ok & np.all(F_end <= out["F"][0], axis=1) & np.any(F_end < out["F"][0], axis=1)
+    members = np.arange(len(idx))
+    best, start = out["F"][out["best"], members], out["F"][0]
+    ok = out["flags"][out["best"], members] == 0
+    dominates = ok & np.all(best <= start, axis=1) & np.any(best < start, axis=1)
     return {"run": path, "group": group, "members": len(idx), "steps": steps,
-            "dominating_start": int(dominates.sum()), "flagged": int((~ok).sum()),
-            "jacobians": int((steps + 1) * len(idx))}
+            "dominating_start": int(dominates.sum()),
+            "flagged": int(np.sum(out["flags"][-1] != 0)),
+            "jacobians": int((steps + 1) * len(idx)), "best_F": best.tolist()}
 
 
 def load_refinement(path: str, group: str = "refine") -> dict | None:
