@@ -290,8 +290,8 @@ def refine(jacobian, X0, lower, upper, method: str = "mgd", steps: int = 10,
     **Returns:** dict of ``X`` (steps + 1, N, 6), ``F`` (steps + 1, N, 3), ``J``
     (steps + 1, N, 3, 6) and ``flags`` (steps + 1, N) of every step (a member flagged at a
     step goes back to its last healthy genome and stays there), and the ``weights`` (N, 3),
-    ``F_ref`` (N, 3) and ``ideal`` (3,) it used, and ``best`` (N,), each member's best step
-    (:func:`best_steps`).
+    ``F_ref`` (N, 3) and ``ideal`` (3,) it used, ``best`` (N,), each member's best step
+    (:func:`best_steps`), and ``best_F``, ``dominates`` (:func:`best_outcome`).
     """
     import optax
     from tqdm import tqdm
@@ -349,7 +349,17 @@ def refine(jacobian, X0, lower, upper, method: str = "mgd", steps: int = 10,
     out = {k: np.stack(v) for k, v in hist.items()}
     out["weights"], out["F_ref"], out["ideal"] = w, F_ref, ideal
     out["best"] = best_steps(method, out)
+    out["best_F"], out["dominates"] = best_outcome(out)
     return out
+
+
+def best_outcome(out: dict):
+    """``(best_F (N, 3), dominates (N,))``: each member's objectives at its best step and
+    whether they dominate its start (healthy, nowhere worse, somewhere better)."""
+    members = np.arange(out["F"].shape[1])
+    best, start = out["F"][out["best"], members], out["F"][0]
+    ok = out["flags"][out["best"], members] == 0
+    return best, ok & np.all(best <= start, axis=1) & np.any(best < start, axis=1)
 
 
 def best_steps(method: str, out: dict):
@@ -408,14 +418,10 @@ def refine_run(path: str, method: str = "mgd", steps: int = 10, learning_rate: f
     jacobian = jacobian_evaluator(cfg, mode)
     out = refine(jacobian, X0, lower, upper, method=method, steps=steps,
                  learning_rate=learning_rate, clip=clip, log=log, progress=progress)
-    members = np.arange(len(idx))
-    best, start = out["F"][out["best"], members], out["F"][0]
-    ok = out["flags"][out["best"], members] == 0
-    dominates = ok & np.all(best <= start, axis=1) & np.any(best < start, axis=1)
     return {"run": path, "group": group, "members": len(idx), "steps": steps,
-            "dominating_start": int(dominates.sum()),
+            "dominating_start": int(out["dominates"].sum()),
             "flagged": int(np.sum(out["flags"][-1] != 0)),
-            "jacobians": int((steps + 1) * len(idx)), "best_F": best.tolist()}
+            "jacobians": int((steps + 1) * len(idx)), "best_F": out["best_F"].tolist()}
 
 
 def load_refinement(path: str, group: str = "refine") -> dict | None:
@@ -435,5 +441,6 @@ def load_refinement(path: str, group: str = "refine") -> dict | None:
         return None
     out["F_ref"], out["ideal"], out["weights"] = references(out["F"][0], out["flags"][0])
     out["best"] = best_steps(cfg["method"], out)
+    out["best_F"], out["dominates"] = best_outcome(out)
     out["config"], out["members"] = cfg, np.asarray(cfg["members"])
     return out

@@ -109,10 +109,6 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
 
     s = summarize(path)
     refined = load_refinement(path)
-    if refined is not None:
-        members = np.arange(refined["F"].shape[1])
-        refined["start_F"] = refined["F"][0]
-        refined["best_F"] = refined["F"][refined["best"], members]
     out_dir = out_dir or os.path.splitext(path)[0] + "_report"
     os.makedirs(out_dir, exist_ok=True)
     F, X, triv = s["F"], s["X"], s["trivial_mask"]
@@ -137,7 +133,7 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     for i, (a, b) in enumerate(((0, 1), (2, 0), (1, 2))):
         ax2 = fig.add_subplot(1, 4, i + 2)
         if refined is not None:
-            start, end = refined["start_F"], refined["best_F"]
+            start, end = refined["F"][0], refined["best_F"]
             for p, q in zip(start, end):
                 ax2.plot([p[a], q[a]], [p[b], q[b]], color="0.6", lw=0.7, zorder=0)
             ax2.scatter(end[:, a], end[:, b], s=28, marker="*", color="C3",
@@ -184,13 +180,12 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     summary = {k: v for k, v in s.items() if k not in ("X", "F", "trivial_mask")}
     summary["files"] = files
     if refined is not None:
-        start, end = refined["start_F"], refined["best_F"]
-        ok = refined["flags"][refined["best"], np.arange(len(start))] == 0
-        dominate = ok & np.all(end <= start, axis=1) & np.any(end < start, axis=1)
         summary["refined"] = {**{k: refined["config"][k] for k in ("method", "steps", "mode")},
-                              "steps_logged": len(refined["F"]) - 1, "members": len(start),
-                              "dominating_start": int(dominate.sum()),
-                              "start_F": start.tolist(), "best_F": end.tolist()}
+                              "steps_logged": len(refined["F"]) - 1,
+                              "members": len(refined["best"]),
+                              "dominating_start": int(refined["dominates"].sum()),
+                              "start_F": refined["F"][0].tolist(),
+                              "best_F": refined["best_F"].tolist()}
     with open(os.path.join(out_dir, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     return summary
