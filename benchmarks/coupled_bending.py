@@ -29,11 +29,13 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from fishjax import fluid  # noqa: E402
-from fishjax.actuation import Actuation, active_stretch  # noqa: E402
+from fishjax.actuation import Constant  # noqa: E402
 from fishjax.beam import BeamGeometry, make_beam_mesh  # noqa: E402
 from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,  # noqa: E402
                               swim_check)
 from fishjax.grid import Grid  # noqa: E402
+from fishjax.frame import Fixed  # noqa: E402
+from fishjax.kernels import kernel_from_name  # noqa: E402
 from fishjax.material import Material  # noqa: E402
 from fishjax.rollout import describe, rollout  # noqa: E402
 from fishjax.solid import fit_circle, max_frequency, solve_equilibrium  # noqa: E402
@@ -59,12 +61,12 @@ def one(n, kernel, alpha, t_end=3.0, re=50.0, dtype="float32"):
     n_across = max(3, int(round(geom.thickness / (0.8 * h_e))))
     mesh = make_beam_mesh(geom, int(round(1.25 * n)), n_across)
     mat = Material(G=jnp.asarray(MAT["G"]), K0=jnp.asarray(MAT["K0"]))
-    lam = active_stretch(Actuation("constant"), geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
+    lam = Constant()(geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
     xs, _ = solve_equilibrium(mesh, mat, lam)
     k_solid = curvature(mesh, xs)
     grid = Grid(2 * n, int(1.5 * n), 2.0, 1.5)
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit"), mesh=mesh,
-                           actuation=Actuation("constant"), kernel=kernel, frame="fixed",
+                           actuation=Constant(), kernel=kernel_from_name(kernel), frame=Fixed(),
                            solid_update=Explicit())
     dt = 0.5 / max_frequency(mesh, mat)        # half the explicit coupled limit 1/omega_max
     params = SwimParams(re=jnp.asarray(re), dt=jnp.asarray(dt), material=mat,

@@ -61,7 +61,7 @@ def timing():
     from fishjax import fluid
     from fishjax.coupling import init_swim_state, make_swim_step
     from fishjax.rollout import jit_rollout
-    from fishjax.swim import SwimSetup, build
+    from fishjax.scene import SwimSetup, build
 
     def ms(step, state, params, n=200, reps=3):
         run = jit_rollout(lambda s: jax.lax.scan(lambda c, _: (step(c, params), None), s, None,
@@ -108,7 +108,8 @@ def accuracy():
     import numpy as np
     from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
     from fishjax.rollout import describe, jit_rollout, rollout
-    from fishjax.swim import SwimSetup, build, swim_metrics
+    from fishjax.scene import SwimSetup, build
+    from fishjax.analysis import swim_metrics
 
     data = _load()
     done = {(r["cells_per_length"], r["thickness"], r["alpha0"], r["k"]) for r in data["accuracy"]}
@@ -146,7 +147,7 @@ def stability():
     import jax.numpy as jnp
     from fishjax.material import Material
     from fishjax.solid import max_frequency
-    from fishjax.swim import SwimSetup, build
+    from fishjax.scene import SwimSetup, build
     sys.path.insert(0, HERE)
     from stability import ENERGY_TOLERANCE, _scenes, probe
 

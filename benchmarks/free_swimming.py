@@ -32,7 +32,9 @@ import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fishjax.gait import run_gait, turning  # noqa: E402
-from fishjax.swim import MIN_CELLS_ACROSS, SwimSetup, run_swim, wake_metrics  # noqa: E402
+from fishjax.scene import MIN_CELLS_ACROSS, SwimSetup
+from fishjax.analysis import wake_metrics  # noqa: E402
+from fishjax.swim import run_swim  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 # sweep name -> (SwimSetup field, values, fixed fields of that sweep)
@@ -88,7 +90,7 @@ def figures(recs, t_end: float):
     import matplotlib.pyplot as plt
 
     from fishjax.gait import SEED_FIT, envelope_curve, swimming_frame
-    from fishjax.swim import last_snapshots
+    from fishjax.analysis import last_snapshots
 
     img = os.path.join(HERE, "..", "docs", "img")
     sweep = {}

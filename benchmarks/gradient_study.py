@@ -65,7 +65,7 @@ def _bounds(path):
 
 def _forward(cfg):
     """``objectives(X (N, 6)) -> F (N, 3), flags`` of a configuration, one vmapped call."""
-    from fishjax.optimize import local_evaluator
+    from fishjax.evaluation import local_evaluator
 
     return local_evaluator(cfg)
 
@@ -78,7 +78,7 @@ def fd(steps=STEPS, part="fd"):
 
     jax.config.update("jax_enable_x64", True)
     from fishjax.gradients import front, jacobian_evaluator
-    from fishjax.optimize import run_setup
+    from fishjax.tracking import run_setup
 
     done = _load().get(part, {})
     for scene in SCENES:
@@ -135,7 +135,7 @@ def norm(part="norm", zero=(), lengths=(5.0, 8.0, 12.0)):
     scene's minimum-error member against the rollout length, with the gains `zero`
     (indices) set to zero."""
     from fishjax.gradients import front, jacobian_evaluator, normalised_jacobian
-    from fishjax.optimize import run_setup
+    from fishjax.tracking import run_setup
 
     path = _run(SCENES[0])
     lo, hi = _bounds(path)
@@ -162,7 +162,7 @@ def precision():
 
     jax.config.update("jax_enable_x64", True)
     from fishjax.gradients import front, jacobian_evaluator
-    from fishjax.optimize import run_setup
+    from fishjax.tracking import run_setup
 
     path = _run(SCENES[0])
     _, X, F = front(path)
@@ -182,7 +182,7 @@ def stationarity():
     """Pareto stationarity and local correlations at every front member of the scenes."""
     from fishjax.gradients import (front, jacobian_evaluator, normalised_jacobian,
                                    pareto_stationarity)
-    from fishjax.optimize import run_setup
+    from fishjax.tracking import run_setup
 
     for scene in SCENES:
         if scene in _load().get("stationarity", {}):
@@ -226,8 +226,9 @@ def refine_study(only=None):
     of random genomes; hypervolume against rollout-equivalents spent."""
     from fishjax.gradients import refine
     from fishjax.gradients import jacobian_evaluator
-    from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, optimize, tracking_setup
-    from fishjax.report import load_run, non_dominated
+    from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, optimize
+    from fishjax.tracking import tracking_setup
+    from fishjax.optimize import load_run, non_dominated
 
     lo, hi = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
     cfg = tracking_setup("quick", **REFINE_SETTING, n_gen=NSGA_GENS)
@@ -275,7 +276,7 @@ def refine_study(only=None):
 
 def refine_summary(data: dict) -> dict:
     """Hypervolume against rollout-equivalents for NSGA alone and NSGA + refinement."""
-    from fishjax.report import non_dominated
+    from fishjax.optimize import non_dominated
 
     r = data["refine"]
     F, flags = np.asarray(r["nsga"]["F"]), np.asarray(r["nsga"]["flags"])

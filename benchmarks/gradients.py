@@ -43,7 +43,7 @@ def measure(kind: str, t_end: float, batch: int, checkpoint: int | None) -> dict
     import numpy as np
 
     from fishjax.gradients import default_checkpoint, make_objective_jacobian
-    from fishjax.optimize import run_setup, tracking_scene
+    from fishjax.tracking import run_setup, tracking_scene
     from fishjax.population import make_tracking_rollout
     from fishjax.rollout import jit_rollout
 

@@ -48,7 +48,8 @@ def main():
     import jax.numpy as jnp
     import numpy as np
 
-    from fishjax.optimize import make_population_evaluator, tracking_scene, tracking_setup
+    from fishjax.evaluation import make_population_evaluator
+    from fishjax.tracking import tracking_scene, tracking_setup
     from fishjax.population import make_tracking_rollout
     from fishjax.rollout import jit_rollout
     from fishjax.workers import usable_cores

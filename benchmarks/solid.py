@@ -25,7 +25,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from fishjax.actuation import Actuation  # noqa: E402
+from fishjax.actuation import Sinusoidal  # noqa: E402
 from fishjax.beam import BeamGeometry, make_beam_mesh  # noqa: E402
 from fishjax.material import Material, internal_forces  # noqa: E402
 from fishjax.rollout import OK, rollout  # noqa: E402
@@ -42,7 +42,7 @@ N_STEPS = 3000
 
 
 def runner(mesh):
-    step = make_solid_step(mesh, Actuation("sinusoidal", period=2.0))
+    step = make_solid_step(mesh, Sinusoidal(period=2.0))
     ke = lambda s, p: 0.5 * jnp.sum(mesh.area[:, None] * s.v**2)
 
     @jax.jit

@@ -48,7 +48,7 @@ from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_chec
 from fishjax.material import Material
 from fishjax.rollout import describe, rollout
 from fishjax.solid import max_frequency
-from fishjax.swim import SwimSetup, build, elastic_dt_omega
+from fishjax.scene import SwimSetup, build, elastic_dt_omega
 
 from fluid_step import write_readme_section  # noqa: E402
 

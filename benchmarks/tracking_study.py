@@ -27,7 +27,9 @@ import time
 
 import numpy as np
 
-from fishjax.optimize import make_population_evaluator, optimize, tracking_setup
+from fishjax.evaluation import make_population_evaluator
+from fishjax.optimize import optimize
+from fishjax.tracking import tracking_setup
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -35,7 +35,8 @@ jax.config.update("jax_enable_x64", True)
 
 from fishjax.material import Material  # noqa: E402
 from fishjax.solid import max_frequency  # noqa: E402
-from fishjax.swim import SwimSetup, build, cg_iterations_for, run_swim  # noqa: E402
+from fishjax.scene import SwimSetup, build, cg_iterations_for
+from fishjax.swim import run_swim  # noqa: E402
 
 from fluid_step import write_readme_section  # noqa: E402
 

@@ -15,6 +15,10 @@ interval.
 
 Constant law (static tests): ``lambda_a = 1 - alpha_L exp(-(h-Y)/d0) - alpha_R exp(-Y/d0)``
 on the active segment (with one of the two amplitudes zero it is the one-face profile).
+
+Each law is a small static module, called as ``law(geometry, s, Y, t, alpha_L, alpha_R)
+-> lambda_a``: :class:`Sinusoidal` (the seed's) and :class:`Constant`; a new law is one
+more class here.
 """
 
 from __future__ import annotations
@@ -26,22 +30,39 @@ from .beam import BeamGeometry
 from .grid import _require
 from .params import check_range
 
-KINDS = ("sinusoidal", "constant")
 
+class Sinusoidal(eqx.Module):
+    """The seed's law (module docstring): the faces contract in turn with ``|sin(2 pi t /
+    T)|``, the ``first`` face (``"left"`` [S] or ``"right"``) in the first half of each
+    `period` T (> 0; [S]: 2)."""
 
-class Actuation(eqx.Module):
-    """Static description of the actuation law: ``kind`` (``"sinusoidal"`` or
-    ``"constant"``), the ``period`` T (> 0; [S]: T = 2) and the face that contracts
-    ``first`` (``"left"`` [S] or ``"right"``)."""
-
-    kind: str = eqx.field(static=True, default="sinusoidal")
     period: float = eqx.field(static=True, default=2.0)
     first: str = eqx.field(static=True, default="left")
 
     def __check_init__(self):
-        _require(self.kind in KINDS, "actuation kind", f"one of {KINDS}", self.kind)
         _require(self.period > 0, "period (T)", "> 0", self.period)
         _require(self.first in ("left", "right"), "first", "'left' or 'right'", self.first)
+
+    def __call__(self, geometry: BeamGeometry, s, Y, t, alpha_l, alpha_r):
+        """``lambda_a`` at body points ``(s, Y)`` (any shape) at time ``t``."""
+        f_l, f_r = face_profiles(geometry, s, Y)
+        phase = jnp.sin(2 * jnp.pi * t / self.period)
+        if self.first == "right":
+            phase = -phase
+        return 1 - alpha_l * jnp.maximum(phase, 0) * f_l - alpha_r * jnp.maximum(-phase, 0) * f_r
+
+
+class Constant(eqx.Module):
+    """Both faces held at their amplitudes, ``lambda_a = 1 - alpha_L f_L - alpha_R f_R``
+    (static tests); no period."""
+
+    def __call__(self, geometry: BeamGeometry, s, Y, t, alpha_l, alpha_r):
+        f_l, f_r = face_profiles(geometry, s, Y)
+        return 1 - alpha_l * f_l - alpha_r * f_r
+
+
+#: The actuation laws a body may use.
+LAWS = (Sinusoidal, Constant)
 
 
 def check_amplitudes(alpha_l, alpha_r) -> None:
@@ -57,14 +78,3 @@ def face_profiles(geometry: BeamGeometry, s, Y):
     f_l = jnp.where(on, jnp.exp(-(geometry.thickness - Y) / d0), 0.0)
     f_r = jnp.where(on, jnp.exp(-Y / d0), 0.0)
     return f_l, f_r
-
-
-def active_stretch(actuation: Actuation, geometry: BeamGeometry, s, Y, t, alpha_l, alpha_r):
-    """``lambda_a`` at body points ``(s, Y)`` (any shape) at time ``t``."""
-    f_l, f_r = face_profiles(geometry, s, Y)
-    if actuation.kind == "constant":
-        return 1 - alpha_l * f_l - alpha_r * f_r
-    phase = jnp.sin(2 * jnp.pi * t / actuation.period)
-    if actuation.first == "right":
-        phase = -phase
-    return 1 - alpha_l * jnp.maximum(phase, 0) * f_l - alpha_r * jnp.maximum(-phase, 0) * f_r

@@ -108,7 +108,10 @@ def _negative_values(argv: list[str]) -> list[str]:
 def _swim(args, extra) -> int:
     import dataclasses
 
-    from .swim import SwimSetup, field_help, plot_swim, run_swim, stored_setup
+    from .params import check_known
+    from .scene import SwimSetup, field_help
+    from .plots import plot_swim
+    from .swim import run_swim, stored_setup
 
     fields = {f.name: f for f in dataclasses.fields(SwimSetup)}
     p = argparse.ArgumentParser(prog="fishjax swim", description="Run a free-swimming or "
@@ -133,10 +136,7 @@ def _swim(args, extra) -> int:
     ns = p.parse_args(_negative_values(extra))
     try:
         values = _toml(ns.config)
-        unknown = set(values) - set(fields)
-        if unknown:
-            raise ValueError(f"config keys must be options of fishjax swim; unknown in "
-                             f"{ns.config}: {sorted(unknown)}")
+        check_known(f"config keys in {ns.config} (options of fishjax swim)", values, fields)
         values.update({k: v for k, v in vars(ns).items() if k in fields and v is not None})
         if "box" in values:
             values["box"] = tuple(values["box"])
@@ -158,9 +158,10 @@ def _swim(args, extra) -> int:
 
 
 def _optimize(args, extra) -> int:
-    from .optimize import (PRESETS, SETTING_HELP, make_population_evaluator, optimize,
-                           tracking_setup)
-    from .swim import FIELD_HELP
+    from .tracking import PRESETS, SETTING_HELP, tracking_setup
+    from .evaluation import make_population_evaluator
+    from .optimize import optimize
+    from .scene import FIELD_HELP
 
     p = argparse.ArgumentParser(prog="fishjax optimize", description="U-NSGA-III over the six "
                                 "PID gains; the whole population is one batched rollout.")
@@ -176,18 +177,16 @@ def _optimize(args, extra) -> int:
     p.add_argument("--cpu-devices", type=int, default=None,
                    help="split the population over N CPU devices (threads); set before JAX "
                         "starts, ignored on GPU hosts, where all GPUs are used")
-    for name, typ in (("pop_size", int), ("n_gen", int), ("seed", int), ("t_end", float),
-                      ("re", float), ("target_speed", float), ("target_amplitude", float),
-                      ("cells_per_length", int), ("target", str), ("dt", float), ("G", float), ("K0", float),
-                      ("delta", float), ("alpha_max", float), ("dtype", str),
-                      ("solid_update", str)):
-        what = SETTING_HELP.get(name) or FIELD_HELP[name]
-        p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name,
-                       help=f"{what}; default: the preset's")
-    p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"),
-                   help=f"{FIELD_HELP['box']}; default: the preset's")
-    p.add_argument("--target-offset", type=float, nargs=2, dest="target_offset",
-                   help="the target's start relative to the swimmer's CoM (default 1 0)")
+    for name, value in tracking_setup().items():      # one flag per setting, typed by its default
+        if name == "preset":
+            continue
+        what = f"{SETTING_HELP.get(name) or FIELD_HELP[name]}; default: the preset's"
+        if isinstance(value, list):
+            p.add_argument(f"--{name.replace('_', '-')}", type=float, nargs=2, dest=name,
+                           metavar=("X", "Y"), help=what)
+        else:
+            typ = str if isinstance(value, str) else int if isinstance(value, int) else float
+            p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name, help=what)
     ns = p.parse_args(_negative_values(extra))
     if ns.cpu_devices:
         import os

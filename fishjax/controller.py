@@ -204,28 +204,3 @@ def check_gains(genome, lower, upper) -> None:
         raise ValueError(f"genome must have shape (N, 6); got {g.shape}")
     for i, name in enumerate(GAIN_NAMES):
         check_range(name, g[:, i], lo=float(lower[i]), hi=float(upper[i]))
-
-
-# ---- targets ([S] eqs. 16-17) -------------------------------------------------------
-
-
-def straight_target(t, speed, start):
-    """Target moving along +x at ``speed`` from ``start`` (2,): ``(position, velocity)``."""
-    start = jnp.asarray(start)
-    return start + jnp.stack([speed * t, 0.0 * t]), jnp.stack([speed, 0.0 * speed])
-
-
-def sinusoidal_target(t, speed, start, amplitude=2.0, omega=0.05 * jnp.pi):
-    """Target with ``x = v t + x0``, ``y = A sin(omega t) + y0`` ([S] eq. 17, A = 2,
-    omega = 0.05 pi)."""
-    start = jnp.asarray(start)
-    pos = start + jnp.stack([speed * t, amplitude * jnp.sin(omega * t)])
-    return pos, jnp.stack([speed + 0.0 * t, amplitude * omega * jnp.cos(omega * t)])
-
-
-def target_state(path: str, t, speed, start, amplitude=2.0):
-    """``(position, velocity)`` of the target on ``path``: ``"straight"``
-    (:func:`straight_target`) or ``"sinusoidal"`` (:func:`sinusoidal_target`)."""
-    if path == "straight":
-        return straight_target(t, speed, start)
-    return sinusoidal_target(t, speed, start, amplitude)

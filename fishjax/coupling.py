@@ -12,8 +12,9 @@ One step ``t^n -> t^{n+1}`` (direct forcing, Yu & Shao 2007):
    block-tridiagonal solve, stable at any dt);
 3. fluid correction ``u^{n+1} = u* + dt S[lam^{n+1} - lam^n](X^n)``, spread with the same
    weights as the interpolation;
-4. frame: ``"follow"`` moves the box with the centre-of-mass velocity low-passed over
-   ``frame_tau`` (``dU/dt = (u_com - U)/tau``), exact for any ``U(t)``; ``"fixed"`` keeps
+4. frame (:mod:`fishjax.frame`): ``Follow()`` moves the box with the centre-of-mass
+   velocity low-passed over ``tau`` (``dU/dt = (u_com - U)/tau``), exact for any
+   ``U(t)``; ``Fixed()`` keeps
    ``U = 0``.
 
 Spreading and interpolation use the same kernel at the same points, so momentum and power
@@ -30,14 +31,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import fluid
-from .actuation import Actuation, active_stretch, check_amplitudes
+from .actuation import LAWS, Constant, Sinusoidal, check_amplitudes
 from .mesh import FEMesh
 from .diagnostics import kinetic_energy, max_cfl
 from .grid import _require
-from .kernels import KERNELS, interpolate, spread, stencil
+from .kernels import Kernel, Peskin4, check_kernel, interpolate, spread, stencil
 from .material import Material, jacobians, strain_energy
 from .params import cast_floats, check_positive, check_range
 from .rollout import CFL, INVERTED, NONFINITE, SOLVE, first_failure
+from .frame import FRAMES, Follow
 from .solid_update import Explicit, Implicit, ImplicitCG, Inertia
 
 
@@ -48,12 +50,14 @@ class SwimmerConfig(eqx.Module):
       body force).
     - `mesh`: the body's :class:`~fishjax.mesh.FEMesh` (the swimmer's
       :class:`~fishjax.beam.BeamMesh`, or e.g. a :class:`~fishjax.strip.StripMesh`).
-    - `actuation`: the beam's active-strain law, or ``None`` for a passive body (no
+    - `actuation`: the beam's active-strain law (:mod:`fishjax.actuation`: ``Sinusoidal(period,
+      first)``, ``Constant()``), or ``None`` for a passive body (no
       active-strain term in the compiled step; the mesh need not be a beam).
-    - `kernel`: ``"peskin4"`` (default) or ``"bilinear"`` ([YS07]).
+    - `kernel`: a :class:`~fishjax.kernels.Kernel`: ``Peskin4()`` (default), ``Roma3()`` or
+      ``Bilinear()`` ([YS07]).
     - `neutral`: ``rho_r = 1`` (default): inertia and gravity terms are compiled out.
-    - `frame`: ``"follow"`` (default) or ``"fixed"``; `frame_tau`: the follow filter's
-      time constant (default: the actuation period).
+    - `frame`: a :mod:`fishjax.frame` module, ``Follow()`` (default; its time constant
+      ``tau`` defaults to the actuation period) or ``Fixed()``.
     - `cfl_max`: the CFL number above which a rollout is flagged as failed.
     - `solid_update`: a :mod:`fishjax.solid_update` module: ``Implicit()`` (default, any
       ``rho_r``), ``ImplicitCG(iterations)`` (``rho_r = 1`` only) or ``Explicit()``.
@@ -64,11 +68,10 @@ class SwimmerConfig(eqx.Module):
 
     flow: fluid.FlowConfig
     mesh: FEMesh = eqx.field(static=True)
-    actuation: Actuation | None
-    kernel: str = eqx.field(static=True, default="peskin4")
+    actuation: Sinusoidal | Constant | None
+    kernel: Kernel = eqx.field(static=True, default=Peskin4())
     neutral: bool = eqx.field(static=True, default=True)
-    frame: str = eqx.field(static=True, default="follow")
-    frame_tau: float | None = eqx.field(static=True, default=None)
+    frame: Follow | Fixed = eqx.field(static=True, default=Follow())
     cfl_max: float = eqx.field(static=True, default=0.5)
     solid_update: Explicit | Implicit | ImplicitCG = eqx.field(static=True, default=Implicit())
 
@@ -78,14 +81,20 @@ class SwimmerConfig(eqx.Module):
                  self.solid_update)
         _require(not self.solid_update.neutral_only or self.neutral, "solid_update",
                  "Explicit() or Implicit() when rho_r != 1", self.solid_update)
-        _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)
-        _require(self.frame in ("follow", "fixed"), "frame", "'follow' or 'fixed'", self.frame)
-        if self.frame_tau is not None:
-            _require(self.frame_tau > 0, "frame_tau", "> 0", self.frame_tau)
+        check_kernel(self.kernel)
+        _require(isinstance(self.frame, FRAMES), "frame", "Follow(tau) or Fixed() (fishjax.frame)",
+                 self.frame)
+        _require(self.actuation is None or isinstance(self.actuation, LAWS), "actuation",
+                 "Sinusoidal(period, first), Constant() (fishjax.actuation) or None", self.actuation)
+        _require(not (isinstance(self.frame, Follow) and self.frame.tau is None
+                      and self.period is None), "frame",
+                 "Follow(tau=...) with a time constant, or Fixed(), for a body whose actuation "
+                 "has no period", self.frame)
 
     @property
-    def tau(self) -> float:
-        return self.actuation.period if self.frame_tau is None else self.frame_tau
+    def period(self) -> float | None:
+        """The actuation period (``None`` for a passive or constant body)."""
+        return getattr(self.actuation, "period", None)
 
 
 class SwimParams(eqx.Module):
@@ -186,7 +195,7 @@ def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
     if config.actuation is None:
         return None
     q = config.mesh.iso
-    return active_stretch(config.actuation, config.mesh.geometry, q.s, q.Y, t, alpha_l, alpha_r)
+    return config.actuation(config.mesh.geometry, q.s, q.Y, t, alpha_l, alpha_r)
 
 
 def _cast(lam_a, dtype):
@@ -215,11 +224,7 @@ def make_swim_step(config: SwimmerConfig):
         # 3. fluid correction with the same weights
         u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
         # 4. frame
-        if config.frame == "follow":
-            u_com = jnp.sum(dv[:, None] * v, axis=0) / jnp.sum(dv)
-            frame_u = fs.frame_u + dt / config.tau * (u_com - fs.frame_u)
-        else:
-            frame_u = fs.frame_u
+        frame_u = config.frame(fs.frame_u, v, dv, dt, config.period)
         power = jnp.sum(dv[:, None] * lam * v)
         power_fluid = jnp.sum(dv[:, None] * lam * interpolate(st, 0.5 * (fs.u + u_new)))
         energy = strain_energy(mesh, x, p.material, lam_a)

@@ -128,7 +128,7 @@ def run_gait(path: str, periods: float = 1.0) -> dict:
     ``amplitude``, the same at fractions of the body length from the head (compare with the
     seed's envelope |a x^2 + b x + c|: 0.07, 0.22, 0.24, 0.21, 0.05, 0.28).
     """
-    from .swim import last_snapshots
+    from .analysis import last_snapshots
 
     setup, config, snaps = last_snapshots(path, periods)
     period = setup.period

@@ -104,10 +104,10 @@ def make_objective_jacobian(scene: TrackingScene, mode: str = "forward",
 
 def jacobian_evaluator(cfg: dict, mode: str = "forward", checkpoint: int | None = None):
     """``jacobian(X (N, 6)) -> (F (N, 3), J (N, 3, 6), flags (N,))`` for a run configuration
-    (:func:`fishjax.optimize.tracking_setup`): one jitted, vmapped call per batch,
+    (:func:`fishjax.tracking.tracking_setup`): one jitted, vmapped call per batch,
     compiled once per N; ``jacobian.dt``, ``.scene``, ``.mode`` say what it runs."""
     from .controller import check_gains
-    from .optimize import tracking_scene
+    from .tracking import tracking_scene
     from .rollout import jit_rollout
 
     scene, dt = tracking_scene(cfg)
@@ -377,7 +377,7 @@ def best_steps(method: str, out: dict):
 def front(path: str):
     """Indices (into the run's flattened evaluations), genomes and objectives of the
     feasible non-dominated members of a run file, trivial ones included."""
-    from .report import load_run, non_dominated
+    from .optimize import load_run, non_dominated
 
     _, X, F, flags = load_run(path)
     ok = np.where(flags == 0)[0]
@@ -400,7 +400,8 @@ def refine_run(path: str, method: str = "mgd", steps: int = 10, learning_rate: f
     """
     import h5py
 
-    from .optimize import DEFAULT_LOWER, DEFAULT_UPPER, RunLog, run_setup
+    from .optimize import DEFAULT_LOWER, DEFAULT_UPPER, RunLog
+    from .tracking import run_setup
 
     check_refine_settings(method, steps, learning_rate, clip)
     _require(mode in MODES, "mode", f"one of {MODES}", mode)

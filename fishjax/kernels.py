@@ -1,16 +1,16 @@
 """Eulerian-Lagrangian transfer kernels: interpolation and spreading (docs/method.md 1.3).
 
-``delta_h(x) = phi(x/hx) phi(y/hy) / (hx hy)`` with
+``delta_h(x) = phi(x/hx) phi(y/hy) / (hx hy)``, each kernel one :class:`Kernel` subclass:
 
-- ``"bilinear"``: ``phi(r) = max(0, 1 - |r|)``, support 2 cells (Yu & Shao 2007, the seed's
-  method);
-- ``"roma3"``: the 3-point kernel of Roma, Peskin & Berger (1999), ``(1 + sqrt(1 - 3
-  r^2)) / 3`` for ``|r| <= 1/2`` and ``(5 - 3|r| - sqrt(1 - 3 (1 - |r|)^2)) / 6`` for ``1/2
-  <= |r| <= 3/2``, support 3 cells: zero first moment and ``sum phi^2 = 1/2`` at every
-  position (no grid locking), narrower than Peskin-4;
-- ``"peskin4"``: Peskin's 4-point cosine kernel ``phi(r) = (1 + cos(pi r / 2)) / 4`` for
-  ``|r| <= 2``, support 4 cells (smoother, wider; its first moment is not zero, up to
-  0.021 cells).
+- :class:`Bilinear` (``"bilinear"``): ``phi(r) = max(0, 1 - |r|)``, support 2 cells
+  (Yu & Shao 2007, the seed's method);
+- :class:`Roma3` (``"roma3"``): the 3-point kernel of Roma, Peskin & Berger (1999),
+  ``(1 + sqrt(1 - 3 r^2)) / 3`` for ``|r| <= 1/2`` and ``(5 - 3|r| - sqrt(1 - 3 (1 -
+  |r|)^2)) / 6`` for ``1/2 <= |r| <= 3/2``, support 3 cells: zero first moment and ``sum
+  phi^2 = 1/2`` at every position (no grid locking), narrower than Peskin-4;
+- :class:`Peskin4` (``"peskin4"``): Peskin's 4-point cosine kernel ``phi(r) = (1 + cos(pi
+  r / 2)) / 4`` for ``|r| <= 2``, support 4 cells (smoother, wider; its first moment is
+  not zero, up to 0.021 cells).
 
 Interpolation ``I[u]_l = sum_ij u_ij phi phi`` and spreading
 ``S[lam]_ij = sum_l lam_l dV_l phi phi / (hx hy)`` use the same weights at the same points,
@@ -31,29 +31,79 @@ the default swimmer (h_E = 1/64, one core), stencil + interpolation + spreading 
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .grid import Grid
+from .grid import Grid, _require
 
-KERNELS = {"bilinear": 2, "roma3": 3, "peskin4": 4}
+class Kernel(eqx.Module):
+    """A transfer kernel: its 1D weight ``phi(r)`` (``r`` in cells) and support `width`
+    (cells); `name` is how the command line and the result files call it. A new kernel
+    is one more subclass here and one more entry in :data:`KERNELS`."""
+
+    name: ClassVar[str]
+    width: ClassVar[int]
+
+    def phi(self, r):
+        raise NotImplementedError
+
+
+class Bilinear(Kernel):
+    """``phi(r) = max(0, 1 - |r|)``: the seed's (Yu & Shao 2007), 2 cells."""
+
+    name: ClassVar[str] = "bilinear"
+    width: ClassVar[int] = 2
+
+    def phi(self, r):
+        return jnp.maximum(0.0, 1.0 - jnp.abs(r))
+
+
+class Roma3(Kernel):
+    """Roma, Peskin & Berger (1999), 3 cells: zero first moment, ``sum phi^2 = 1/2``."""
+
+    name: ClassVar[str] = "roma3"
+    width: ClassVar[int] = 3
+
+    def phi(self, r):
+        a = jnp.abs(r)
+        inner = (1.0 + jnp.sqrt(jnp.maximum(0.0, 1.0 - 3.0 * a**2))) / 3.0
+        outer = (5.0 - 3.0 * a - jnp.sqrt(jnp.maximum(0.0, 1.0 - 3.0 * (1.0 - a) ** 2))) / 6.0
+        return jnp.where(a <= 0.5, inner, jnp.where(a <= 1.5, outer, 0.0))
+
+
+class Peskin4(Kernel):
+    """Peskin's cosine kernel ``(1 + cos(pi r / 2)) / 4``, 4 cells."""
+
+    name: ClassVar[str] = "peskin4"
+    width: ClassVar[int] = 4
+
+    def phi(self, r):
+        return jnp.where(jnp.abs(r) <= 2.0, 0.25 * (1.0 + jnp.cos(0.5 * jnp.pi * r)), 0.0)
+
+
+#: The kernels by name (``--kernel`` on the command line, ``SwimSetup.kernel``).
+KERNELS = {k.name: k for k in (Bilinear, Roma3, Peskin4)}
+
+
+def kernel_from_name(name: str) -> Kernel:
+    """The kernel called `name` (:data:`KERNELS`)."""
+    _require(name in KERNELS, "kernel", f"one of {tuple(KERNELS)}", name)
+    return KERNELS[name]()
+
+
+def check_kernel(kernel) -> None:
+    """Refuse anything but a :class:`Kernel` instance, naming the choices."""
+    _require(isinstance(kernel, Kernel), "kernel", "a fishjax.kernels.Kernel: Bilinear(), "
+             "Roma3() or Peskin4() (by name: kernel_from_name)", kernel)
+
 
 _GATHER = jax.lax.GatherDimensionNumbers(offset_dims=(1, 2, 3), collapsed_slice_dims=(),
                                          start_index_map=(1, 2))
 _SCATTER = jax.lax.ScatterDimensionNumbers(update_window_dims=(1, 2, 3), inserted_window_dims=(),
                                            scatter_dims_to_operand_dims=(1, 2))
-
-
-def _phi(kind: str, r):
-    a = jnp.abs(r)
-    if kind == "bilinear":
-        return jnp.maximum(0.0, 1.0 - a)
-    if kind == "roma3":
-        inner = (1.0 + jnp.sqrt(jnp.maximum(0.0, 1.0 - 3.0 * a**2))) / 3.0
-        outer = (5.0 - 3.0 * a - jnp.sqrt(jnp.maximum(0.0, 1.0 - 3.0 * (1.0 - a) ** 2))) / 6.0
-        return jnp.where(a <= 0.5, inner, jnp.where(a <= 1.5, outer, 0.0))
-    return jnp.where(a <= 2.0, 0.25 * (1.0 + jnp.cos(0.5 * jnp.pi * r)), 0.0)
 
 
 class Stencil(eqx.Module):
@@ -70,14 +120,14 @@ class Stencil(eqx.Module):
         return self.wx.shape[-1]
 
 
-def stencil(kind: str, grid: Grid, points, x0) -> Stencil:
-    """Weights of the Lagrangian ``points`` (Nl, 2), in absolute coordinates, on the grid
-    whose node (0, 0) sits at ``x0`` (2,)."""
-    width = KERNELS[kind]
+def stencil(kernel: Kernel, grid: Grid, points, x0) -> Stencil:
+    """`kernel`'s weights of the Lagrangian ``points`` (Nl, 2), in absolute coordinates, on
+    the grid whose node (0, 0) sits at ``x0`` (2,)."""
+    width = kernel.width
     xi = (points - x0) / jnp.asarray([grid.hx, grid.hy], points.dtype)
     base = jnp.floor(xi + 0.5 * (width % 2)).astype(jnp.int32) - (width - 1) // 2   # (Nl, 2)
     k = jnp.arange(width, dtype=jnp.int32)
-    w = _phi(kind, xi[:, None, :] - (base[:, None, :] + k[None, :, None]).astype(points.dtype))
+    w = kernel.phi(xi[:, None, :] - (base[:, None, :] + k[None, :, None]).astype(points.dtype))
     base = base % jnp.asarray([grid.nx, grid.ny], jnp.int32)
     return Stencil(base=base, wx=w[..., 0], wy=w[..., 1])
 

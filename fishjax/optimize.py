@@ -23,17 +23,14 @@ import math
 import os
 import sys
 import time
-import warnings
 
 import h5py
 import numpy as np
 
 from .controller import GAIN_NAMES
-from .io import label
+from .io import VERSION, label
 from .population import OBJECTIVES, PENALTY
 from .rollout import REASONS
-from .grid import _require
-from .params import check_number
 
 #: Axis labels of the three objectives ([S] eqs. 12-14).
 OBJECTIVE_LABELS = ("tracking error e (L + rad)", "cost of transport C_ot (rho_f U_c^2 L)",
@@ -92,6 +89,7 @@ class RunLog:
                 node.attrs["config_json"] = json.dumps(config, sort_keys=True)
                 node.attrs["complete"] = 0
                 node.attrs["gain_names"] = json.dumps(GAIN_NAMES)
+                node.attrs["fishjax_version"] = VERSION
                 for name, shape, dtype in (("X", (pop_size, 6), "f8"), ("F", (pop_size, 3), "f8"),
                                            ("flags", (pop_size,), "i4"), ("seconds", (), "f8"),
                                            ("J", (pop_size, 3, 6), "f8")):
@@ -99,9 +97,7 @@ class RunLog:
                         continue
                     d = node.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape,
                                             chunks=(1,) + shape, dtype=dtype)
-                    label(d, *RUN_DATASETS[name][:3])
-                    if len(RUN_DATASETS[name]) > 3:
-                        d.attrs["columns"] = json.dumps(RUN_DATASETS[name][3])
+                    label(d, *RUN_DATASETS[name])
 
     def _exists(self) -> bool:
         if self.group == "/":
@@ -211,213 +207,23 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
     return final.get("X"), final.get("F"), np.asarray(final.get("G")[:, 0] > 0, np.int32)
 
 
-# --------------------------------------------------------------------------------------
-# Presets and the batched evaluator of PID genomes on the coupled swimmer.
-# --------------------------------------------------------------------------------------
+def non_dominated(F):
+    """Boolean mask of the non-dominated rows of ``F`` (N, M), minimisation (pymoo's
+    non-dominated sorting; equal rows do not dominate each other)."""
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
-PRESETS = {
-    # end to end on 2 CPU cores in minutes: a smoke-scale optimisation at the coarsest
-    # resolution that passes the quasi-static bending check (h_E = 1/64), short runs with
-    # the start-up gates scaled down, a small box
-    "quick": dict(pop_size=8, n_gen=3, t_end=3.0, t_forward=1.0, t_heading=2.0,
-                  box=(3.0, 1.5), cells_per_length=64),
-    # the reduced study this CPU runs in about 10 minutes a scene
-    # (benchmarks/tracking_study.py): the seed's gates at 2 and 4, five periods of control
-    "study": dict(pop_size=8, n_gen=3, t_end=12.0, t_forward=2.0, t_heading=4.0,
-                  box=(3.0, 1.5), cells_per_length=64),
-    # the seed's scale [S]: population 64, 50 generations, t = 80, gates at 2 and 4
-    "paper": dict(pop_size=64, n_gen=50, t_end=80.0, t_forward=2.0, t_heading=4.0,
-                  box=(6.0, 6.0), cells_per_length=64),
-}
+    F = np.asarray(F, float)
+    mask = np.zeros(len(F), bool)
+    if len(F):
+        mask[NonDominatedSorting().do(F, only_non_dominated_front=True)] = True
+    return mask
 
 
-def tracking_setup(preset: str = "quick", **overrides) -> dict:
-    """The full run configuration of a preset with overrides (every key documented in
-    :func:`make_population_evaluator`)."""
-    if preset not in PRESETS:
-        raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {preset!r}")
-    cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
-               target="straight", target_speed=0.2, target_amplitude=2.0,
-               target_offset=(1.0, 0.0), kernel="peskin4",
-               solid_update="implicit", dtype="float32", dt=None, seed=0, preset=preset)
-    cfg.update(PRESETS[preset])
-    unknown = set(overrides) - set(cfg)
-    if unknown:
-        raise ValueError(f"unknown optimisation settings {sorted(unknown)}")
-    cfg.update(overrides)
-    cfg["box"] = list(cfg["box"])
-    cfg["target_offset"] = list(cfg["target_offset"])
-    check_tracking_setup(cfg)
-    return cfg
-
-
-def run_setup(path: str, **overrides) -> dict:
-    """The run configuration stored in a run file (its preset's settings as the run used
-    them, dt included), with overrides; ``ValueError`` for a file that is not a run file."""
-    try:
-        with h5py.File(path, "r") as f:
-            stored = json.loads(f.attrs["config_json"])
-    except (OSError, KeyError) as e:
-        raise ValueError(f"{path} is not a readable fishjax run file ({e})") from None
-    keys = set(tracking_setup(stored.get("preset", "quick"))) - {"preset"}
-    return tracking_setup(stored.get("preset", "quick"),
-                          **{**{k: stored[k] for k in keys if k in stored}, **overrides})
-
-
-#: Meaning and allowed values of the run's own settings, for the command line's help (the
-#: swimmer's settings are described by :data:`fishjax.swim.FIELD_HELP`).
-SETTING_HELP = {
-    "pop_size": "population size (an integer >= 3)", "n_gen": "generations (an integer >= 1)",
-    "seed": "random seed (an integer >= 0)", "t_end": "rollout length of each genome (> 0)",
-    "target": "target path: straight or sinusoidal", "target_speed": "target speed (>= 0)",
-    "target_amplitude": "amplitude of the sinusoidal target (>= 0)",
-    "alpha_max": "largest contraction amplitude the controllers may set (> 0)",
-}
-
-
-def check_tracking_setup(cfg: dict) -> None:
-    """Raise ``ValueError`` naming the first setting outside its range, before any worker
-    starts or anything compiles: the run's own settings here, the swimmer's through
-    :meth:`fishjax.swim.SwimSetup.check` and the preflight's stability bound on dt."""
-    from .swim import preflight
-
-    for name, lo, bounds, integer in (("pop_size", 3, "[]", True),   # one per objective at least
-                                      ("n_gen", 1, "[]", True), ("seed", 0, "[]", True),
-                                      ("t_end", 0, "()", False), ("dt_c", 0, "()", False),
-                                      ("alpha_max", 0, "()", False),
-                                      ("target_speed", 0, "[]", False),
-                                      ("target_amplitude", 0, "[]", False)):
-        check_number(name, cfg[name], lo, None, bounds, integer)
-    _require(cfg["target"] in ("straight", "sinusoidal"), "target", "'straight' or 'sinusoidal'",
-             cfg["target"])
-    setup, swimmer, params = _swim_setup(cfg)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")             # the preflight's advice; its refusal stays
-        preflight(setup, swimmer, params)
-
-
-def population_sharding():
-    """The population axis split over every available device (``jax.sharding``): several
-    GPUs, several hosts under ``jax.distributed``, or one CPU device per core when
-    ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` is set before JAX starts."""
-    import jax
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    return NamedSharding(Mesh(np.asarray(jax.devices()), ("pop",)), PartitionSpec("pop"))
-
-
-def tracking_scene(cfg: dict):
-    """The closed-loop scene of a run configuration and its time step: ``(TrackingScene,
-    dt)``, dt lowered so that a control interval is a whole number of steps. Builds the
-    mesh and operators; compiles nothing.
-
-    Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
-    `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
-    `target_amplitude`, `target_offset`,
-    `box`, `cells_per_length`, `kernel`, `solid_update`, `dtype`, `dt` (None:
-    :func:`fishjax.swim.default_dt`).
-    """
-    from .controller import ControllerConfig
-    from .population import TrackingScene
-
-    _, swimmer, params = _swim_setup(cfg)
-    steps = max(1, int(math.ceil(cfg["dt_c"] / float(params.dt))))
-    ctrl = ControllerConfig(alpha_max=cfg["alpha_max"], period=cfg["period"], dt_c=cfg["dt_c"],
-                            t_forward=cfg["t_forward"], t_heading=cfg["t_heading"])
-    scene = TrackingScene(swimmer=swimmer, controller=ctrl, target=cfg["target"],
-                          target_speed=cfg["target_speed"],
-                          target_amplitude=cfg["target_amplitude"],
-                          target_offset=tuple(cfg["target_offset"]), t_end=cfg["t_end"],
-                          steps_per_control=steps)
-    return scene, cfg["dt_c"] / steps
-
-
-def _swim_setup(cfg: dict):
-    """``(SwimSetup, SwimmerConfig, SwimParams)`` of a run configuration's swimmer."""
-    from .swim import SwimSetup, build
-
-    setup = SwimSetup(re=cfg["re"], G=cfg["G"], K0=cfg["K0"], period=cfg["period"],
-                      delta=cfg["delta"], cells_per_length=cfg["cells_per_length"],
-                      box=tuple(cfg["box"]), kernel=cfg["kernel"], dtype=cfg["dtype"],
-                      solid_update=cfg["solid_update"], dt=cfg["dt"], alpha0=0.0)
-    return (setup,) + build(setup)
-
-
-def local_evaluator(cfg: dict):
-    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))`` in this process: one jitted,
-    vmapped call per population, sharded over every device (:func:`population_sharding`),
-    compiled once per scene and N."""
-    import jax
-    import jax.numpy as jnp
-
-    from .controller import check_gains
-    from .population import make_tracking_rollout
-    from .rollout import jit_rollout
-
-    scene, dt = tracking_scene(cfg)
-    batched = jit_rollout(jax.vmap(make_tracking_rollout(scene), in_axes=(0, None, None, None, None)))
-    shard = population_sharding()
-    dtype = jnp.dtype(cfg["dtype"])
-
-    def evaluate(X):
-        check_gains(X, np.zeros(6), np.full(6, np.inf))
-        n = len(X)
-        pad = (-n) % shard.mesh.size
-        Xp = np.concatenate([X, np.repeat(X[-1:], pad, 0)]) if pad else np.asarray(X)
-        F, _, status = batched(jax.device_put(jnp.asarray(Xp, dtype), shard),
-                               jnp.asarray(cfg["re"], dtype), jnp.asarray(dt, dtype),
-                               jnp.asarray(cfg["G"], dtype), jnp.asarray(cfg["K0"], dtype))
-        return np.asarray(F, float)[:n], np.asarray(status.code, np.int32)[:n]
-
-    evaluate.dt = dt
-    evaluate.scene = scene
-    evaluate.processes = 1
-    evaluate.close = lambda: None
-    return evaluate
-
-
-def default_processes() -> int:
-    """Worker processes for a population: one per usable core on a CPU-only host with a
-    single JAX device, else 1 (one vmapped call, sharded over the GPUs or forced host
-    devices)."""
-    import jax
-
-    from .workers import usable_cores
-
-    if jax.default_backend() != "cpu" or jax.device_count() > 1:
-        return 1
-    return len(usable_cores())
-
-
-def make_population_evaluator(cfg: dict, processes: int | None = None):
-    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))`` for a run configuration (keys in
-    :func:`tracking_scene`), with ``evaluate.dt``, ``.scene``, ``.processes``,
-    ``.close()`` (stops the workers) and, with workers, ``.pids``.
-
-    `processes`: None picks :func:`default_processes` (both cores on this CPU); 1 is one
-    vmapped call in this process (:func:`local_evaluator`); N > 1 starts N worker
-    processes pinned one per core (:class:`fishjax.workers.CorePool`), each running its
-    share as one vmapped call. Every form gives the same objectives.
-    """
-    from .controller import check_gains
-    from .workers import CorePool, usable_cores
-
-    n = default_processes() if processes is None else processes
-    if not isinstance(n, int) or n < 1:
-        raise ValueError(f"processes must be an integer >= 1 (or None for one per core); got {n!r}")
-    if n == 1:
-        return local_evaluator(cfg)
-    scene, dt = tracking_scene(cfg)
-    cores = usable_cores()
-    pool = CorePool(cfg, [cores[i % len(cores)] for i in range(n)])
-
-    def evaluate(X):
-        check_gains(X, np.zeros(6), np.full(6, np.inf))
-        return pool(X)
-
-    evaluate.dt = dt
-    evaluate.scene = scene
-    evaluate.processes = n
-    evaluate.pids = pool.pids
-    evaluate.close = pool.close
-    return evaluate
+def load_run(path):
+    """``(config, X (N, 6), F (N, 3), flags (N,))`` of every complete generation logged in
+    a run file (:class:`RunLog`), generations concatenated."""
+    with h5py.File(path, "r") as f:
+        n = int(f.attrs["complete"])
+        cfg = json.loads(f.attrs["config_json"])
+        X, F, flags = f["X"][:n], f["F"][:n], f["flags"][:n]
+    return cfg, X.reshape(-1, 6), F.reshape(-1, 3), flags.reshape(-1)

@@ -82,3 +82,17 @@ def cast_floats(tree, dtype):
         return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
 
     return jax.tree.map(cast, tree)
+
+
+def check_known(what: str, keys, allowed) -> None:
+    """Raise ``ValueError`` for keys not in ``allowed``, naming each with the nearest
+    valid name (``what``: e.g. "config keys of fishjax swim")."""
+    import difflib
+
+    unknown = sorted(set(keys) - set(allowed))
+    if unknown:
+        hints = []
+        for k in unknown:
+            near = difflib.get_close_matches(k, list(allowed), n=1, cutoff=0.6)
+            hints.append(f"{k!r} (did you mean {near[0]!r}?)" if near else repr(k))
+        raise ValueError(f"{what} must be among {sorted(allowed)}; unknown: {', '.join(hints)}")

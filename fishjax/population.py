@@ -23,7 +23,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .controller import ControllerConfig, Gains, control_update, init_controller, target_state
+from .controller import ControllerConfig, Gains, control_update, init_controller
+from .target import Sinusoidal, Straight
 from .coupling import SwimmerConfig, SwimParams, init_swim_state, make_swim_step, swim_check
 from .grid import _require
 from .material import Material
@@ -38,8 +39,8 @@ class TrackingScene(eqx.Module):
 
     - `swimmer`: the coupled :class:`~fishjax.coupling.SwimmerConfig`.
     - `controller`: :class:`~fishjax.controller.ControllerConfig`.
-    - `target`: ``"straight"`` or ``"sinusoidal"``; `target_speed` v;
-      `target_amplitude` A of the sinusoid ([S] eq. 17: 2).
+    - `target`: the path, a :mod:`fishjax.target` module owning its speed (and amplitude):
+      ``Straight(speed)`` or ``Sinusoidal(speed, amplitude)``.
     - `target_offset`: start of the target relative to the swimmer's initial CoM
       (**[R]** (1, 0): [S] only implies that the target starts ahead).
     - `t_end`: run length; `steps_per_control`: coupled steps per control interval.
@@ -47,16 +48,14 @@ class TrackingScene(eqx.Module):
 
     swimmer: SwimmerConfig
     controller: ControllerConfig
-    target: str = eqx.field(static=True, default="straight")
-    target_speed: float = eqx.field(static=True, default=0.2)
-    target_amplitude: float = eqx.field(static=True, default=2.0)
+    target: Straight | Sinusoidal = eqx.field(static=True, default=Straight())
     target_offset: tuple = eqx.field(static=True, default=(1.0, 0.0))
     t_end: float = eqx.field(static=True, default=80.0)
     steps_per_control: int = eqx.field(static=True, default=400)
 
     def __check_init__(self):
-        _require(self.target in ("straight", "sinusoidal"), "target",
-                 "'straight' or 'sinusoidal'", self.target)
+        _require(isinstance(self.target, (Straight, Sinusoidal)), "target",
+                 "Straight(speed) or Sinusoidal(speed, amplitude) (fishjax.target)", self.target)
         _require(self.t_end > 0, "t_end", "> 0", self.t_end)
         _require(self.steps_per_control >= 1, "steps_per_control", ">= 1", self.steps_per_control)
 
@@ -101,8 +100,7 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None):
             com = jnp.sum(dv[:, None] * s.x, 0) / m
             head = jnp.mean(s.x[mesh.head_face], 0)
             tail = jnp.mean(s.x[mesh.tail_face], 0)
-            xt, vt = target_state(scene.target, t, scene.target_speed, start,
-                                  scene.target_amplitude)
+            xt, vt = scene.target(t, start)
             cs, (al, ar) = control_update(ctrl, gains, cs, t, com, head, tail, xt, vt)
             p = SwimParams(re=re, dt=dt, material=base.material, alpha_l=al, alpha_r=ar)
             s, st, _ = rollout(step, s, p, 1, scene.steps_per_control, None, check, st)

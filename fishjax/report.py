@@ -19,29 +19,9 @@ from __future__ import annotations
 import json
 import os
 
-import h5py
 import numpy as np
 
-from .optimize import OBJECTIVE_LABELS
-
-
-def non_dominated(F):
-    """Boolean mask of the non-dominated rows of F (minimisation)."""
-    F = np.asarray(F)
-    keep = np.ones(len(F), bool)
-    for i in range(len(F)):
-        if keep[i]:
-            dominated = np.all(F[i] <= F, axis=1) & np.any(F[i] < F, axis=1)
-            keep &= ~dominated
-    return keep
-
-
-def load_run(path):
-    with h5py.File(path, "r") as f:
-        n = int(f.attrs["complete"])
-        cfg = json.loads(f.attrs["config_json"])
-        X, F, flags = f["X"][:n], f["F"][:n], f["flags"][:n]
-    return cfg, X.reshape(-1, 6), F.reshape(-1, 3), flags.reshape(-1)
+from .optimize import OBJECTIVE_LABELS, load_run, non_dominated
 
 
 def still_error(cfg: dict) -> float | None:
@@ -53,13 +33,15 @@ def still_error(cfg: dict) -> float | None:
     import jax
     import jax.numpy as jnp
 
-    from .controller import heading_error, position_error, target_state
+    from .controller import heading_error, position_error
+    from .target import target_from_config
 
     n = max(1, int(round(cfg["t_end"] / cfg["dt_c"])))
     start = jnp.asarray(cfg["target_offset"], float)
+    target = target_from_config(cfg)
 
     def e(t):
-        x, v = target_state(cfg["target"], t, cfg["target_speed"], start, cfg["target_amplitude"])
+        x, v = target(t, start)
         return (jnp.abs(position_error(x, v))
                 + jnp.abs(heading_error(x, jnp.asarray([1.0, 0.0], x.dtype))))
 
@@ -196,7 +178,7 @@ def _trajectories(s, out_dir):
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
-    from .optimize import tracking_scene
+    from .tracking import tracking_scene
     from .population import make_tracking_rollout
     from .rollout import jit_rollout
 

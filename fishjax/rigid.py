@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import fluid
-from .grid import Grid, _require
-from .kernels import KERNELS, interpolate, spread, stencil
+from .grid import Grid
+from .kernels import Bilinear, Kernel, check_kernel, interpolate, spread, stencil
 from .params import cast_floats, check_positive
 
 
@@ -57,7 +57,7 @@ class PointCloud:
 class RigidConfig(eqx.Module):
     """Static rigid-body scene: flow config, the body's :class:`PointCloud`, the kernel.
 
-    Default kernel for rigid bodies: ``"bilinear"`` (the seed's), the one inside the
+    Default kernel for rigid bodies: ``Bilinear()`` (the seed's), the one inside the
     cylinder's published bands from D/h = 10 (docs/validation.md; Peskin-4 widens the body
     and sits high in drag). Elastic swimmers default to ``"peskin4"`` instead
     (:class:`~fishjax.coupling.SwimmerConfig`), which avoids the grid locking of the
@@ -65,10 +65,10 @@ class RigidConfig(eqx.Module):
 
     flow: fluid.FlowConfig
     body: PointCloud = eqx.field(static=True)
-    kernel: str = eqx.field(static=True, default="bilinear")
+    kernel: Kernel = eqx.field(static=True, default=Bilinear())
 
     def __check_init__(self):
-        _require(self.kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", self.kernel)
+        check_kernel(self.kernel)
 
 
 class RigidParams(eqx.Module):
@@ -132,7 +132,7 @@ def body_force(config: RigidConfig, state: RigidState):
 
 def cylinder_scene(d_over_h: int = 20, lx: float = 32.0, ly: float = 16.0, x_c: float = 8.0,
                    fringe_width: float = 0.1, fringe_strength: float = 2.0,
-                   kernel: str = "bilinear") -> RigidConfig:
+                   kernel: Kernel = Bilinear()) -> RigidConfig:
     """A fixed cylinder of diameter 1 at ``(x_c, ly/2)`` in a periodic ``lx x ly`` box; a
     fringe on the two x-edges (``fringe_width`` of lx each) relaxes the flow to the free
     stream ``(1, 0)``, which acts as inflow and removes the wake before it re-enters.

@@ -19,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .actuation import Actuation, active_stretch, check_amplitudes
+from .actuation import Constant, Sinusoidal, check_amplitudes
 from .beam import BeamMesh
 from .grid import _require
 from .material import Material, element_tangents, internal_forces, jacobians, total_energy
@@ -182,13 +182,13 @@ def init_solid_state(mesh: BeamMesh, x0=None, dtype="float64") -> SolidState:
     return SolidState(x=x, v=jnp.zeros_like(x), n=jnp.zeros((), jnp.int32))
 
 
-def make_solid_step(mesh: BeamMesh, actuation: Actuation):
+def make_solid_step(mesh: BeamMesh, actuation: Sinusoidal | Constant):
     """Build ``step(state, params) -> state`` (pure; jit, vmap and scan it)."""
     geom = mesh.geometry
 
     def step(state: SolidState, p: SolidParams) -> SolidState:
         t = (state.n + 1) * p.dt
-        lam = active_stretch(actuation, geom, mesh.iso.s, mesh.iso.Y, t, p.alpha_l, p.alpha_r)
+        lam = actuation(geom, mesh.iso.s, mesh.iso.Y, t, p.alpha_l, p.alpha_r)
         f = internal_forces(mesh, state.x, p.material, lam.astype(state.x.dtype))
         mass = p.density * jnp.asarray(mesh.area, state.x.dtype)[:, None]
         v = state.v + p.dt * (f / mass - p.damping * state.v)

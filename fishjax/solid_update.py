@@ -145,7 +145,7 @@ class Implicit(eqx.Module):
         return v_new, lam_new, x + dt * v_new, res
 
 
-#: The updates by their names on the command line and in :class:`~fishjax.swim.SwimSetup`.
+#: The updates by their names on the command line and in :class:`~fishjax.scene.SwimSetup`.
 SOLID_UPDATES = ("implicit", "implicit-cg", "explicit")
 
 

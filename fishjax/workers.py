@@ -11,7 +11,7 @@ evaluate 8 genomes in 0.47x the time of one process (6.7 s against 14.2 s for t 
 on one core, vmap beat ``lax.map`` for this scene (7.1 s against 9.0 s for 4 genomes),
 unlike the flow step alone, so each worker vmaps its share. On a GPU host none of this
 applies: the population is one vmapped call, sharded over the devices
-(:func:`fishjax.optimize.population_sharding`).
+(:func:`fishjax.evaluation.population_sharding`).
 
 A worker is started with its parent's thread pinned to the worker's core, so the child
 inherits the mask before JAX sizes its thread pool; it dies with its parent (Linux
@@ -140,10 +140,13 @@ def _die_with_parent() -> None:
 
 
 def serve(requests, replies) -> None:
-    """Worker loop (``python -m fishjax.workers FD``): read the run configuration, build
-    its evaluator, then answer each pickled ``X`` with ``("ok", (F, flags))`` until
-    ``None`` or end of file; a failure is answered ``("error", message)``."""
+    """Worker loop (``python -m fishjax.workers FD``): read ``(factory, argument, x64)``,
+    build ``evaluate = factory(argument)`` (``factory`` named ``"module:function"``), then
+    answer each pickled ``X`` with ``("ok", evaluate(X))`` until ``None`` or end of file; a
+    failure is answered ``("error", message)``."""
     _die_with_parent()
+    import importlib
+
     import jax
 
     def reply(obj):
@@ -151,12 +154,11 @@ def serve(requests, replies) -> None:
         replies.flush()
 
     try:
-        cfg = pickle.load(requests)
-        if cfg["dtype"] == "float64":
+        factory, argument, x64 = pickle.load(requests)
+        if x64:
             jax.config.update("jax_enable_x64", True)
-        from .optimize import local_evaluator
-
-        evaluate = local_evaluator(cfg)
+        module, name = factory.split(":")
+        evaluate = getattr(importlib.import_module(module), name)(argument)
         reply(("ready", None))
         while (X := pickle.load(requests)) is not None:
             reply(("ok", evaluate(X)))
@@ -167,16 +169,23 @@ def serve(requests, replies) -> None:
 
 
 class CorePool:
-    """``pool(X (N, 6)) -> (F (N, 3), flags (N,))`` over one worker process per core.
+    """``pool(X (N, ...)) -> (F, flags)`` over one worker process per core.
+
+    Each worker builds its own ``evaluate = factory(argument)`` (``factory`` named
+    ``"module:function"``, importable in a fresh process; ``argument`` picklable; ``x64``
+    turns on double precision there first), which maps a share of the rows of X to a
+    pair of arrays with one row each. The pool knows nothing of what it runs: the
+    population evaluator (:func:`fishjax.evaluation.make_population_evaluator`) passes
+    ``"fishjax.evaluation:local_evaluator"`` and the run configuration.
 
     Workers are plain subprocesses (``python -m fishjax.workers``), so a script or a
-    notebook needs no ``if __name__ == "__main__"`` guard. The genomes are split into
+    notebook needs no ``if __name__ == "__main__"`` guard. The rows are split into
     contiguous shares (``numpy.array_split``), one per worker; calls with the same N
     compile nothing new after the first. ``close()``, garbage collection or the parent's
     exit stops the workers.
     """
 
-    def __init__(self, cfg: dict, cores: list[int]):
+    def __init__(self, factory: str, argument, cores: list[int], x64: bool = False):
         if len(cores) < 1:
             raise ValueError(f"cores must name at least one core; got {cores}")
         self._procs, self._replies = [], []
@@ -187,7 +196,7 @@ class CorePool:
             os.close(w)
             self._procs.append(proc)
             self._replies.append(os.fdopen(r, "rb"))
-            pickle.dump(cfg, proc.stdin)
+            pickle.dump((factory, argument, x64), proc.stdin)
             proc.stdin.flush()
         for k in range(len(self._procs)):
             self._receive(k)

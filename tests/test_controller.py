@@ -7,7 +7,8 @@ import pytest
 
 from fishjax.controller import (ControllerConfig, Gains, check_gains, control_update,
                                 heading_error, init_controller, pid, position_error,
-                                sinusoidal_target, split_bias, straight_target)
+                                split_bias)
+from fishjax.target import Sinusoidal, Straight
 
 AMAX = 0.25
 
@@ -111,13 +112,13 @@ def test_heading_loop_turns_toward_the_target():
 
 
 def test_targets():
-    x, v = straight_target(3.0, 0.2, jnp.asarray([1.0, 0.5]))
+    x, v = Straight(speed=0.2)(3.0, jnp.asarray([1.0, 0.5]))
     np.testing.assert_allclose(x, [1.6, 0.5])
     np.testing.assert_allclose(v, [0.2, 0.0])
-    x, v = sinusoidal_target(10.0, 0.2, jnp.zeros(2))
+    x, v = Sinusoidal(speed=0.2)(10.0, jnp.zeros(2))
     np.testing.assert_allclose(x, [2.0, 2 * np.sin(0.5 * np.pi)], atol=1e-15)
     np.testing.assert_allclose(v, [0.2, 2 * 0.05 * np.pi * np.cos(0.5 * np.pi)], atol=1e-15)
-    x, v = sinusoidal_target(5.0, 0.04, jnp.zeros(2), amplitude=0.4)
+    x, v = Sinusoidal(speed=0.04, amplitude=0.4)(5.0, jnp.zeros(2))
     np.testing.assert_allclose(x, [0.2, 0.4 * np.sin(0.25 * np.pi)], atol=1e-15)
     np.testing.assert_allclose(v, [0.04, 0.4 * 0.05 * np.pi * np.cos(0.25 * np.pi)], atol=1e-15)
 

@@ -11,7 +11,8 @@ from fishjax.beam import BeamGeometry, make_beam_mesh
 from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
                               observe, swim_check)
 from fishjax.grid import Grid
-from fishjax.kernels import interpolate, spread, stencil
+from fishjax.frame import Fixed, Follow
+from fishjax.kernels import KERNELS, interpolate, spread, stencil
 from fishjax.material import Material, jacobians
 from fishjax.rollout import CFL, INVERTED, NONFINITE, OK, rollout
 from fishjax.solid_update import Implicit, ImplicitCG
@@ -28,7 +29,7 @@ def test_kernels_are_adjoint_and_conserve_momentum(kind):
     lam = jnp.asarray(rng.standard_normal((50, 2)))
     dv = jnp.asarray(rng.uniform(0.5, 1.5, 50) * 1e-3)
     u = random_solenoidal(grid, seed=2)
-    st = stencil(kind, grid, pts, jnp.asarray([0.1, -0.2]))
+    st = stencil(KERNELS[kind](), grid, pts, jnp.asarray([0.1, -0.2]))
     f = spread(st, grid, lam, dv)
     lhs = jnp.sum(f * u) * grid.cell_area
     rhs = jnp.sum(lam * interpolate(st, u) * dv[:, None])
@@ -45,11 +46,9 @@ def test_kernel_moments():
     """Over 200 positions in a cell: every kernel sums to one; the bilinear and Roma
     kernels have zero first moment (linear fields are interpolated exactly), the Peskin-4
     cosine kernel does not (up to 0.021 cells); Roma's sum of squares is 1/2 everywhere."""
-    from fishjax.kernels import _phi
-
     xi = np.linspace(0, 1, 200, endpoint=False)
     r = xi[:, None] - np.arange(-3, 5)[None]
-    phi = {k: np.asarray(_phi(k, jnp.asarray(r))) for k in ("bilinear", "roma3", "peskin4")}
+    phi = {k: np.asarray(KERNELS[k]().phi(jnp.asarray(r))) for k in ("bilinear", "roma3", "peskin4")}
     for k, p in phi.items():
         np.testing.assert_allclose(p.sum(1), 1.0, atol=1e-14)
     for k in ("bilinear", "roma3"):
@@ -62,8 +61,7 @@ def test_kernel_moments():
 def test_windowed_transfer_matches_the_kernel_sum(kind):
     """Interpolation and spreading against the kernel sums written out with numpy over
     every node, periodic images included (points across the box edges)."""
-    from fishjax.kernels import _phi
-
+    kernel = KERNELS[kind]()
     grid = Grid(12, 10, 1.2, 1.0)
     rng = np.random.default_rng(3)
     pts = np.concatenate([rng.uniform([-0.1, -0.1], [1.3, 1.1], (6, 2)), [[0.01, 0.99], [1.19, 0.0]]])
@@ -77,8 +75,8 @@ def test_windowed_transfer_matches_the_kernel_sum(kind):
             for sy in (-grid.ly, 0, grid.ly):
                 rx = (px - x0[0] - X - sx) / grid.hx
                 ry = (py - x0[1] - Y - sy) / grid.hy
-                w[l] += np.asarray(_phi(kind, jnp.asarray(rx)) * _phi(kind, jnp.asarray(ry)))
-    st = stencil(kind, grid, jnp.asarray(pts), jnp.asarray(x0))
+                w[l] += np.asarray(kernel.phi(jnp.asarray(rx)) * kernel.phi(jnp.asarray(ry)))
+    st = stencil(kernel, grid, jnp.asarray(pts), jnp.asarray(x0))
     np.testing.assert_allclose(interpolate(st, jnp.asarray(u)), np.einsum("lij,cij->lc", w, u),
                                atol=1e-13)
     ref = np.einsum("lij,lc,l->cij", w, lam, dv) / grid.cell_area
@@ -91,6 +89,7 @@ def test_swimmer_momentum_is_conserved():
     assert r["metrics"]["momentum_drift"] < 1e-13
 
 
+@pytest.mark.slow
 def test_power_balance_converges_with_dt():
     fine = run_case("power-balance")
     coarse = run_case("power-balance", dt=2e-5)
@@ -101,6 +100,7 @@ def test_power_balance_converges_with_dt():
     assert coarse["metrics"]["interface_loss"] > 2 * fine["metrics"]["interface_loss"]
 
 
+@pytest.mark.slow
 def test_implicit_power_balance_and_its_interface_loss_falls_with_h():
     """Implicit update at its default dt omega_max = 8: the fluid still receives exactly
     the multiplier's work; the body-side surplus (13% at 1/32) is first order in h_E."""
@@ -117,6 +117,7 @@ def test_implicit_power_balance_and_its_interface_loss_falls_with_h():
     assert 0.05 < loss[48] < 0.85 * loss[32], loss
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("update,dt", [("explicit", 2e-5), ("implicit", 2e-4)])
 def test_relaxation_energy_decreases(update, dt):
     r = run_case("relaxation", dt=dt, solid_update=update)
@@ -163,6 +164,7 @@ def test_vmap_over_actuation_and_material():
         np.testing.assert_allclose(batched[i], jax.jit(run)(alphas[i]), atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("update,dt,n", [("explicit", 2e-5, 300), ("implicit", 6e-4, 100)])
 def test_grad_of_swimming_speed_matches_finite_differences(update, dt, n):
     """d(mean CoM x-velocity over a short rollout)/d(alpha), reverse mode vs central FD
@@ -226,6 +228,7 @@ def test_implicit_solid_update_conserves_momentum(update):
     assert 0 < float(s.acc.residual) < 1e-9          # float64: the solve's relative residual
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("element", ["q1-sri", "q1", "p1"])
 def test_element_tangents_are_the_hessian_of_the_energy(element):
     from fishjax.material import element_tangents, total_energy
@@ -244,6 +247,7 @@ def test_element_tangents_are_the_hessian_of_the_energy(element):
     assert np.max(np.abs(K - H)) < 1e-12 * np.max(np.abs(H))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_along", [9, 10, 12])          # 10, 11, 13 stations: odd and even
 def test_block_tridiagonal_assembly_and_cyclic_reduction_are_exact(n_along):
     from fishjax import blocktri
@@ -269,6 +273,7 @@ def test_block_tridiagonal_assembly_and_cyclic_reduction_are_exact(n_along):
     assert np.max(np.abs(x - x_ref)) < 1e-9 * np.max(np.abs(x_ref)), np.linalg.cond(A)
 
 
+@pytest.mark.slow
 def test_direct_implicit_update_equals_converged_cg_and_flags_a_failed_solve():
     """The exact block solve and conjugate gradients run to convergence give the same step;
     a residual above the update's tolerance is a health failure with its reason."""
@@ -290,15 +295,14 @@ def test_direct_implicit_update_equals_converged_cg_and_flags_a_failed_solve():
     assert REASONS[SOLVE] == "solid solve residual above its tolerance"
 
 
+@pytest.mark.slow
 def test_frame_choice_is_within_discretisation_error():
     """Fixed frame vs a frame that follows the CoM (tau = T/10, so the box really moves):
     the CoM and tail paths differ by less than a change of resolution does."""
     paths = {}
     for n in (32, 48):
-        for frame in ("fixed", "follow"):
-            base = small_scene(n_per=n, frame=frame)
-            cfg = SwimmerConfig(flow=base.flow, mesh=base.mesh, actuation=base.actuation,
-                                kernel=base.kernel, frame=frame, frame_tau=0.05)
+        for frame, strategy in (("fixed", Fixed()), ("follow", Follow(tau=0.05))):
+            cfg = small_scene(n_per=n, frame=strategy, solid_update="implicit")
             p = _params(dt=2e-4)                      # the default implicit update
             _, st, o = jax.jit(lambda s: rollout(make_swim_step(cfg), s, p, 10, 150, observe(cfg),
                                                  swim_check(cfg)))(init_swim_state(cfg, p))
@@ -310,6 +314,7 @@ def test_frame_choice_is_within_discretisation_error():
     assert frame_diff < 0.5 * resolution_diff and resolution_diff < 0.5 * moved
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("update", ["explicit", "implicit"])
 def test_mirrored_actuation_gives_the_mirrored_swimmer(update):
     """(alpha_L, alpha_R) = (0.1, 0.2) with the left face first, and (0.2, 0.1) with the
@@ -317,11 +322,11 @@ def test_mirrored_actuation_gives_the_mirrored_swimmer(update):
     mirror images to round-off (the exact form of the seed's turning symmetry, S6)."""
     import dataclasses
 
-    from fishjax.actuation import Actuation
+    from fishjax.actuation import Sinusoidal
 
     base = small_scene(n_per=16, period=0.05, solid_update=update)
     dt = 2e-5 if update == "explicit" else 5e-4
-    mirror = dataclasses.replace(base, actuation=Actuation("sinusoidal", base.actuation.period, "right"))
+    mirror = dataclasses.replace(base, actuation=Sinusoidal(base.actuation.period, "right"))
     runs = []
     for cfg, alpha in ((base, (0.1, 0.2)), (mirror, (0.2, 0.1))):
         p = _params(dt=dt, alpha=alpha)

@@ -18,6 +18,7 @@ from fishjax.validation import run_case
 from fishjax.validation.flow_cases import random_solenoidal
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("viscous", ["crank-nicolson", "explicit"])
 def test_taylor_green_orders(viscous):
     r = run_case("taylor-green", viscous=viscous, re=100.0 if viscous == "explicit" else 10.0)
@@ -39,6 +40,7 @@ def test_taylor_green_moving_frame():
     assert m["lab_rel_error"] > m["frame_rel_error"]  # advection by U0 costs accuracy
 
 
+@pytest.mark.slow
 def test_shear_wave_phase():
     r = run_case("shear-wave")
     m = r["metrics"]
@@ -221,6 +223,7 @@ def test_rollout_flags_blow_up_and_keeps_last_good_state():
     np.testing.assert_allclose(batch[2][0], run(good)[2], rtol=1e-12)
 
 
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="the copy-insertion option is XLA:CPU's")
 def test_jit_rollout_drops_loop_copies_and_keeps_the_results_bitwise():
     """fishjax's CPU compiler options (region-based copy insertion) remove copies of the
     loop-carried (2, nx, ny) arrays from a scan of the explicit step, with the same bits."""
@@ -254,6 +257,7 @@ def test_bad_params(kwargs, name):
         fluid.FlowParams(**{k: jnp.asarray(v) for k, v in kwargs.items()})
 
 
+@pytest.mark.slow
 def test_cli_validate_and_demo(tmp_path, capsys):
     assert main(["validate", "projection"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -133,6 +133,7 @@ def test_rigid_step_composes_with_a_body_force():
         step(s, dataclasses.replace(p, force=None))
 
 
+@pytest.mark.slow
 def test_implicit_update_at_any_density_ratio():
     """Through its inertia branch at rho_r = 1 the implicit update gives the neutral
     update's step to round-off; at rho_r = 2 it agrees with the explicit update at small
@@ -162,6 +163,7 @@ def test_implicit_update_at_any_density_ratio():
     assert config.actuation is None and params.alpha_l is None
 
 
+@pytest.mark.slow
 def test_slab_error_is_first_order_in_h():
     """Case (rho_r, G, Re) = (1, 1, 10), explicit update, Peskin-4: the L-inf error of the
     velocity over the third period falls at first order or better (measured 0.160, 0.067

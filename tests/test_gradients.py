@@ -13,6 +13,7 @@ from fishjax.gradients import (min_norm_combination, make_objective_jacobian,
                                pareto_stationarity, project_on_bounds, refine,
                                scalarised_value)
 from fishjax.optimize import RunLog
+from fishjax.target import Sinusoidal
 from fishjax.population import TrackingScene, make_tracking_rollout
 from fishjax.rollout import GRADIENT, OK
 from fishjax.validation.coupled_cases import small_scene
@@ -25,7 +26,7 @@ G1 = [0.3, 0.02, 0.5, 0.1, 0.01, 0.2]
 def _scene(t_end=0.12):
     cfg = small_scene(n_per=16, period=0.04, solid_update="implicit")
     ctrl = ControllerConfig(period=0.04, dt_c=0.01, t_forward=0.02, t_heading=0.04)
-    return TrackingScene(swimmer=cfg, controller=ctrl, target="sinusoidal", t_end=t_end,
+    return TrackingScene(swimmer=cfg, controller=ctrl, target=Sinusoidal(), t_end=t_end,
                          target_offset=(1.0, 0.3), steps_per_control=17)
 
 
@@ -43,6 +44,7 @@ def forward_jacobian():
     return scene, _batched(make_objective_jacobian(scene, "forward"))
 
 
+@pytest.mark.slow
 def test_batch_jacobian_equals_its_members_and_finite_differences_and_a_flag_stays_put(
         forward_jacobian):
     """The sanity check of an evolutionary result: d(e, C_ot, E)/d(gains) through the

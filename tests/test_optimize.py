@@ -61,6 +61,7 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     out, calls = str(tmp_path / "run.h5"), str(tmp_path / "calls.txt")
     script = tmp_path / "run.py"
@@ -117,6 +118,7 @@ def test_mismatched_or_corrupt_run_files_are_refused_and_untouched(tmp_path):
         optimize(surrogate, str(tmp_path / "x.h5"), lower=HI, upper=LO, progress=False)
 
 
+@pytest.mark.slow
 def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
     import json
 
@@ -169,7 +171,7 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
 def test_report_figures_and_correlations(tmp_path, capsys):
     import json
 
-    from fishjax.report import non_dominated
+    from fishjax.optimize import non_dominated
     out = str(tmp_path / "run.h5")
     optimize(surrogate, out, pop_size=16, n_gen=5, seed=2, progress=False)
     assert main(["report", out, "--out", str(tmp_path / "rep")]) == 0
@@ -184,7 +186,7 @@ def test_report_figures_and_correlations(tmp_path, capsys):
 
 
 def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
-    from fishjax.optimize import tracking_setup
+    from fishjax.tracking import tracking_setup
     from fishjax.report import still_error
     t = np.arange(100) * 0.01
     cfg = tracking_setup("quick", t_end=1.0, target_speed=0.2)

@@ -5,6 +5,7 @@ import os
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from fishjax.controller import ControllerConfig
 from fishjax.population import PENALTY, TrackingScene, make_tracking_rollout
@@ -22,6 +23,7 @@ def _scene():
                          steps_per_control=int(round(0.01 / DT)))
 
 
+@pytest.mark.slow
 def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
     scene = _scene()
     run = make_tracking_rollout(scene)
@@ -61,7 +63,9 @@ os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=" + str(device
 import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
-from fishjax.optimize import make_population_evaluator, tracking_setup
+import pytest
+from fishjax.evaluation import make_population_evaluator
+from fishjax.tracking import tracking_setup
 cfg = tracking_setup("quick", t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64",
                      pop_size=3)
 ev = make_population_evaluator(cfg, processes=processes)
@@ -86,6 +90,7 @@ def _shard_run(tmp_path, *args):
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_population_sharded_over_two_devices_or_two_processes_matches_one(tmp_path):
     one = _shard_run(tmp_path, 1, 1)
     two_devices = _shard_run(tmp_path, 2, 1)
@@ -97,6 +102,7 @@ def test_population_sharded_over_two_devices_or_two_processes_matches_one(tmp_pa
     assert two_devices["flags"] == two_processes["flags"] == [0, 0, 0]
 
 
+@pytest.mark.slow
 def test_population_workers_die_with_a_killed_parent(tmp_path):
     import subprocess
     import sys
@@ -121,6 +127,7 @@ def test_population_workers_die_with_a_killed_parent(tmp_path):
 def test_population_processes_must_be_a_positive_integer():
     import pytest
 
-    from fishjax.optimize import make_population_evaluator, tracking_setup
+    from fishjax.evaluation import make_population_evaluator
+    from fishjax.tracking import tracking_setup
     with pytest.raises(ValueError, match="processes must be an integer >= 1"):
         make_population_evaluator(tracking_setup("quick"), processes=0)

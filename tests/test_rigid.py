@@ -1,5 +1,6 @@
 """The rigid body held by the multiplier."""
 
+import pytest
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,6 +18,7 @@ def test_disk_points_cover_the_disk():
     assert np.max(np.linalg.norm(pts, axis=1)) < 0.5 and len(pts) > 250
 
 
+@pytest.mark.slow
 def test_towed_cylinder_impulse_and_no_slip():
     """A cylinder towed at (0.3, 0.1) through fluid at rest (no fringe): the fluid's
     momentum equals the impulse the body gave it, to round-off, and the fluid at the body

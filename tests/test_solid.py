@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fishjax.actuation import Actuation, active_stretch
+from fishjax.actuation import Constant, Sinusoidal
 from fishjax.beam import BeamGeometry, make_beam_mesh
 from fishjax.material import Material, internal_forces, jacobians, strain_energy, total_energy
 from fishjax.rollout import INVERTED, NONFINITE, OK, rollout
@@ -27,6 +27,7 @@ def test_exact_cases(name):
     assert r["passed"], r["metrics"]
 
 
+@pytest.mark.slow
 def test_compatible_arc():
     m = run_case("compatible-arc")["metrics"]
     assert m["kappa_error"] < 1e-5            # 1.5e-6 at 8 elements across
@@ -42,6 +43,7 @@ def test_active_bending_small_alpha():
     assert m["K0_sensitivity"] < 1e-3
 
 
+@pytest.mark.slow
 def test_locking_elements_lose_the_bend():
     """The reason for the default element: full Q1 and P1 lock at K0/G = 10."""
     vals = {}
@@ -56,6 +58,7 @@ def _deformed(mesh, seed=0, amp=0.004):
     return jnp.asarray(mesh.X + amp * rng.standard_normal(mesh.X.shape))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("element", ["q1-sri", "q1", "p1"])
 def test_forces_are_minus_energy_gradient(element):
     mesh = make_beam_mesh(BeamGeometry(), 20, 3, element)
@@ -90,7 +93,7 @@ def test_uniform_active_strain_is_stress_free():
 def test_active_strain_reversibility():
     mesh = make_beam_mesh(BeamGeometry(), 40, 4)
     geom = mesh.geometry
-    lam = active_stretch(Actuation("constant"), geom, mesh.iso.s, mesh.iso.Y, 0.0, 0.2, 0.0)
+    lam = Constant()(geom, mesh.iso.s, mesh.iso.Y, 0.0, 0.2, 0.0)
     x, _ = solve_equilibrium(mesh, MAT, lam, n_load=4)
     assert np.max(np.abs(x - mesh.X)) > 0.05
     back, _ = solve_equilibrium(mesh, MAT, np.ones_like(lam), x0=x, n_load=1)
@@ -101,19 +104,19 @@ def test_active_strain_reversibility():
 
 def test_actuation_law_one_face_at_a_time():
     geom = BeamGeometry()
-    act = Actuation("sinusoidal", period=2.0)
+    act = Sinusoidal(period=2.0)
     s = jnp.asarray([0.3, 0.3, 0.05, 0.7])
     Y = jnp.asarray([geom.thickness, 0.0, geom.thickness, 0.0])
     # t = T/4: the left face contracts by alpha_L; the right face sees exp(-3) of it
-    lam = active_stretch(act, geom, s, Y, 0.5, 0.2, 0.1)
+    lam = act(geom, s, Y, 0.5, 0.2, 0.1)
     np.testing.assert_allclose(lam, [0.8, 1 - 0.2 * np.exp(-3), 1.0, 1.0], atol=1e-12)
     # t = 3T/4: the right face contracts by alpha_R, the left sees exp(-3) of it
-    lam = active_stretch(act, geom, s, Y, 1.5, 0.2, 0.1)
+    lam = act(geom, s, Y, 1.5, 0.2, 0.1)
     np.testing.assert_allclose(lam, [1 - 0.1 * np.exp(-3), 0.9, 1.0, 1.0], atol=1e-12)
-    assert float(active_stretch(act, geom, s, Y, 0.0, 0.2, 0.1).min()) == 1.0
+    assert float(act(geom, s, Y, 0.0, 0.2, 0.1).min()) == 1.0
 
 
-def _solid_run(mesh, params, n_chunks, every, act=Actuation("constant"), x0=None):
+def _solid_run(mesh, params, n_chunks, every, act=Constant(), x0=None):
     step = make_solid_step(mesh, act)
     obs = lambda s, p: {"x": s.x, "p": jnp.sum(mesh.area[:, None] * s.v, axis=0)}
     return jax.jit(lambda s, p: rollout(step, s, p, n_chunks, every, obs, solid_check(mesh)))(
@@ -129,7 +132,7 @@ def test_damped_dynamics_relaxes_to_the_static_equilibrium():
                          dt=jnp.asarray(dt), damping=jnp.asarray(20.0))
     final, status, _ = _solid_run(mesh, params, 50, int(np.ceil(1.5 / dt / 50)))
     assert int(status.code) == OK
-    lam = active_stretch(Actuation("constant"), geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
+    lam = Constant()(geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
     xs, _ = solve_equilibrium(mesh, MAT, lam)
     sel = (mesh.s[mesh.right] > 0.12) & (mesh.s[mesh.right] < 0.48)
     k_dyn = fit_circle(mesh.midline(np.asarray(final.x))[sel])[0]
@@ -139,7 +142,7 @@ def test_damped_dynamics_relaxes_to_the_static_equilibrium():
 
 def test_undamped_dynamics_conserves_momentum_and_energy():
     mesh = make_beam_mesh(BeamGeometry(), 40, 4)
-    act = Actuation("sinusoidal", period=0.2)
+    act = Sinusoidal(period=0.2)
     params = SolidParams(material=MAT, alpha_l=jnp.asarray(0.1), alpha_r=jnp.asarray(0.05),
                          dt=jnp.asarray(1e-4))
     _, status, obs = _solid_run(mesh, params, 20, 100, act)
@@ -148,7 +151,7 @@ def test_undamped_dynamics_conserves_momentum_and_energy():
     # free vibration from a bent shape, no actuation: symplectic Euler keeps the total energy
     # bounded (no drift), with an oscillation that is first order in dt
     x0 = mesh.X + np.stack([0 * mesh.X[:, 0], 0.05 * mesh.X[:, 0] ** 2], 1)
-    step = make_solid_step(mesh, Actuation("constant"))
+    step = make_solid_step(mesh, Constant())
     ones = jnp.ones_like(jnp.asarray(mesh.iso.w))
     energy = lambda s: total_energy(mesh, s.x, MAT, ones) + 0.5 * jnp.sum(mesh.area[:, None] * s.v**2)
     e0 = float(energy(init_solid_state(mesh, x0)))
@@ -179,7 +182,7 @@ def test_inverted_or_diverged_elements_are_flagged():
 
 def test_vmap_over_material():
     mesh = make_beam_mesh(BeamGeometry(), 20, 3)
-    step = make_solid_step(mesh, Actuation("constant"))
+    step = make_solid_step(mesh, Constant())
     Gs = jnp.asarray([500.0, 1000.0, 2000.0])
 
     def run(G):
@@ -210,6 +213,7 @@ def test_bad_input(build, name):
         build()
 
 
+@pytest.mark.slow
 def test_active_bending_cli(capsys):
     from fishjax.cli import main
     import json

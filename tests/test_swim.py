@@ -7,11 +7,14 @@ import numpy as np
 import pytest
 
 from fishjax.cli import main
-from fishjax.swim import SwimSetup, build, preflight, run_swim, swim_metrics
+from fishjax.scene import SwimSetup, build, preflight
+from fishjax.swim import run_swim
+from fishjax.analysis import swim_metrics
 
 TINY = dict(cells_per_length=16, box=(2.0, 1.0), snapshot_every=0.05, chunk=0.01)
 
 
+@pytest.mark.slow
 def test_swim_writes_series_snapshots_and_plots(tmp_path, capsys):
     out = tmp_path / "run.h5"
     assert main(["swim", "--cells-per-length", "16", "--box", "2", "1", "--t-end", "0.1",
@@ -37,6 +40,7 @@ def test_swim_writes_series_snapshots_and_plots(tmp_path, capsys):
         assert (tmp_path / png.split("/")[-1]).stat().st_size > 5000
 
 
+@pytest.mark.slow
 def test_restart_continues_exactly(tmp_path):
     full = run_swim(SwimSetup(t_end=0.1, out=str(tmp_path / "full.h5"), **TINY), progress=False)
     run_swim(SwimSetup(t_end=0.05, out=str(tmp_path / "part.h5"), **TINY), progress=False)
@@ -67,7 +71,7 @@ def test_implicit_default_dt_and_its_preflight_warnings():
     from fishjax.material import Material
     from fishjax.solid import max_frequency
     from fishjax.solid_update import Implicit, ImplicitCG
-    from fishjax.swim import IMPLICIT_DT_OMEGA, default_dt
+    from fishjax.scene import IMPLICIT_DT_OMEGA, default_dt
 
     for name, update in (("implicit", Implicit), ("implicit-cg", ImplicitCG)):
         setup = SwimSetup(**TINY, solid_update=name)
@@ -132,6 +136,7 @@ def test_swim_metrics_ignore_a_failed_runs_frozen_tail():
     assert "two samples" in early["notes"]["all"] and "notes" not in m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("jet", [1.0, -1.0])
 def test_wake_metrics_read_a_synthetic_jet_and_its_vortex_rows(tmp_path, jet):
     """Snapshots replaced by the shear flow u = -jet cos(2 pi (y - y_tail)/ly) e_x (a jet
@@ -140,7 +145,7 @@ def test_wake_metrics_read_a_synthetic_jet_and_its_vortex_rows(tmp_path, jet):
     interpolation error (k h)^2 / 8 = 1.9% at 16 cells per wavelength, and the vortex rows
     have the reverse von Karman signs exactly when jet > 0."""
     from fishjax.grid import Grid
-    from fishjax.swim import wake_metrics
+    from fishjax.analysis import wake_metrics
 
     out = str(tmp_path / "run.h5")
     run_swim(SwimSetup(t_end=0.1, out=out, **{**TINY, "period": 0.1}), progress=False)
@@ -180,7 +185,7 @@ def test_preflight_bound_follows_the_measured_stability_map():
     >= 0.54); scaled down where the map found lower limits: G = 1e4 (< 0.15) and Re = 5000
     (0.42 diverged by t = 1.8); never above the seed's value for softer or more viscous
     scenes."""
-    from fishjax.swim import elastic_dt_omega
+    from fishjax.scene import elastic_dt_omega
 
     assert elastic_dt_omega(1e3, 500.0) == pytest.approx(0.55)
     assert elastic_dt_omega(1e2, 50.0) == pytest.approx(0.55)
@@ -192,6 +197,7 @@ TINY_FLAGS = ["--cells-per-length", "16", "--box", "2", "1", "--snapshot-every",
               "--chunk", "0.01", "--no-plots"]
 
 
+@pytest.mark.slow
 def test_cli_restart_keeps_the_runs_parameters_and_refuses_changes(tmp_path, capsys):
     """A restart continues with the stored alpha0 (not the command line's default), updates
     the run length it records, writes into the file it continues, and refuses a flag that
@@ -216,6 +222,7 @@ def test_cli_restart_keeps_the_runs_parameters_and_refuses_changes(tmp_path, cap
             assert f["series/t"].shape == before and f.attrs["t_end"] == 0.1
 
 
+@pytest.mark.slow
 def test_cli_swim_does_not_overwrite_unless_asked(tmp_path, capsys):
     out = tmp_path / "r.h5"
     args = ["swim", "--t-end", "0.05", "--out", str(out)] + TINY_FLAGS

@@ -8,11 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import fluid
-from ..actuation import Actuation, active_stretch
+from ..actuation import Constant, Sinusoidal
 from ..beam import BeamGeometry, make_beam_mesh
 from ..coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
                         observe, swim_check)
 from ..grid import Grid
+from ..frame import Follow
+from ..kernels import kernel_from_name
 from ..material import Material, total_energy
 from ..rollout import describe, jit_rollout, rollout
 from ..solid import solve_equilibrium
@@ -22,14 +24,17 @@ from .registry import case, result
 
 def small_scene(n_per: int = 32, box=(2.0, 1.0), kernel: str = "peskin4", n_across: int = 3,
                 period: float = 0.5, advection: str = "conservative", fringe=None,
-                kind: str = "sinusoidal", frame: str = "follow", delta: float = 0.4,
+                constant: bool = False, frame=Follow(), delta: float = 0.4,
                 solid_update: str = "explicit", cg_iterations: int = 25):
     """A small coupled scene for invariant checks (the beam of the seed, coarse grid);
-    `solid_update` by name (:func:`fishjax.solid_update.from_name`)."""
+    the seed's actuation law of `period`, or ``constant``;
+    `frame` a :mod:`fishjax.frame` module, `kernel` and `solid_update` by name
+    (:func:`fishjax.kernels.kernel_from_name`, :func:`fishjax.solid_update.from_name`)."""
     grid = Grid(int(box[0] * n_per), int(box[1] * n_per), *box)
     mesh = make_beam_mesh(BeamGeometry(delta=delta), int(1.25 * n_per), n_across)
     flow = fluid.FlowConfig(grid, viscous="explicit", advection=advection, fringe=fringe)
-    return SwimmerConfig(flow=flow, mesh=mesh, actuation=Actuation(kind, period), kernel=kernel,
+    return SwimmerConfig(flow=flow, mesh=mesh, actuation=Constant() if constant else Sinusoidal(period),
+                         kernel=kernel_from_name(kernel),
                          frame=frame, solid_update=from_name(solid_update, cg_iterations))
 
 
@@ -101,7 +106,7 @@ def power_balance(periods: float = 1.0, dt: float = 1e-5, n_per: int = 32,
                "interface_loss": (work - work_fluid) / abs(work), "status": describe(status, dt)}
     return result("power-balance", metrics, {"fluid_mismatch": [0.0, 0.01]},
                   {"periods": periods, "dt": dt, "n_per": n_per, "advection": "skew",
-                   "kernel": config.kernel, "solid_update": solid_update})
+                   "kernel": config.kernel.name, "solid_update": solid_update})
 
 
 @case("relaxation", "An elastic body released from a bent shape in still fluid: total energy "
@@ -111,11 +116,11 @@ def relaxation(dt: float = 2e-5, t_end: float = 0.5, n_per: int = 32,
     """The beam is bent by a constant contraction (Newton, solid only), then released with
     no actuation in fluid at rest. Total energy = fluid kinetic energy (the fictitious fluid
     inside the body included) + elastic energy, sampled every chunk."""
-    config = small_scene(n_per=n_per, kind="constant", solid_update=solid_update,
-                         cg_iterations=cg_iterations)
+    config = small_scene(n_per=n_per, constant=True, frame=Follow(tau=0.5),
+                         solid_update=solid_update, cg_iterations=cg_iterations)
     mesh, geom = config.mesh, config.mesh.geometry
     params = _params(dt=dt, alpha=(0.0, 0.0))
-    lam = active_stretch(Actuation("constant"), geom, mesh.iso.s, mesh.iso.Y, 0.0, 0.1, 0.0)
+    lam = Constant()(geom, mesh.iso.s, mesh.iso.Y, 0.0, 0.1, 0.0)
     xb, _ = solve_equilibrium(mesh, params.material, lam)
     grid = config.flow.grid
     x0 = xb - xb.mean(0) + np.array([grid.lx / 2, grid.ly / 2])
@@ -154,7 +159,7 @@ def cylinder_re100(d_over_h: int = 20, lx: float = 32.0, ly: float = 16.0, t_end
     diffuse interface sits high in C_D)."""
     from ..rigid import cylinder_scene, run_cylinder, shedding_metrics
 
-    config = cylinder_scene(d_over_h, lx, ly, x_c=lx / 4, kernel=kernel)
+    config = cylinder_scene(d_over_h, lx, ly, x_c=lx / 4, kernel=kernel_from_name(kernel))
     times, forces, status, dt = run_cylinder(config, t_end=t_end)
     m = shedding_metrics(times, forces, t_from=0.5 * t_end)
     m["status"] = describe(status, dt)

@@ -33,6 +33,8 @@ import numpy as np
 from .. import fluid
 from ..coupling import SwimmerConfig, SwimParams, init_swim_state, make_swim_step, swim_check
 from ..grid import Grid, _require
+from ..frame import Fixed
+from ..kernels import kernel_from_name
 from ..material import Material, internal_forces
 from ..rollout import describe, jit_rollout, rollout
 from ..solid import max_frequency
@@ -112,8 +114,8 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                            max(1, int(round((y1 - y0) / (spacing * h)))))
     neutral = rho_r == 1.0
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, body_force=True, force_frequency=1.0),
-                           mesh=mesh, actuation=None, kernel=kernel, neutral=neutral,
-                           frame="fixed", solid_update=from_name(solid_update))
+                           mesh=mesh, actuation=None, kernel=kernel_from_name(kernel), neutral=neutral,
+                           frame=Fixed(), solid_update=from_name(solid_update))
     material = Material(G=jnp.asarray(G), K0=jnp.asarray(10 * G))
     sample = 1.0 / SAMPLES_PER_PERIOD
     if dt is None:

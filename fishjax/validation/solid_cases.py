@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..actuation import Actuation, active_stretch, check_amplitudes
+from ..actuation import Constant, check_amplitudes
 from ..beam import BeamGeometry, make_beam_mesh
 from ..material import (Material, deformation_gradient, internal_forces, kirchhoff_stress,
                         strain_energy, total_energy)
@@ -128,15 +128,15 @@ def active_bending(alpha: float = 0.01, element: str = "q1-sri", across=(4, 8, 1
     mesh convergence is banded and the departure from linear theory is reported."""
     check_amplitudes(alpha, 0.0)
     geom = _strip()
-    act = Actuation("constant")
+    act = Constant()
     vals = []
     for m in across:
         mesh = make_beam_mesh(geom, int(20 * m), m, element)
-        lam = active_stretch(act, geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
+        lam = act(geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
         x, _ = solve_equilibrium(mesh, _material(G, K0), lam, n_load=max(1, int(np.ceil(alpha / 0.05))))
         vals.append(_central_curvature(mesh, x) * geom.thickness / max(alpha, 1e-300))
     mesh = make_beam_mesh(geom, int(20 * across[1]), across[1], element)
-    lam = active_stretch(act, geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
+    lam = act(geom, mesh.iso.s, mesh.iso.Y, 0.0, alpha, 0.0)
     x, _ = solve_equilibrium(mesh, _material(G, K0_alt), lam, n_load=max(1, int(np.ceil(alpha / 0.05))))
     k_alt = _central_curvature(mesh, x) * geom.thickness / max(alpha, 1e-300)
     d1, d2 = vals[1] - vals[0], vals[2] - vals[1]
@@ -173,10 +173,10 @@ def mirror_symmetry(alpha: float = 0.15, element: str = "q1-sri", G: float = 1e3
     (0, alpha) up to a rigid motion; the bend turns toward the contracted face."""
     geom = BeamGeometry()
     mesh = make_beam_mesh(geom, 80, 4, element)
-    act = Actuation("constant")
+    act = Constant()
     shapes = []
     for al, ar in ((alpha, 0.0), (0.0, alpha)):
-        lam = active_stretch(act, geom, mesh.iso.s, mesh.iso.Y, 0.0, al, ar)
+        lam = act(geom, mesh.iso.s, mesh.iso.Y, 0.0, al, ar)
         x, _ = solve_equilibrium(mesh, _material(G, K0), lam, n_load=4)
         shapes.append(x)
     m = mesh.n_across + 1

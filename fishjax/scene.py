@@ -1,0 +1,297 @@
+"""A swimming scene from its user-level description: the parameters (:class:`SwimSetup`),
+the factory that builds the low-level configuration and traced parameters from them
+(:func:`build`), the time-step policy (:func:`default_dt`, :func:`stable_dt`) and the
+preflight that refuses or warns before anything compiles (:func:`preflight`).
+
+Both the single-run layer (:mod:`fishjax.swim`) and the closed-loop population layer
+(:mod:`fishjax.tracking`) build their swimmer here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import fluid
+from .actuation import Sinusoidal
+from .beam import BeamGeometry, make_beam_mesh
+from .coupling import SwimmerConfig, SwimParams
+from .grid import Grid, _require
+from .kernels import KERNELS, kernel_from_name
+from .material import Material
+from .params import allowed_range, check_number, check_range
+from .solid import max_frequency
+from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
+
+
+@dataclasses.dataclass
+class SwimSetup:
+    """Every parameter of a swimming run (defaults: the seed's Fig. 3 swimmer, [S]/[R]).
+
+    Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
+    (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2 with the envelope shift of
+    [S] eq. 8, see :meth:`alphas`),
+    `period` T (2 [S]), `first_face` that contracts (``"left"`` [S], or ``"right"``: the
+    mirror start), `delta` (0.4 [S]), `thickness` h (0.05 [R]; the seed's midline
+    implies about 0.03, docs/free_swimming.md; use 108 cells per length with it).
+    Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
+    docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `solid_update`
+    (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
+    `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `dt` (``None``:
+    :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
+    Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
+    nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
+    rollout chunk, the resolution of the time series), `out` (HDF5 path).
+    """
+
+    re: float = 500.0
+    G: float = 1e3
+    K0: float = 1e4
+    alpha0: float = 0.15
+    beta: float = 0.0
+    period: float = 2.0
+    first_face: str = "left"
+    delta: float = 0.4
+    thickness: float = 0.05
+    cells_per_length: int = 64
+    box: tuple = (4.0, 2.0)
+    kernel: str = "peskin4"
+    solid_update: str = "implicit"
+    cg_iterations: int | None = None
+    dt: float | None = None
+    dtype: str = "float32"
+    fringe_width: float = 0.1
+    fringe_strength: float = 20.0
+    t_end: float = 10.0
+    snapshot_every: float = 0.5
+    chunk: float = 0.02
+    out: str = "fishjax-out/swim.h5"
+
+    def check(self) -> None:
+        """Raise ``ValueError`` naming the first field outside its allowed range (by the
+        name the user gave it), before anything is built or compiled."""
+        for name, kind, lo, hi, bounds in _RANGES:
+            value = getattr(self, name)
+            if value is None and name in ("dt", "cg_iterations"):
+                continue
+            if kind is str:
+                ok = isinstance(value, str) and (value in lo if lo else bool(value))
+                _require(ok, name, f"one of {lo}" if lo else "a file path", value)
+            else:
+                check_number(name, value, lo, hi, bounds, integer=kind is int)
+        _require(isinstance(self.box, (tuple, list)) and len(self.box) == 2, "box",
+                 "two lengths (lx, ly)", self.box)
+        for length in self.box:
+            _require(isinstance(length, (int, float)) and not isinstance(length, bool), "box",
+                     "two positive numbers", self.box)
+            check_range("box", float(length), lo=self.thickness, lo_open=True,
+                        allowed=f"two lengths > thickness ({self.thickness:g})")
+
+    def alphas(self) -> tuple[float, float]:
+        """(alpha_L, alpha_R) from alpha0 and beta by the seed's split with its envelope
+        shift (:func:`fishjax.controller.split_bias`; no alpha_max in free swimming): a side
+        that would go below zero is set to 0 and the other to |beta| ([S] eq. 8, S7)."""
+        from .controller import split_bias
+
+        a_l, a_r = split_bias(self.alpha0, self.beta, 1.0)   # float32 unless x64 is on
+        return float(a_l), float(a_r)
+
+
+#: What each :class:`SwimSetup` field means, for the command line's help (units: body
+#: length L, velocity U_c, time L/U_c, stress rho_f U_c^2).
+FIELD_HELP = {
+    "re": "Reynolds number", "G": "shear modulus", "K0": "bulk-like modulus",
+    "alpha0": "contraction amplitude of the active faces",
+    "beta": "left/right bias: alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2",
+    "period": "actuation period T", "first_face": "the face that contracts first",
+    "delta": "active length (L)", "thickness": "beam thickness h (L; the seed does not state it)",
+    "cells_per_length": "grid cells per body length, 1/h_E", "box": "box size LX LY (L)",
+    "kernel": "Eulerian-Lagrangian transfer kernel",
+    "solid_update": "solid sub-problem of the coupled step",
+    "cg_iterations": "CG iterations of implicit-cg, by default from dt",
+    "dt": "time step, by default from the solid's highest frequency within the flow's limits",
+    "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",
+    "fringe_strength": "fringe relaxation rate (1/time)", "t_end": "run length",
+    "snapshot_every": "time between vorticity snapshots",
+    "chunk": "time between time-series samples", "out": "HDF5 output file",
+}
+
+
+def field_help(name: str) -> str:
+    """``meaning (default D; allowed)`` for a :class:`SwimSetup` field."""
+    default = {f.name: f.default for f in dataclasses.fields(SwimSetup)}[name]
+    rng = {r[0]: r[1:] for r in _RANGES}.get(name)
+    if rng is None:
+        allowed = "two lengths > thickness" if name == "box" else None
+    elif rng[0] is str:
+        allowed = f"one of {', '.join(rng[1])}" if rng[1] else None
+    else:
+        allowed = ("an integer " if rng[0] is int else "") + allowed_range(*rng[1:])
+    shown = " ".join(f"{v:g}" for v in default) if isinstance(default, tuple) else default
+    parts = ([] if default is None else [f"default {shown}"]) + ([allowed] if allowed else [])
+    return f"{FIELD_HELP[name]} ({'; '.join(parts)})"
+
+
+#: Allowed values of the fields of :class:`SwimSetup`: (name, type, lo or the choices, hi,
+#: which ends are closed). Geometry that depends on other fields (delta, the head) is
+#: checked by :class:`~fishjax.beam.BeamGeometry`.
+_RANGES = (("re", float, 0, None, "()"), ("G", float, 0, None, "()"),
+           ("K0", float, 0, None, "[]"), ("alpha0", float, 0, 1, "[)"),
+           ("beta", float, -1, 1, "()"), ("period", float, 0, None, "()"),
+           ("first_face", str, ("left", "right"), None, ""),
+           ("delta", float, 0, 0.9, "(]"), ("thickness", float, 0, 1, "()"),
+           ("cells_per_length", int, 8, None, "[]"),
+           ("kernel", str, tuple(KERNELS), None, ""),
+           ("solid_update", str, SOLID_UPDATES, None, ""),
+           ("cg_iterations", int, 1, None, "[]"), ("dt", float, 0, None, "()"),
+           ("dtype", str, ("float32", "float64"), None, ""),
+           ("fringe_width", float, 0, 0.5, "()"),
+           ("fringe_strength", float, 0, None, "()"), ("t_end", float, 0, None, "()"),
+           ("snapshot_every", float, 0, None, "()"), ("chunk", float, 0, None, "()"),
+           ("out", str, None, None, ""))
+
+
+def build(setup: SwimSetup):
+    """``(config, params)`` of a setup; raises ``ValueError`` on bad input."""
+    setup.check()
+    n = setup.cells_per_length
+    lx, ly = setup.box
+    grid = Grid(int(round(lx * n / 2)) * 2, int(round(ly * n / 2)) * 2, float(lx), float(ly))
+    geom = BeamGeometry(thickness=setup.thickness, delta=setup.delta)
+    n_across = max(int(np.ceil(geom.thickness / geom.decay - 1e-9)),
+                   int(round(geom.thickness * n / 0.8)))
+    mesh = make_beam_mesh(geom, int(round(1.25 * n)), n_across)
+    fringe = fluid.Fringe(width=setup.fringe_width, strength=setup.fringe_strength)
+    update = from_name(setup.solid_update, 1)     # the CG count is set below, from dt
+    config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
+                           mesh=mesh, actuation=Sinusoidal(setup.period, setup.first_face),
+                           kernel=kernel_from_name(setup.kernel), solid_update=update)
+    omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
+    dt = setup.dt
+    if dt is None:
+        dt = default_dt(config, setup.re, setup.G, setup.K0, omega)
+    if isinstance(update, ImplicitCG):
+        n_cg = setup.cg_iterations
+        config = dataclasses.replace(config, solid_update=ImplicitCG(
+            cg_iterations_for(dt * omega) if n_cg is None else n_cg))
+    al, ar = setup.alphas()
+    params = SwimParams(re=jnp.asarray(setup.re), dt=jnp.asarray(dt),
+                        material=Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)),
+                        alpha_l=jnp.asarray(al), alpha_r=jnp.asarray(ar))
+    return config, params
+
+
+#: Largest ``dt * omega_max`` the preflight allows for the explicit coupled step at
+#: ``G <= ELASTIC_G_REF``. Measured (benchmarks/stability.py, h_E = 1/64): the smallest limit
+#: over G in {1e2, 1e3} x K0 in {1e3, 1e4, 1e5} is 0.54 (G = 1e3, K0 = 1e3); the seed's
+#: G = 1e3, K0 = 1e4 is stable at 0.6 and unstable at 0.87 in float64; G = 1e2 reaches the
+#: solid-only limit sqrt(2).
+ELASTIC_DT_OMEGA = 0.55
+#: Above this shear modulus the coupled limit falls faster than 1/omega_max (G = 1e4 is
+#: unstable even at dt omega_max = 0.15); the preflight then scales its bound by
+#: ``ELASTIC_G_REF / G``, a conservative guess between the measured points.
+ELASTIC_G_REF = 1e3
+#: Above this Reynolds number less viscous damping lowers the limit (measured over t <= 1:
+#: 1.36 at Re = 50, 0.87 at 500, 0.46 at 5000, where even 0.42 diverges by t = 1.8); the
+#: bound is scaled by ``sqrt(ELASTIC_RE_REF / Re)``, steeper than the measured trend.
+ELASTIC_RE_REF = 500.0
+
+
+def elastic_dt_omega(G: float, re: float) -> float:
+    """The preflight's largest ``dt * omega_max`` for shear modulus G and Reynolds number
+    Re (see ELASTIC_DT_OMEGA, ELASTIC_G_REF, ELASTIC_RE_REF; benchmarks/stability.py)."""
+    return (ELASTIC_DT_OMEGA * min(1.0, ELASTIC_G_REF / G)
+            * min(1.0, (ELASTIC_RE_REF / re) ** 0.5))
+
+
+#: ``dt * omega_max`` of the default time step with the implicit solid update. Measured
+#: (benchmarks/work_precision.py, seed's swimmer, h_E = 1/64, float64): the mean strain
+#: energy is within 2% of its plateau for dt omega_max in [7.4, 14.7] and rises 5% at 29;
+#: below it the body's sub-kernel modes are no longer damped (+7% at 3.7, +14% at 1.8).
+IMPLICIT_DT_OMEGA = 8.0
+#: Below this ``dt * omega_max`` the implicit update leaves sub-kernel modes alive; the
+#: preflight warns.
+IMPLICIT_MIN_DT_OMEGA = 4.0
+#: Conjugate-gradient iterations per unit of ``dt * omega_max`` (the system
+#: ``I + dt^2 K`` has condition number ``1 + (dt omega_max)^2``). Measured: at 7.4, 12
+#: iterations agree with 25 to 0.2% in E and 6 are 45% off; at 14.7, 25 agree with 50 to
+#: 0.1% in E but not in U (19%), so 3 per unit.
+CG_PER_DT_OMEGA = 3.0
+
+
+def cg_iterations_for(dt_omega: float) -> int:
+    """Conjugate-gradient iterations for the implicit solid update at ``dt * omega_max``:
+    ``max(8, ceil(CG_PER_DT_OMEGA * dt omega_max))``."""
+    return max(8, int(np.ceil(CG_PER_DT_OMEGA * dt_omega)))
+
+
+def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: float = 1.0,
+              omega: float | None = None) -> float:
+    """Preflight estimate of the largest stable dt of the coupled step: the smallest of
+    the advective limit ``0.3 h / u_max``, the explicit-viscosity limit ``Re h^2 / 8`` and,
+    for the explicit solid update only, the elastic limit ``elastic_dt_omega(G, Re) /
+    omega_max`` (``omega``: the lumped-mass beam's highest frequency, found by power
+    iteration when not given). The implicit updates are stable for any dt on the solid
+    side."""
+    dt = fluid.stable_dt(config.flow, umax=u_max, re=re, cfl=0.3)
+    if isinstance(config.solid_update, Explicit):
+        if omega is None:
+            omega = max_frequency(config.mesh, Material(G=jnp.asarray(G), K0=jnp.asarray(K0)))
+        dt = min(dt, elastic_dt_omega(G, re) / omega)
+    return dt
+
+
+def default_dt(config: SwimmerConfig, re: float, G: float, K0: float, omega: float) -> float:
+    """The time step a run gets when none is given: ``0.8 x`` :func:`stable_dt` for the
+    explicit solid update; for the implicit ones ``IMPLICIT_DT_OMEGA / omega_max``, at
+    most ``0.8 x`` the flow's limits. The implicit updates are stable far above it (up to
+    the flow's limits), but the coupling's splitting error in U grows with dt
+    (benchmarks/coupled_step.py: at h_E = 1/64, U -24% at dt = 1e-3, -62% at 2e-3 against
+    dt = 2.5e-4), and below it the body's sub-kernel modes are no longer damped."""
+    limit = 0.8 * stable_dt(config, re, G, K0, omega=omega)
+    return limit if isinstance(config.solid_update, Explicit) else min(limit, IMPLICIT_DT_OMEGA / omega)
+
+
+#: Fewest grid cells across the thickness at which the coupled body reaches its solid-only
+#: curvature within 5% in quiescent fluid (both kernels; benchmarks/coupled_bending.py).
+MIN_CELLS_ACROSS = 3.2
+
+
+def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):
+    """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate; warn
+    when the grid has fewer than :data:`MIN_CELLS_ACROSS` cells across the thickness, and,
+    with the implicit solid update, when ``dt omega_max < IMPLICIT_MIN_DT_OMEGA`` or
+    `cg_iterations` is below :func:`cg_iterations_for` it."""
+    across = setup.thickness * setup.cells_per_length
+    if across < MIN_CELLS_ACROSS - 1e-9:
+        need = int(np.ceil(MIN_CELLS_ACROSS / setup.thickness / 2)) * 2
+        warnings.warn(f"cells_per_length = {setup.cells_per_length} gives {across:.2g} cells across "
+                      f"the thickness h = {setup.thickness:g}; the body bends as the muscle model "
+                      f"says only from {MIN_CELLS_ACROSS} (cells_per_length >= {need})")
+    omega = max_frequency(config.mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
+    limit = stable_dt(config, setup.re, setup.G, setup.K0, omega=omega)
+    dt = float(params.dt)
+    if not isinstance(config.solid_update, Explicit):
+        if dt * omega < IMPLICIT_MIN_DT_OMEGA:
+            warnings.warn(f"dt = {dt:.3g} gives dt omega_max = {dt * omega:.2g} < "
+                          f"{IMPLICIT_MIN_DT_OMEGA:g}: the implicit solid update no longer damps "
+                          f"the body's sub-kernel modes and the strain energy carries them "
+                          f"(+7% at 3.7, docs/method.md 3.4); dt >= {IMPLICIT_MIN_DT_OMEGA / omega:.3g} "
+                          f"is better")
+    if isinstance(config.solid_update, ImplicitCG):
+        need = cg_iterations_for(dt * omega)
+        if config.solid_update.iterations < need:
+            warnings.warn(f"cg_iterations = {config.solid_update.iterations} is below the {need} that "
+                          f"dt omega_max = {dt * omega:.2g} needs; the solid update is not converged")
+    if dt > limit:
+        msg = (f"dt = {dt:.3g} is above the estimated stable limit {limit:.3g} of this scene "
+               f"(CFL and viscous limits, and elastic 1/omega_max for the explicit solid "
+               f"update); lower dt or pass "
+               f"--allow-unstable-dt to run anyway")
+        if strict:
+            raise ValueError(msg)
+        warnings.warn(msg)
+    return limit

@@ -1,0 +1,130 @@
+"""The tracking task of the seed's optimisation ([S] section 3.2): its run configuration
+(:data:`PRESETS`, :func:`tracking_setup`, checked by :func:`check_tracking_setup` before
+anything compiles) and the closed-loop scene it describes (:func:`tracking_scene`), built
+on the swimmer of :mod:`fishjax.scene`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import h5py
+
+from .controller import ControllerConfig
+from .grid import _require
+from .params import check_known, check_number
+from .population import TrackingScene
+from .scene import SwimSetup, build, preflight
+from .target import TARGETS, target_from_config
+
+
+PRESETS = {
+    # end to end on 2 CPU cores in minutes: a smoke-scale optimisation at the coarsest
+    # resolution that passes the quasi-static bending check (h_E = 1/64), short runs with
+    # the start-up gates scaled down, a small box
+    "quick": dict(pop_size=8, n_gen=3, t_end=3.0, t_forward=1.0, t_heading=2.0,
+                  box=(3.0, 1.5), cells_per_length=64),
+    # the reduced study this CPU runs in about 10 minutes a scene
+    # (benchmarks/tracking_study.py): the seed's gates at 2 and 4, five periods of control
+    "study": dict(pop_size=8, n_gen=3, t_end=12.0, t_forward=2.0, t_heading=4.0,
+                  box=(3.0, 1.5), cells_per_length=64),
+    # the seed's scale [S]: population 64, 50 generations, t = 80, gates at 2 and 4
+    "paper": dict(pop_size=64, n_gen=50, t_end=80.0, t_forward=2.0, t_heading=4.0,
+                  box=(6.0, 6.0), cells_per_length=64),
+}
+
+
+def tracking_setup(preset: str = "quick", **overrides) -> dict:
+    """The full run configuration of a preset with overrides (every key documented in
+    :func:`tracking_scene`)."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {preset!r}")
+    cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
+               target="straight", target_speed=0.2, target_amplitude=2.0,
+               target_offset=(1.0, 0.0), kernel="peskin4",
+               solid_update="implicit", dtype="float32", dt=None, seed=0, preset=preset)
+    cfg.update(PRESETS[preset])
+    check_known("optimisation settings", overrides, cfg)
+    cfg.update(overrides)
+    cfg["box"] = list(cfg["box"])
+    cfg["target_offset"] = list(cfg["target_offset"])
+    check_tracking_setup(cfg)
+    return cfg
+
+
+def run_setup(path: str, **overrides) -> dict:
+    """The run configuration stored in a run file (its preset's settings as the run used
+    them, dt included), with overrides; ``ValueError`` for a file that is not a run file."""
+    try:
+        with h5py.File(path, "r") as f:
+            stored = json.loads(f.attrs["config_json"])
+    except (OSError, KeyError) as e:
+        raise ValueError(f"{path} is not a readable fishjax run file ({e})") from None
+    keys = set(tracking_setup(stored.get("preset", "quick"))) - {"preset"}
+    return tracking_setup(stored.get("preset", "quick"),
+                          **{**{k: stored[k] for k in keys if k in stored}, **overrides})
+
+
+#: Meaning and allowed values of the run's own settings, for the command line's help (the
+#: swimmer's settings are described by :data:`fishjax.scene.FIELD_HELP`).
+SETTING_HELP = {
+    "pop_size": "population size (an integer >= 3)", "n_gen": "generations (an integer >= 1)",
+    "seed": "random seed (an integer >= 0)", "t_end": "rollout length of each genome (> 0)",
+    "target": "target path: straight or sinusoidal", "target_speed": "target speed (>= 0)",
+    "target_amplitude": "amplitude of the sinusoidal target (>= 0)",
+    "alpha_max": "largest contraction amplitude the controllers may set (> 0)",
+    "dt_c": "control interval (> 0; the seed's 0.01)",
+    "t_forward": "time the position loop switches on (>= 0)",
+    "t_heading": "time the heading loop switches on (>= 0)",
+    "target_offset": "the target's start relative to the swimmer's CoM (L)",
+}
+
+
+def check_tracking_setup(cfg: dict) -> None:
+    """Raise ``ValueError`` naming the first setting outside its range, before any worker
+    starts or anything compiles: the run's own settings here, the swimmer's through
+    :meth:`fishjax.scene.SwimSetup.check` and the preflight's stability bound on dt."""
+    for name, lo, bounds, integer in (("pop_size", 3, "[]", True),   # one per objective at least
+                                      ("n_gen", 1, "[]", True), ("seed", 0, "[]", True),
+                                      ("t_end", 0, "()", False), ("dt_c", 0, "()", False),
+                                      ("alpha_max", 0, "()", False),
+                                      ("target_speed", 0, "[]", False),
+                                      ("target_amplitude", 0, "[]", False)):
+        check_number(name, cfg[name], lo, None, bounds, integer)
+    _require(cfg["target"] in TARGETS, "target", f"one of {tuple(TARGETS)}", cfg["target"])
+    setup, swimmer, params = _swim_setup(cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")             # the preflight's advice; its refusal stays
+        preflight(setup, swimmer, params)
+
+
+def tracking_scene(cfg: dict):
+    """The closed-loop scene of a run configuration and its time step: ``(TrackingScene,
+    dt)``, dt lowered so that a control interval is a whole number of steps. Builds the
+    mesh and operators; compiles nothing.
+
+    Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
+    `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
+    `target_amplitude`, `target_offset`,
+    `box`, `cells_per_length`, `kernel`, `solid_update`, `dtype`, `dt` (None:
+    :func:`fishjax.scene.default_dt`).
+    """
+    _, swimmer, params = _swim_setup(cfg)
+    steps = max(1, int(math.ceil(cfg["dt_c"] / float(params.dt))))
+    ctrl = ControllerConfig(alpha_max=cfg["alpha_max"], period=cfg["period"], dt_c=cfg["dt_c"],
+                            t_forward=cfg["t_forward"], t_heading=cfg["t_heading"])
+    scene = TrackingScene(swimmer=swimmer, controller=ctrl, target=target_from_config(cfg),
+                          target_offset=tuple(cfg["target_offset"]), t_end=cfg["t_end"],
+                          steps_per_control=steps)
+    return scene, cfg["dt_c"] / steps
+
+
+def _swim_setup(cfg: dict):
+    """``(SwimSetup, SwimmerConfig, SwimParams)`` of a run configuration's swimmer."""
+    setup = SwimSetup(re=cfg["re"], G=cfg["G"], K0=cfg["K0"], period=cfg["period"],
+                      delta=cfg["delta"], cells_per_length=cfg["cells_per_length"],
+                      box=tuple(cfg["box"]), kernel=cfg["kernel"], dtype=cfg["dtype"],
+                      solid_update=cfg["solid_update"], dt=cfg["dt"], alpha0=0.0)
+    return (setup,) + build(setup)
