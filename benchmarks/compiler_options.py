@@ -1,5 +1,5 @@
 """What fishjax's CPU compiler options buy: ``jax.jit`` against ``fishjax.jit_rollout``
-(region-based copy insertion, :data:`fishjax.rollout.CPU_COMPILER_OPTIONS`) on the same
+(region-based copy insertion, :data:`fishjax.runner.CPU_COMPILER_OPTIONS`) on the same
 scan, in this process pinned to one core (as the command line runs one simulation).
 
     python benchmarks/compiler_options.py      # about 2 minutes on 2 cores
@@ -62,7 +62,7 @@ def measure() -> list[dict]:
     import jax
     import numpy as np
 
-    from fishjax.rollout import jit_rollout
+    from fishjax.runner import jit_rollout
 
     records = []
     for name, cells, steps, body, state, leaf in cases():

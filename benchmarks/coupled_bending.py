@@ -37,7 +37,7 @@ from fishjax.grid import Grid  # noqa: E402
 from fishjax.frame import Fixed  # noqa: E402
 from fishjax.kernels import kernel_from_name  # noqa: E402
 from fishjax.material import Material  # noqa: E402
-from fishjax.rollout import describe, rollout  # noqa: E402
+from fishjax.runner import describe, rollout  # noqa: E402
 from fishjax.solid import fit_circle, max_frequency, solve_equilibrium  # noqa: E402
 from fishjax.solid_update import Explicit  # noqa: E402
 

@@ -60,7 +60,7 @@ def timing():
     import jax
     from fishjax import fluid
     from fishjax.coupling import init_swim_state, make_swim_step
-    from fishjax.rollout import jit_rollout
+    from fishjax.runner import jit_rollout
     from fishjax.scene import SwimSetup, build
 
     def ms(step, state, params, n=200, reps=3):
@@ -107,7 +107,7 @@ ACC_EXTRA = {(128, 0.05, 0.15): (160, 92), (64, 0.05, 0.15): (46,)}   # 92, 46: 
 def accuracy():
     import numpy as np
     from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
-    from fishjax.rollout import describe, jit_rollout, rollout
+    from fishjax.runner import describe, jit_rollout, rollout
     from fishjax.scene import SwimSetup, build
     from fishjax.analysis import swim_metrics
 

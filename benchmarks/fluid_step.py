@@ -42,7 +42,7 @@ import scipy.fft as sfft
 
 from fishjax import fluid
 from fishjax.grid import Grid
-from fishjax.rollout import jit_rollout
+from fishjax.runner import jit_rollout
 from fishjax.validation.flow_cases import random_solenoidal
 from fishjax.workers import idlest_core, pinned_popen, usable_cores
 

@@ -90,7 +90,7 @@ def profile():
 
     jax.config.update("jax_enable_x64", True)
     from fishjax.coupling import make_swim_step, swim_check
-    from fishjax.rollout import jit_rollout, rollout
+    from fishjax.runner import jit_rollout, rollout
     from fishjax.validation.fsi_cases import (SAMPLES_PER_PERIOD, SLAB_FACES, SLAB_PARAMETERS,
                                               slab_amplitude, slab_scene)
 

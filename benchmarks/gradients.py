@@ -45,7 +45,7 @@ def measure(kind: str, t_end: float, batch: int, checkpoint: int | None) -> dict
     from fishjax.gradients import default_checkpoint, make_objective_jacobian
     from fishjax.tracking import run_setup, tracking_scene
     from fishjax.population import make_tracking_rollout
-    from fishjax.rollout import jit_rollout
+    from fishjax.runner import jit_rollout
 
     with h5py.File(RUN, "r") as f:
         X = np.asarray(f["X"][-1], float)[:batch]

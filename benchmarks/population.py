@@ -51,7 +51,7 @@ def main():
     from fishjax.evaluation import make_population_evaluator
     from fishjax.tracking import tracking_scene, tracking_setup
     from fishjax.population import make_tracking_rollout
-    from fishjax.rollout import jit_rollout
+    from fishjax.runner import jit_rollout
     from fishjax.workers import usable_cores
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section

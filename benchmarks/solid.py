@@ -28,7 +28,7 @@ jax.config.update("jax_enable_x64", True)
 from fishjax.actuation import Sinusoidal  # noqa: E402
 from fishjax.beam import BeamGeometry, make_beam_mesh  # noqa: E402
 from fishjax.material import Material, internal_forces  # noqa: E402
-from fishjax.rollout import OK, rollout  # noqa: E402
+from fishjax.runner import OK, rollout  # noqa: E402
 from fishjax.solid import (SolidParams, init_solid_state, make_solid_step, max_frequency,  # noqa: E402
                            solid_check)
 

@@ -46,7 +46,7 @@ import numpy as np
 
 from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
 from fishjax.material import Material
-from fishjax.rollout import describe, rollout
+from fishjax.runner import describe, rollout
 from fishjax.solid import max_frequency
 from fishjax.scene import SwimSetup, build, elastic_dt_omega
 

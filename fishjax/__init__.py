@@ -20,7 +20,7 @@ Each module holds one concept; the layer order is in docs/architecture.md:
   closed-loop rollouts of PID genomes, the tracking task and its presets, population
   evaluation, U-NSGA-III with a resumable log, one worker process per CPU core, the
   seed's figures from a run;
-- :mod:`fishjax.rollout`: chunked scans with blow-up detection;
+- :mod:`fishjax.runner`: chunked scans with blow-up detection;
 - :mod:`fishjax.validation`: exact-solution and invariant checks.
 """
 
@@ -30,7 +30,7 @@ from .grid import Grid as Grid
 from .fluid import (FlowConfig as FlowConfig, FlowParams as FlowParams, FlowState as FlowState,
                     Fringe as Fringe, init_flow_state as init_flow_state,
                     make_flow_step as make_flow_step, project as project)
-from .rollout import (Status as Status, rollout as rollout, describe as describe,
+from .runner import (Status as Status, rollout as rollout, describe as describe,
                       jit_rollout as jit_rollout)
 from .beam import BeamGeometry as BeamGeometry, make_beam_mesh as make_beam_mesh
 from .material import Material as Material

@@ -36,7 +36,11 @@ def _validate(args, extra) -> int:
             print(f"{name:24s} {c.summary}")
         return 0
     if args.case not in CASES:
-        print(f"fishjax validate: unknown case {args.case!r}; `fishjax validate --list` "
+        import difflib
+
+        near = difflib.get_close_matches(args.case, list(CASES), n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        print(f"fishjax validate: unknown case {args.case!r}{hint}; `fishjax validate --list` "
               f"names the cases", file=sys.stderr)
         return 2
     c = CASES[args.case]

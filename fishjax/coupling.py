@@ -38,7 +38,7 @@ from .grid import _require
 from .kernels import Kernel, Peskin4, check_kernel, interpolate, spread, stencil
 from .material import Material, jacobians, strain_energy
 from .params import cast_floats, check_positive, check_range
-from .rollout import CFL, INVERTED, NONFINITE, SOLVE, first_failure
+from .runner import CFL, INVERTED, NONFINITE, SOLVE, first_failure
 from .frame import FRAMES, Follow
 from .solid_update import Explicit, Implicit, ImplicitCG, Inertia
 
@@ -62,7 +62,7 @@ class SwimmerConfig(eqx.Module):
     - `solid_update`: a :mod:`fishjax.solid_update` module: ``Implicit()`` (default, any
       ``rho_r``), ``ImplicitCG(iterations)`` (``rho_r = 1`` only) or ``Explicit()``.
       The implicit updates trade an interface loss (the body-side work exceeds the work
-      done on the fluid: 13%, 10%, 8% at h_E = 1/32, 1/48, 1/64 in the power-balance case
+      done on the fluid: 12.9%, 9.7%, 7.1% at h_E = 1/32, 1/48, 1/64 in the power-balance case
       at dt omega_max = 8) for stability at any dt.
     """
 
@@ -198,8 +198,8 @@ def active_field(config: SwimmerConfig, t, alpha_l, alpha_r):
     return config.actuation(config.mesh.geometry, q.s, q.Y, t, alpha_l, alpha_r)
 
 
-def _cast(lam_a, dtype):
-    return None if lam_a is None else lam_a.astype(dtype)
+def _cast(stretch, dtype):
+    return None if stretch is None else stretch.astype(dtype)
 
 
 def make_swim_step(config: SwimmerConfig):
@@ -213,21 +213,21 @@ def make_swim_step(config: SwimmerConfig):
         fs, dt = state.flow, p.dt
         dv = jnp.asarray(mesh.area, dtype)
         t1 = (fs.n + 1) * dt
-        st = stencil(config.kernel, grid, state.x, fs.x0)
-        lam_a = _cast(active_field(config, t1, p.alpha_l, p.alpha_r), dtype)
+        weights = stencil(config.kernel, grid, state.x, fs.x0)
+        stretch = _cast(active_field(config, t1, p.alpha_l, p.alpha_r), dtype)
         inertia = None if config.neutral else Inertia(p.rho_r, p.froude, p.gravity)
         # 1. fluid predictor with the previous multiplier as a body force
-        u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(st, grid, state.lam, dv))
+        u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(weights, grid, state.lam, dv))
         # 2. solid sub-problem at the nodes
-        v, lam, x, residual = update(mesh, p.material, lam_a, state.x, state.v, state.lam,
-                                     interpolate(st, u_star), dt, dv, inertia)
+        v, lam, x, residual = update(mesh, p.material, stretch, state.x, state.v, state.lam,
+                                     interpolate(weights, u_star), dt, dv, inertia)
         # 3. fluid correction with the same weights
-        u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
+        u_new = u_star + dt * spread(weights, grid, lam - state.lam, dv)
         # 4. frame
         frame_u = config.frame(fs.frame_u, v, dv, dt, config.period)
         power = jnp.sum(dv[:, None] * lam * v)
-        power_fluid = jnp.sum(dv[:, None] * lam * interpolate(st, 0.5 * (fs.u + u_new)))
-        energy = strain_energy(mesh, x, p.material, lam_a)
+        power_fluid = jnp.sum(dv[:, None] * lam * interpolate(weights, 0.5 * (fs.u + u_new)))
+        energy = strain_energy(mesh, x, p.material, stretch)
         acc = state.acc
         acc = Accumulators(work=acc.work + dt * power,
                            work_pos=acc.work_pos + dt * jnp.maximum(power, 0.0),
@@ -271,13 +271,13 @@ def observe(config: SwimmerConfig):
         dv = jnp.asarray(mesh.area, dtype)
         m = jnp.sum(dv)
         t = state.flow.n * p.dt
-        lam_a = _cast(active_field(config, t, p.alpha_l, p.alpha_r), dtype)
+        stretch = _cast(active_field(config, t, p.alpha_l, p.alpha_r), dtype)
         ends = ({"head": jnp.mean(state.x[mesh.head_face], 0),
                  "tail": jnp.mean(state.x[mesh.tail_face], 0)} if beam else {})
         return {"t": t,
                 "com": jnp.sum(dv[:, None] * state.x, 0) / m,
                 "u_com": jnp.sum(dv[:, None] * state.v, 0) / m, **ends,
-                "strain_energy": strain_energy(mesh, state.x, p.material, lam_a),
+                "strain_energy": strain_energy(mesh, state.x, p.material, stretch),
                 "power": jnp.sum(dv[:, None] * state.lam * state.v),
                 "work": state.acc.work, "work_pos": state.acc.work_pos,
                 "work_fluid": state.acc.work_fluid,

@@ -17,7 +17,7 @@ from .diagnostics import flow_check, kinetic_energy, max_divergence, vorticity
 from .grid import Grid, _require
 from .io import write_series
 from .params import check_positive
-from .rollout import describe, jit_rollout, rollout
+from .runner import describe, jit_rollout, rollout
 
 
 def double_shear_layer(grid: Grid, rho: float = 30.0, delta: float = 0.05):

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 
 from .fluid import curl, divergence
 from .grid import Grid
-from .rollout import CFL, NONFINITE, first_failure
+from .runner import CFL, NONFINITE, first_failure
 
 
 def vorticity(u, grid: Grid):

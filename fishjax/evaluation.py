@@ -31,7 +31,7 @@ def local_evaluator(cfg: dict):
 
     from .controller import check_gains
     from .population import make_tracking_rollout
-    from .rollout import jit_rollout
+    from .runner import jit_rollout
 
     scene, dt = tracking_scene(cfg)
     batched = jit_rollout(jax.vmap(make_tracking_rollout(scene), in_axes=(0, None, None, None, None)))

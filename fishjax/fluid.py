@@ -400,7 +400,7 @@ def make_flow_step(config: FlowConfig):
     """Build the pure flow step ``step(state, params) -> state`` for a static config.
 
     One step: fringe relaxation (if any), AB2 tendency, predictor with exact projection,
-    frame advance (see :class:`FlowState`). Jit it, or scan it with :func:`fishjax.rollout.rollout`.
+    frame advance (see :class:`FlowState`). Jit it, or scan it with :func:`fishjax.runner.rollout`.
     """
 
     def step(state: FlowState, params: FlowParams) -> FlowState:

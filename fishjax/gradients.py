@@ -6,7 +6,7 @@ closed-loop rollout, and what they say about a front (docs/gradients.md).
   (``jax.jacrev``, three cotangents through a checkpointed forward pass); ``vmap`` turns
   it into a population's Jacobians in one call (:func:`jacobian_evaluator`). A member
   whose rollout failed, or whose Jacobian is not finite, is flagged
-  (:data:`fishjax.rollout.GRADIENT`) and its Jacobian zeroed; its batch-mates are
+  (:data:`fishjax.runner.GRADIENT`) and its Jacobian zeroed; its batch-mates are
   untouched.
 - :func:`pareto_stationarity`: the smallest norm of a convex combination of the three
   (bound-projected, normalised) gradients, ``min_{lam in simplex} |sum_i lam_i g_i|``:
@@ -35,7 +35,7 @@ import numpy as np
 
 from .grid import _require
 from .population import TrackingScene, make_tracking_rollout
-from .rollout import GRADIENT, OK, Status
+from .runner import GRADIENT, OK, Status
 
 MODES = ("forward", "reverse")
 METHODS = ("mgd", "weighted", "chebyshev")
@@ -77,7 +77,7 @@ def make_objective_jacobian(scene: TrackingScene, mode: str = "forward",
     ``None`` picks :func:`default_checkpoint` for states of `dtype`; see
     :func:`fishjax.population.make_tracking_rollout`). Pure and vmappable over every
     argument. ``status`` is the rollout's; a healthy rollout with a non-finite Jacobian
-    gets code :data:`~fishjax.rollout.GRADIENT` at its last step. A flagged member's ``J``
+    gets code :data:`~fishjax.runner.GRADIENT` at its last step. A flagged member's ``J``
     is zero.
     """
     _require(mode in MODES, "mode", f"one of {MODES}", mode)
@@ -108,7 +108,7 @@ def jacobian_evaluator(cfg: dict, mode: str = "forward", checkpoint: int | None 
     compiled once per N; ``jacobian.dt``, ``.scene``, ``.mode`` say what it runs."""
     from .controller import check_gains
     from .tracking import tracking_scene
-    from .rollout import jit_rollout
+    from .runner import jit_rollout
 
     scene, dt = tracking_scene(cfg)
     dtype = jnp.dtype(cfg["dtype"])

@@ -138,22 +138,22 @@ def _extend(u, e: int):
     return jnp.concatenate([u, u[:, :, :e]], axis=2)
 
 
-def interpolate(st: Stencil, u):
+def interpolate(weights: Stencil, u):
     """``I[u]`` at the points: node field (2, nx, ny) -> (Nl, 2)."""
-    w = st.width
-    windows = jax.lax.gather(_extend(u, w - 1), st.base, _GATHER, (2, w, w),
+    w = weights.width
+    windows = jax.lax.gather(_extend(u, w - 1), weights.base, _GATHER, (2, w, w),
                              mode="promise_in_bounds")                   # (Nl, 2, W, W)
-    return jnp.einsum("lcuv,lu,lv->lc", windows, st.wx, st.wy)
+    return jnp.einsum("lcuv,lu,lv->lc", windows, weights.wx, weights.wy)
 
 
-def spread(st: Stencil, grid: Grid, lam, dv):
+def spread(weights: Stencil, grid: Grid, lam, dv):
     """``S[lam]``: point force densities (Nl, 2) with quadrature weights ``dv`` (Nl,) ->
     node force density (2, nx, ny)."""
-    w, nx, ny = st.width, grid.nx, grid.ny
+    w, nx, ny = weights.width, grid.nx, grid.ny
     amp = lam * (dv / grid.cell_area)[:, None]
-    upd = amp[:, :, None, None] * st.wx[:, None, :, None] * st.wy[:, None, None, :]
+    upd = amp[:, :, None, None] * weights.wx[:, None, :, None] * weights.wy[:, None, None, :]
     z = jnp.zeros((2, nx + w - 1, ny + w - 1), lam.dtype)
-    z = jax.lax.scatter_add(z, st.base, upd, _SCATTER, mode="promise_in_bounds")
+    z = jax.lax.scatter_add(z, weights.base, upd, _SCATTER, mode="promise_in_bounds")
     # fold the extension back: slices and zero pads that XLA fuses into one pass
     pad = lambda a, px, py: jnp.pad(a, ((0, 0), (0, px), (0, py)))
     e = w - 1

@@ -30,7 +30,7 @@ import numpy as np
 from .controller import GAIN_NAMES
 from .io import VERSION, label
 from .population import OBJECTIVES, PENALTY
-from .rollout import REASONS
+from .runner import REASONS
 
 #: Axis labels of the three objectives ([S] eqs. 12-14).
 OBJECTIVE_LABELS = ("tracking error e (L + rad)", "cost of transport C_ot (rho_f U_c^2 L)",

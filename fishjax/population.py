@@ -4,7 +4,7 @@ pure function that ``vmap`` turns into a batched population evaluation.
 A rollout runs ``n_control`` control intervals; in each, the controller measures the
 swimmer (CoM, head, tail) against the target, sets ``(alpha_L, alpha_R)`` (zero-order
 hold) and the coupled step advances ``steps_per_control`` times. Health is checked every
-control interval with :func:`fishjax.rollout.rollout`: a diverged member is frozen, flagged
+control interval with :func:`fishjax.runner.rollout`: a diverged member is frozen, flagged
 with its step, and reported with objectives :data:`PENALTY` so an optimiser treats it as
 infeasible; the other members of its batch are untouched.
 
@@ -28,7 +28,7 @@ from .target import Sinusoidal, Straight
 from .coupling import SwimmerConfig, SwimParams, init_swim_state, make_swim_step, swim_check
 from .grid import _require
 from .material import Material
-from .rollout import Status, rollout
+from .runner import Status, rollout
 
 PENALTY = 1e6
 OBJECTIVES = ("tracking_error", "cost_of_transport", "strain_energy")

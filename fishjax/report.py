@@ -80,8 +80,15 @@ def summarize(path) -> dict:
             "X": Xn, "F": Fn, "trivial_mask": trivial}
 
 
+def _points(ax) -> int:
+    """How many points the scatter plots of ``ax`` draw."""
+    return int(sum(len(c.get_offsets()) for c in ax.collections))
+
+
 def make_report(path, out_dir=None, trajectories=False) -> dict:
-    """Write the figures next to the run file (or into ``out_dir``); returns the summary."""
+    """Write the figures next to the run file (or into ``out_dir``); returns the summary,
+    with ``files`` (the PNGs) and ``drawn`` (what they show: points per Pareto panel, the
+    correlation bars' heights, points on the k_p panel)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,6 +129,7 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
                         label=f"refined, best step ({refined['config']['method']}): {len(end)}")
         scatter(ax2, F[:, a], F[:, b])
         ax2.set(xlabel=lab[a], ylabel=lab[b])
+    drawn = {"pareto": [_points(a) for a in fig.axes if a.collections and a.get_label() != "<colorbar>"]}
     fig.suptitle(f"non-dominated controllers over all generations ({len(F)} of "
                  f"{s['evaluated']} evaluated, {s['infeasible']} infeasible)")
     fig.tight_layout()
@@ -140,6 +148,7 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     ax.axhline(0, color="k", lw=0.5)
     ax.set(ylim=(-1.05, 1.05), ylabel="Pearson rho", title="objective correlations")
     ax.legend(fontsize=7)
+    drawn["correlations"] = [float(p.get_height()) for p in ax.patches]
     fig.tight_layout()
     files["correlations"] = os.path.join(out_dir, "correlations.png")
     fig.savefig(files["correlations"], dpi=110)
@@ -153,6 +162,7 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
                    label="error of a swimmer that stays put")
     ax.set(xlabel=lab[0], ylabel="k_p,position (gain)")
     ax.legend(fontsize=7)
+    drawn["kp_vs_error"] = _points(ax)
     fig.tight_layout()
     files["kp_vs_error"] = os.path.join(out_dir, "kp_vs_error.png")
     fig.savefig(files["kp_vs_error"], dpi=110)
@@ -161,6 +171,7 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
         files["trajectories"] = _trajectories(s, out_dir)
     summary = {k: v for k, v in s.items() if k not in ("X", "F", "trivial_mask")}
     summary["files"] = files
+    summary["drawn"] = drawn
     if refined is not None:
         summary["refined"] = {**{k: refined["config"][k] for k in ("method", "steps", "mode")},
                               "steps_logged": len(refined["F"]) - 1,
@@ -180,7 +191,7 @@ def _trajectories(s, out_dir):
 
     from .tracking import tracking_scene
     from .population import make_tracking_rollout
-    from .rollout import jit_rollout
+    from .runner import jit_rollout
 
     cfg, F, X, triv = s["config"], s["F"], s["X"], s["trivial_mask"]
     best = int(np.argmin(F[:, 0]))

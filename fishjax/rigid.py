@@ -115,10 +115,10 @@ def make_rigid_step(config: RigidConfig):
         p = cast_floats(p, state.x.dtype)
         fs, dt = state.flow, p.dt
         dv = jnp.asarray(config.body.weights, state.x.dtype)
-        st = stencil(config.kernel, grid, state.x, fs.x0)
-        u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(st, grid, state.lam, dv))
-        lam = (p.velocity - interpolate(st, u_star)) / dt + state.lam
-        u_new = u_star + dt * spread(st, grid, lam - state.lam, dv)
+        weights = stencil(config.kernel, grid, state.x, fs.x0)
+        u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(weights, grid, state.lam, dv))
+        lam = (p.velocity - interpolate(weights, u_star)) / dt + state.lam
+        u_new = u_star + dt * spread(weights, grid, lam - state.lam, dv)
         return RigidState(flow=fluid.advance(fs, u_new, g, dt), x=state.x + dt * p.velocity,
                           lam=lam)
 
@@ -150,7 +150,7 @@ def run_cylinder(config: RigidConfig, re: float = 100.0, t_end: float = 200.0, c
                  sample_every: float = 0.05, dtype: str = "float32", seed: int = 0):
     """Flow past the fixed cylinder from a uniform stream with a small transverse kick
     (to trigger shedding). Returns ``(times, forces (T, 2), status)``."""
-    from .rollout import jit_rollout, rollout
+    from .runner import jit_rollout, rollout
     from .diagnostics import flow_check
 
     grid = config.flow.grid

@@ -25,7 +25,7 @@ from .grid import _require
 from .material import Material, element_tangents, internal_forces, jacobians, total_energy
 from .mesh import FEMesh
 from .params import check_positive, check_range
-from .rollout import INVERTED, NONFINITE, first_failure
+from .runner import INVERTED, NONFINITE, first_failure
 
 
 # ------------------------------------------------------------------------------------

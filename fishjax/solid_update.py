@@ -3,8 +3,9 @@
 ``u*_l = I[u*](X^n)`` (step 2 of :mod:`fishjax.coupling`).
 
 Each update is a small static module chosen on :class:`~fishjax.coupling.SwimmerConfig`
-(``solid_update=Implicit()``). Called with the body's state (nodes ``x``, velocities
-``v``), the multiplier ``lam`` applied to the fluid and the interpolated predictor
+(``solid_update=Implicit()``). Called with the active stretch ``stretch`` (``lambda_a`` at
+the quadrature points, ``None`` for a passive body), the body's state (nodes ``x``,
+velocities ``v``), the multiplier ``lam`` applied to the fluid and the interpolated predictor
 velocity ``us``, it returns ``(V^{n+1}, lam^{n+1}, X^{n+1}, residual)``, ``residual`` the
 relative residual of its linear solve (0 where it has none), a health value of the
 rollout (:func:`fishjax.coupling.swim_check`).
@@ -72,9 +73,9 @@ class Explicit(eqx.Module):
 
     neutral_only = False
 
-    def __call__(self, mesh: FEMesh, material: Material, lam_a, x, v, lam, us, dt, dv,
+    def __call__(self, mesh: FEMesh, material: Material, stretch, x, v, lam, us, dt, dv,
                  inertia: Inertia | None = None):
-        f_e = internal_forces(mesh, x, material, lam_a) / dv[:, None]
+        f_e = internal_forces(mesh, x, material, stretch) / dv[:, None]
         if inertia is None:
             v_new = us + dt * (f_e - lam)
             lam_new = f_e
@@ -101,8 +102,8 @@ class ImplicitCG(eqx.Module):
         _require(isinstance(self.iterations, int) and self.iterations >= 1, "cg_iterations",
                  "an integer >= 1", self.iterations)
 
-    def __call__(self, mesh, material, lam_a, x, v, lam, us, dt, dv, inertia=None):
-        force = lambda y: internal_forces(mesh, y, material, lam_a) / dv[:, None]
+    def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None):
+        force = lambda y: internal_forces(mesh, y, material, stretch) / dv[:, None]
         f_e = force(x)
         stiff = lambda w: -jax.jvp(force, (x,), (w,))[1]
         b = us + dt * (f_e - lam)
@@ -120,9 +121,9 @@ class Implicit(eqx.Module):
     tolerance: float = 1e-3
     neutral_only = False
 
-    def __call__(self, mesh, material, lam_a, x, v, lam, us, dt, dv, inertia=None):
+    def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None):
         pattern = _pattern(mesh)
-        f_e = internal_forces(mesh, x, material, lam_a) / dv[:, None]
+        f_e = internal_forces(mesh, x, material, stretch) / dv[:, None]
         mass = jnp.repeat(dv, 2).reshape(pattern.n, pattern.b)
         rhs = us + dt * (f_e - lam)
         if inertia is None:
@@ -131,7 +132,7 @@ class Implicit(eqx.Module):
             rho = inertia.rho_r
             diag = rho * mass
             rhs = rhs + (rho - 1) * (v + dt * inertia.froude * inertia.gravity)
-        D, U = blocktri.assemble(pattern, dt**2 * element_tangents(mesh, x, material, lam_a),
+        D, U = blocktri.assemble(pattern, dt**2 * element_tangents(mesh, x, material, stretch),
                                  diag.ravel())
         r = mass * rhs.reshape(mass.shape)
         vb = blocktri.solve(D, U, r)

@@ -20,7 +20,7 @@ from .coupling import (SwimmerConfig, SwimParams, SwimState, init_swim_state,
 from .diagnostics import vorticity
 from .io import VERSION, append_rows, label, load_tree, save_tree
 from .params import check_range
-from .rollout import Status, describe, jit_rollout, rollout
+from .runner import Status, describe, jit_rollout, rollout
 from .scene import SwimSetup, build, preflight
 
 

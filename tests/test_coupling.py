@@ -14,7 +14,7 @@ from fishjax.grid import Grid
 from fishjax.frame import Fixed, Follow
 from fishjax.kernels import KERNELS, interpolate, spread, stencil
 from fishjax.material import Material, jacobians
-from fishjax.rollout import CFL, INVERTED, NONFINITE, OK, rollout
+from fishjax.runner import CFL, INVERTED, NONFINITE, OK, rollout
 from fishjax.solid_update import Implicit, ImplicitCG
 from fishjax.validation import run_case
 from fishjax.validation.coupled_cases import _params, small_scene
@@ -103,18 +103,21 @@ def test_power_balance_converges_with_dt():
 @pytest.mark.slow
 def test_implicit_power_balance_and_its_interface_loss_falls_with_h():
     """Implicit update at its default dt omega_max = 8: the fluid still receives exactly
-    the multiplier's work; the body-side surplus (13% at 1/32) is first order in h_E."""
+    the multiplier's work; the body-side surplus (12.9%, 9.7%, 7.1% at h_E = 1/32, 1/48,
+    1/64) falls at first order once the grid resolves the body: fitted orders 0.71 from
+    1/32 to 1/48 and 1.09 from 1/48 to 1/64."""
     from fishjax.material import Material
     from fishjax.solid import max_frequency
 
     loss = {}
-    for n in (32, 48):
+    for n in (32, 48, 64):
         omega = max_frequency(small_scene(n_per=n).mesh, Material(G=1e3, K0=1e4))
         r = run_case("power-balance", n_per=n, dt=8 / omega, solid_update="implicit",
                      cg_iterations=24)
         assert r["passed"] and r["metrics"]["fluid_mismatch"] < 0.005, r["metrics"]
         loss[n] = r["metrics"]["interface_loss"]
-    assert 0.05 < loss[48] < 0.85 * loss[32], loss
+    order = lambda a, b: np.log(loss[a] / loss[b]) / np.log(b / a)
+    assert loss[64] > 0.05 and order(32, 48) > 0.5 and 0.8 < order(48, 64) < 1.3, loss
 
 
 @pytest.mark.slow
@@ -277,7 +280,7 @@ def test_block_tridiagonal_assembly_and_cyclic_reduction_are_exact(n_along):
 def test_direct_implicit_update_equals_converged_cg_and_flags_a_failed_solve():
     """The exact block solve and conjugate gradients run to convergence give the same step;
     a residual above the update's tolerance is a health failure with its reason."""
-    from fishjax.rollout import REASONS, SOLVE
+    from fishjax.runner import REASONS, SOLVE
 
     cfg = small_scene(n_per=16)
     p = _params(dt=2e-4)

@@ -12,7 +12,7 @@ from fishjax import fluid
 from fishjax.cli import main
 from fishjax.diagnostics import kinetic_energy, max_cfl, momentum, vorticity
 from fishjax.grid import Grid
-from fishjax.rollout import CFL, NONFINITE, OK, jit_rollout, rollout
+from fishjax.runner import CFL, NONFINITE, OK, jit_rollout, rollout
 from fishjax.diagnostics import flow_check
 from fishjax.validation import run_case
 from fishjax.validation.flow_cases import random_solenoidal

@@ -15,7 +15,7 @@ from fishjax.gradients import (min_norm_combination, make_objective_jacobian,
 from fishjax.optimize import RunLog
 from fishjax.target import Sinusoidal
 from fishjax.population import TrackingScene, make_tracking_rollout
-from fishjax.rollout import GRADIENT, OK
+from fishjax.runner import GRADIENT, OK
 from fishjax.validation.coupled_cases import small_scene
 
 DT = 0.01 / 17

@@ -179,6 +179,13 @@ def test_report_figures_and_correlations(tmp_path, capsys):
     for name in ("pareto", "correlations", "kp_vs_error"):
         assert os.path.getsize(s["files"][name]) > 5000
     assert s["evaluated"] == 80 and s["non_dominated"] >= 5
+    # what the figures draw: every non-dominated point on each of the 4 Pareto panels and
+    # on k_p against e; the bars are the summary's correlations, front then all genomes
+    nd = s["non_dominated"]
+    assert s["drawn"]["pareto"] == [nd] * 4 and s["drawn"]["kp_vs_error"] == nd
+    keys = ("error_cot", "error_energy", "cot_energy")
+    np.testing.assert_allclose(s["drawn"]["correlations"],
+                               [s["pearson"][k] for k in keys] + [s["pearson_all"][k] for k in keys])
     assert all(-1 <= v <= 1 for v in s["pearson"].values())
     F = np.array([[1, 2, 3], [2, 1, 3], [2, 2, 4], [1, 2, 3.5]])
     assert list(non_dominated(F)) == [True, True, False, False]
@@ -206,8 +213,12 @@ def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
     (["--dtype", "float16"], "dtype must be one of ('float32', 'float64'); got 'float16'"),
     (["--dt", "0.1"], "dt = 0.1 is above the estimated stable limit"),
     (["--target-speed", "-1e-2"], "target_speed must be >= 0; got -0.01"),
+    (["--kernel", "peskin"], "kernel must be one of ('bilinear', 'roma3', 'peskin4'); got 'peskin'"),
+    (["--config", "TYPO.toml"], "unknown: 'popsize' (did you mean 'pop_size'?)"),
 ])
 def test_optimize_refuses_what_it_cannot_run_before_starting(tmp_path, capsys, argv, message):
+    (tmp_path / "TYPO.toml").write_text("popsize = 8\n")
+    argv = [str(tmp_path / a) if a == "TYPO.toml" else a for a in argv]
     out = tmp_path / "run.h5"
     t0 = time.time()
     assert main(["optimize", "--preset", "quick", "--out", str(out)] + argv) == 2

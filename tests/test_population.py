@@ -9,7 +9,7 @@ import pytest
 
 from fishjax.controller import ControllerConfig
 from fishjax.population import PENALTY, TrackingScene, make_tracking_rollout
-from fishjax.rollout import OK
+from fishjax.runner import OK
 from fishjax.validation.coupled_cases import small_scene
 
 DT = 2e-5

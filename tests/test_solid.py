@@ -8,7 +8,7 @@ import pytest
 from fishjax.actuation import Constant, Sinusoidal
 from fishjax.beam import BeamGeometry, make_beam_mesh
 from fishjax.material import Material, internal_forces, jacobians, strain_energy, total_energy
-from fishjax.rollout import INVERTED, NONFINITE, OK, rollout
+from fishjax.runner import INVERTED, NONFINITE, OK, rollout
 from fishjax.solid import (SolidParams, face_loads, fit_circle, init_solid_state,
                            make_solid_step, max_frequency, solid_check, solve_equilibrium)
 from fishjax.validation import run_case

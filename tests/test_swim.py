@@ -242,13 +242,15 @@ def test_cli_swim_does_not_overwrite_unless_asked(tmp_path, capsys):
     (["--config", "MISSING.toml"], "config must be a readable TOML file"),
     (["--config", "BAD.toml"], "config must be valid TOML"),
     (["--config", "STRING.toml"], "re must be a finite number > 0; got 'fast'"),
+    (["--config", "TYPO.toml"], "unknown: 'tend' (did you mean 't_end'?)"),
     (["--restart", "NOT_H5"], "restart must be a fishjax swim run file"),
 ])
 def test_cli_swim_bad_input_is_a_clear_error(tmp_path, capsys, argv, message):
     (tmp_path / "BAD.toml").write_text("re = = 3\n")
     (tmp_path / "STRING.toml").write_text('re = "fast"\n')
+    (tmp_path / "TYPO.toml").write_text("tend = 3\n")
     (tmp_path / "NOT_H5").write_text("not hdf5")
-    files = {"MISSING.toml", "BAD.toml", "STRING.toml", "NOT_H5"}
+    files = {"MISSING.toml", "BAD.toml", "STRING.toml", "TYPO.toml", "NOT_H5"}
     argv = [str(tmp_path / a) if a in files else a for a in argv]
     out = tmp_path / "x.h5"
     assert main(["swim", "--out", str(out)] + TINY_FLAGS + argv) == 2

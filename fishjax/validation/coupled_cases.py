@@ -16,7 +16,7 @@ from ..grid import Grid
 from ..frame import Follow
 from ..kernels import kernel_from_name
 from ..material import Material, total_energy
-from ..rollout import describe, jit_rollout, rollout
+from ..runner import describe, jit_rollout, rollout
 from ..solid import solve_equilibrium
 from ..solid_update import from_name
 from .registry import case, result

@@ -9,7 +9,7 @@ import numpy as np
 from .. import fluid
 from ..diagnostics import momentum
 from ..grid import Grid
-from ..rollout import jit_rollout
+from ..runner import jit_rollout
 from .registry import case, fitted_order, result
 
 TWO_PI = 2 * np.pi

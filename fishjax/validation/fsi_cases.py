@@ -36,7 +36,7 @@ from ..grid import Grid, _require
 from ..frame import Fixed
 from ..kernels import kernel_from_name
 from ..material import Material, internal_forces
-from ..rollout import describe, jit_rollout, rollout
+from ..runner import describe, jit_rollout, rollout
 from ..solid import max_frequency
 from ..solid_update import from_name
 from ..strip import make_strip_mesh

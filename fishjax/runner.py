@@ -5,6 +5,9 @@ function inspects the state; the first chunk whose state fails is recorded in a
 :class:`Status` (reason code and step), and from then on the rollout keeps the last good
 state instead of propagating NaN. This costs one check per chunk, not per step, and works
 unchanged under ``vmap``: one diverged member of a batch never touches the others.
+
+The module is ``fishjax.runner``; its :func:`rollout`, :func:`jit_rollout`,
+:func:`describe` and :class:`Status` are also ``fishjax.rollout`` etc. at the top level.
 """
 
 from __future__ import annotations
