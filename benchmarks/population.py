@@ -4,6 +4,7 @@ each way fishjax runs a population on a CPU.
 
     python benchmarks/population.py                 # about 12 minutes on 2 cores
     python benchmarks/population.py --devices 2     # one process, 2 forced CPU devices
+    python benchmarks/population.py --engines       # Dask beside the pool, about 5 minutes
 
 Scene: the quick preset's swimmer (h_E = 1/64, box 3 x 1.5, float32, implicit solid
 update) tracking a straight target, run for ``--t-end`` (default 0.3) so that every size
@@ -12,6 +13,14 @@ one process (the population one vmapped call) and one worker process pinned per 
 (``make_population_evaluator(processes=N)``, each vmapping its share). Sequential = the
 same jitted single-genome rollout called once per genome, in this process. Writes
 ``benchmarks/results/population.json`` and a table in ``benchmarks/README.md``.
+
+``--engines``: the same population evaluated side by side in one run by this process
+(one vmapped call), the pinned worker pool (2 workers) and a Dask ``LocalCluster`` of 1
+and 2 single-threaded (unpinned) workers (:func:`fishjax.evaluation.dask_evaluator`), each
+after its compile, best of 3. ``overhead_fraction`` of a Dask row: (its wall time - this
+process's for the same batches) / its wall time: scheduling and serialisation, per
+generation; ``speedup_2_workers``: 1-worker wall over 2-worker wall. Writes
+``benchmarks/results/population_engines.json`` and its table.
 """
 
 from __future__ import annotations
@@ -41,7 +50,10 @@ def main():
     ap.add_argument("--t-end", type=float, default=0.3)
     ap.add_argument("--sizes", type=int, nargs="*", default=[1, 8, 16, 64])
     ap.add_argument("--devices", type=int, default=1)
+    ap.add_argument("--engines", action="store_true")
     args = ap.parse_args()
+    if args.engines:
+        return engines(args)
     if args.devices > 1:
         os.environ["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={args.devices}"
     import jax
@@ -112,6 +124,74 @@ def main():
                      f"{r['compile_s']:.0f} | {r['genome_rollouts_per_hour_at_t80']:.2f} | "
                      f"{r['peak_rss_mb']:.0f} |")
     write_readme_section("population", "\n".join(lines))
+    print("\n".join(lines))
+
+
+def engines(args):
+    import numpy as np
+
+    from fishjax.evaluation import dask_evaluator, local_cluster, local_evaluator
+    from fishjax.evaluation import make_population_evaluator
+    from fishjax.tracking import tracking_setup
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+
+    rng = np.random.default_rng(0)
+    hi = np.array([0.5, 0.05, 2.0, 0.2, 0.02, 1.0])
+    records = []
+    for t_end in (0.3, 1.0):
+        cfg = tracking_setup("quick", t_end=t_end)
+        X = rng.uniform(0, hi, (8, 6))
+
+        def best(ev, reps=3):
+            """Best wall time of `reps` calls after the compile, and for a Dask evaluator
+            the engine's share of that call (wall - the longest time inside a worker's
+            evaluator)."""
+            ev(X)                                                 # compile
+            runs = []
+            for _ in range(reps):
+                t0 = time.time()
+                ev(X)
+                wall = time.time() - t0
+                runs.append((wall, (wall - ev.last_compute_s) / wall
+                             if hasattr(ev, "last_compute_s") else None))
+            return min(runs)
+
+        local = local_evaluator(cfg)
+        t_one = best(local)[0]
+        pool = make_population_evaluator(cfg, processes=2)
+        t_pool = best(pool)[0]
+        pool.close()
+        base = {"population": 8, "t_end": t_end, "preset": "quick"}
+        records += [{**base, "engine": "one process", "workers": 1, "wall_s": t_one},
+                    {**base, "engine": "pool (pinned)", "workers": 2, "wall_s": t_pool}]
+        for pin in (False, True):
+            walls, overhead = {}, {}
+            for n in (1, 2):
+                client = local_cluster(n, pin=pin)
+                walls[n], overhead[n] = best(dask_evaluator(cfg, client))
+                client.close()
+                client.cluster.close()
+            name = "dask (pinned)" if pin else "dask (unpinned)"
+            records += [{**base, "engine": name, "workers": 1, "wall_s": walls[1],
+                         "overhead_fraction": overhead[1]},
+                        {**base, "engine": name, "workers": 2, "wall_s": walls[2],
+                         "overhead_fraction": overhead[2], "speedup_2_workers": walls[1] / walls[2]}]
+        for r in records[-6:]:
+            print(json.dumps(r), flush=True)
+    json.dump(records, open(os.path.join(HERE, "results", "population_engines.json"), "w"), indent=1)
+    lines = ["## Population engines side by side (`benchmarks/population.py --engines`)", "",
+             "8 genomes of the quick-preset swimmer (h_E = 1/64, float32), best of 3 after the "
+             "compile, one run on this 2-core machine. Overhead fraction of a Dask row: the "
+             "engine's share of the generation (wall time less the longest time a worker "
+             "spent inside its evaluator, over the wall time).", "",
+             "| t per genome | engine | workers | wall s per generation | overhead fraction | speedup, 2 workers |",
+             "|---|---|---|---|---|---|"]
+    for r in records:
+        of = f"{r['overhead_fraction']:.3f}" if "overhead_fraction" in r else "-"
+        sp = f"{r['speedup_2_workers']:.2f}" if "speedup_2_workers" in r else "-"
+        lines.append(f"| {r['t_end']} | {r['engine']} | {r['workers']} | {r['wall_s']:.2f} | {of} | {sp} |")
+    write_readme_section("population-engines", "\n".join(lines))
     print("\n".join(lines))
 
 

@@ -178,6 +178,12 @@ def _optimize(args, extra) -> int:
     p.add_argument("--processes", type=int, default=None,
                    help="worker processes, one pinned per core (default: every usable core "
                         "on a CPU-only host, 1 on a GPU host)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="evaluate on a local Dask cluster of N single-threaded worker "
+                        "processes (needs fishjax[cluster])")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="evaluate on an existing Dask cluster, e.g. tcp://host:8786 (a "
+                        "dask-jobqueue SLURMCluster's; docs/cluster.md)")
     p.add_argument("--cpu-devices", type=int, default=None,
                    help="split the population over N CPU devices (threads); set before JAX "
                         "starts, ignored on GPU hosts, where all GPUs are used")
@@ -200,14 +206,35 @@ def _optimize(args, extra) -> int:
         over = _toml(ns.config)
         over.update({k: v for k, v in vars(ns).items()
                      if v is not None and k not in ("preset", "out", "config", "no_progress",
-                                                    "cpu_devices", "processes")})
+                                                    "cpu_devices", "processes", "workers",
+                                                    "scheduler")})
         cfg = tracking_setup(ns.preset, **over)
-        evaluate = make_population_evaluator(cfg, processes=ns.processes)
+        engines = [f for f in ("processes", "workers", "scheduler") if getattr(ns, f) is not None]
+        if len(engines) > 1:
+            raise ValueError(f"--{engines[0]} and --{engines[1]} choose two ways to evaluate; "
+                             f"give one")
+        if ns.workers is not None or ns.scheduler is not None:
+            from .evaluation import dask_evaluator, local_cluster
+
+            if ns.scheduler is not None:
+                from distributed import Client
+
+                client = Client(ns.scheduler)
+            else:
+                client = local_cluster(ns.workers)
+            evaluate = dask_evaluator(cfg, client)
+            evaluate.close = lambda: (client.close(), ns.scheduler is None and client.cluster.close())
+        else:
+            evaluate = make_population_evaluator(cfg, processes=ns.processes)
         import os
         os.makedirs(os.path.dirname(os.path.abspath(ns.out)), exist_ok=True)
-        X, F, infeasible = optimize(evaluate, ns.out, pop_size=cfg["pop_size"], n_gen=cfg["n_gen"],
-                                    seed=cfg["seed"], config={**cfg, "dt": evaluate.dt},
-                                    progress=not ns.no_progress)
+        try:
+            X, F, infeasible = optimize(evaluate, ns.out, pop_size=cfg["pop_size"],
+                                        n_gen=cfg["n_gen"], seed=cfg["seed"],
+                                        config={**cfg, "dt": evaluate.dt},
+                                        progress=not ns.no_progress)
+        finally:
+            evaluate.close()
     except ValueError as e:
         print(f"fishjax optimize: {e}", file=sys.stderr)
         return 2

@@ -61,6 +61,9 @@ RUN_DATASETS = {
     "flags": (("generation", "genome"), "1",
               "rollout health code: " + ", ".join(f"{k} = {v}" for k, v in REASONS.items())),
     "seconds": (("generation",), "s", "wall time of the generation's evaluation"),
+    "worker": (("generation", "genome"), "1",
+               "the Dask worker that evaluated the genome, or why none did (fishjax.evaluation."
+               "dask_evaluator; absent for the other evaluators)"),
     "J": (("generation", "genome", "objective", "gain"), "objective's units per gain unit",
           "Jacobian dF_i/dk_j of the objectives (rows as F's columns) w.r.t. the gains "
           "(columns as X's); zero where flagged"),
@@ -134,12 +137,22 @@ class RunLog:
             n = int(node.attrs["complete"])
             return [tuple(node[name][k] for name in self.names) for k in range(n)]
 
-    def append(self, X, F, flags, seconds, J=None):
+    def append(self, X, F, flags, seconds, J=None, workers=None):
+        """Log one generation; `workers`: the worker of each genome (a ``worker`` dataset
+        of strings, created on first use)."""
         with h5py.File(self.path, "a") as f:
             node = f[self.group]
             n = int(node.attrs["complete"])
-            values = {"X": X, "F": F, "flags": flags, "seconds": seconds, "J": J}
-            for name in self.names + ("seconds",):
+            values = {"X": X, "F": F, "flags": flags, "seconds": seconds, "J": J,
+                      "worker": workers}
+            names = self.names + ("seconds",)
+            if workers is not None:
+                if "worker" not in node:
+                    d = node.create_dataset("worker", shape=(n, self.pop), maxshape=(None, self.pop),
+                                            dtype=h5py.string_dtype(), chunks=(1, self.pop))
+                    label(d, *RUN_DATASETS["worker"])
+                names += ("worker",)
+            for name in names:
                 d = node[name]
                 d.resize(n + 1, axis=0)
                 d[n] = values[name]
@@ -199,7 +212,7 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
         t0 = time.time()
         F, flags = evaluate(Xp)
         F, flags = np.asarray(F, float), np.asarray(flags, np.int32)
-        log.append(Xp, F, flags, time.time() - t0)
+        log.append(Xp, F, flags, time.time() - t0, workers=getattr(evaluate, "last_workers", None))
         tell(pop, F[:n], flags)
         bar.update(1)
     bar.close()

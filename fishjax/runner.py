@@ -19,11 +19,12 @@ import jax
 import jax.numpy as jnp
 
 #: Reason codes stored in :attr:`Status.code`.
-OK, NONFINITE, CFL, INVERTED, SOLVE, GRADIENT = 0, 1, 2, 3, 4, 5
+OK, NONFINITE, CFL, INVERTED, SOLVE, GRADIENT, WORKER = 0, 1, 2, 3, 4, 5, 6
 REASONS = {OK: "ok", NONFINITE: "non-finite value", CFL: "CFL number above its bound",
            INVERTED: "inverted element (J <= 0)",
            SOLVE: "solid solve residual above its tolerance",
-           GRADIENT: "non-finite gradient of a healthy rollout"}
+           GRADIENT: "non-finite gradient of a healthy rollout",
+           WORKER: "not evaluated: its batch failed on every worker tried"}
 
 
 class Status(eqx.Module):

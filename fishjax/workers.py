@@ -108,6 +108,26 @@ def one_core(core: int | None = None):
         _restore(masks, set(cores))
 
 
+def pin_process(core: int) -> int | None:
+    """Pin every thread of this process to ``core`` for good, and with them the threads
+    they start (XLA's pool among them): for a worker process that exists to run on one
+    core, such as a Dask worker of :func:`fishjax.evaluation.local_cluster`. On a host
+    whose JAX backend is not the CPU the masks are given back; returns the core, or
+    ``None`` when nothing stays pinned."""
+    cores = usable_cores()
+    for tid in _tasks():
+        try:
+            os.sched_setaffinity(tid, {core})
+        except OSError:  # the thread ended meanwhile
+            pass
+    import jax
+
+    if jax.default_backend() != "cpu":
+        _restore({}, set(cores))
+        return None
+    return core
+
+
 def _restore(masks: dict, default: set) -> None:
     """Give each thread its saved mask; threads started meanwhile get ``default``."""
     for tid in _tasks():

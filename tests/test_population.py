@@ -63,7 +63,6 @@ os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=" + str(device
 import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
-import pytest
 from fishjax.evaluation import make_population_evaluator
 from fishjax.tracking import tracking_setup
 cfg = tracking_setup("quick", t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64",
