@@ -39,7 +39,7 @@ from .kernels import Kernel, Peskin4, check_kernel, interpolate, spread, stencil
 from .material import Material, jacobians, strain_energy
 from .params import cast_floats, check_positive, check_range
 from .runner import CFL, INVERTED, NONFINITE, SOLVE, first_failure
-from .frame import FRAMES, Follow
+from .frame import FRAMES, Fixed, Follow
 from .solid_update import Explicit, Implicit, ImplicitCG, Inertia
 
 

@@ -12,7 +12,14 @@ import json
 
 import numpy as np
 
+from .controller import check_gains
 from .tracking import tracking_scene
+
+
+def check_genomes(X) -> None:
+    """Refuse genomes of the wrong shape or with a negative or non-finite gain, naming
+    the gain (every evaluator checks before it runs anything)."""
+    check_gains(X, np.zeros(6), np.full(6, np.inf))
 
 
 def population_sharding():
@@ -32,7 +39,6 @@ def local_evaluator(cfg: dict):
     import jax
     import jax.numpy as jnp
 
-    from .controller import check_gains
     from .population import make_tracking_rollout
     from .runner import jit_rollout
 
@@ -42,7 +48,7 @@ def local_evaluator(cfg: dict):
     dtype = jnp.dtype(cfg["dtype"])
 
     def evaluate(X):
-        check_gains(X, np.zeros(6), np.full(6, np.inf))
+        check_genomes(X)
         n = len(X)
         pad = (-n) % shard.mesh.size
         Xp = np.concatenate([X, np.repeat(X[-1:], pad, 0)]) if pad else np.asarray(X)
@@ -81,7 +87,6 @@ def make_population_evaluator(cfg: dict, processes: int | None = None):
     processes pinned one per core (:class:`fishjax.workers.CorePool`), each running its
     share as one vmapped call. Every form gives the same objectives.
     """
-    from .controller import check_gains
     from .workers import CorePool, usable_cores
 
     n = default_processes() if processes is None else processes
@@ -95,7 +100,7 @@ def make_population_evaluator(cfg: dict, processes: int | None = None):
                     [cores[i % len(cores)] for i in range(n)], x64=cfg["dtype"] == "float64")
 
     def evaluate(X):
-        check_gains(X, np.zeros(6), np.full(6, np.inf))
+        check_genomes(X)
         return pool(X)
 
     evaluate.dt = dt
@@ -150,7 +155,6 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
     (the rest of the call's wall time is the engine's: scheduling, transfer). With the
     same backend and dtype the objectives are those of :func:`local_evaluator`.
     """
-    from .controller import check_gains
     from .population import PENALTY
     from .runner import WORKER
 
@@ -159,7 +163,7 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
 
     def evaluate(X):
         X = np.asarray(X, float)
-        check_gains(X, np.zeros(6), np.full(6, np.inf))
+        check_genomes(X)
         workers = sorted(client.scheduler_info()["workers"])
         if not workers:
             raise RuntimeError("the Dask cluster has no workers")

@@ -106,7 +106,7 @@ def jacobian_evaluator(cfg: dict, mode: str = "forward", checkpoint: int | None 
     """``jacobian(X (N, 6)) -> (F (N, 3), J (N, 3, 6), flags (N,))`` for a run configuration
     (:func:`fishjax.tracking.tracking_setup`): one jitted, vmapped call per batch,
     compiled once per N; ``jacobian.dt``, ``.scene``, ``.mode`` say what it runs."""
-    from .controller import check_gains
+    from .evaluation import check_genomes
     from .tracking import tracking_scene
     from .runner import jit_rollout
 
@@ -116,7 +116,7 @@ def jacobian_evaluator(cfg: dict, mode: str = "forward", checkpoint: int | None 
                                    in_axes=(0, None, None, None, None)))
 
     def jacobian(X):
-        check_gains(X, np.zeros(6), np.full(6, np.inf))
+        check_genomes(X)
         F, J, status = batched(jnp.asarray(X, dtype), *(jnp.asarray(v, dtype) for v in
                                                         (cfg["re"], dt, cfg["G"], cfg["K0"])))
         return np.asarray(F, float), np.asarray(J, float), np.asarray(status.code, np.int32)

@@ -39,6 +39,7 @@ import jax.numpy as jnp
 
 from .grid import Grid, _require
 
+
 class Kernel(eqx.Module):
     """A transfer kernel: its 1D weight ``phi(r)`` (``r`` in cells) and support `width`
     (cells); `name` is how the command line and the result files call it. A new kernel

@@ -89,13 +89,7 @@ def one_core(core: int | None = None):
         core = idlest_core(cores)
     elif core not in cores:
         raise ValueError(f"core must be one of this process's usable cores {cores}; got {core}")
-    masks = {}
-    for tid in _tasks():
-        try:
-            masks[tid] = os.sched_getaffinity(tid)
-            os.sched_setaffinity(tid, {core})
-        except OSError:  # the thread ended meanwhile
-            pass
+    masks = _pin_threads(core)
     import jax
 
     if jax.default_backend() != "cpu":
@@ -115,17 +109,25 @@ def pin_process(core: int) -> int | None:
     whose JAX backend is not the CPU the masks are given back; returns the core, or
     ``None`` when nothing stays pinned."""
     cores = usable_cores()
-    for tid in _tasks():
-        try:
-            os.sched_setaffinity(tid, {core})
-        except OSError:  # the thread ended meanwhile
-            pass
+    _pin_threads(core)
     import jax
 
     if jax.default_backend() != "cpu":
         _restore({}, set(cores))
         return None
     return core
+
+
+def _pin_threads(core: int) -> dict:
+    """Pin every thread of this process to ``core``; returns their previous masks."""
+    masks = {}
+    for tid in _tasks():
+        try:
+            masks[tid] = os.sched_getaffinity(tid)
+            os.sched_setaffinity(tid, {core})
+        except OSError:  # the thread ended meanwhile
+            pass
+    return masks
 
 
 def _restore(masks: dict, default: set) -> None:
