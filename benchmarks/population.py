@@ -4,22 +4,25 @@ each way fishjax runs a population on a CPU.
 
     python benchmarks/population.py                 # about 12 minutes on 2 cores
     python benchmarks/population.py --devices 2     # one process, 2 forced CPU devices
-    python benchmarks/population.py --engines       # Dask beside the pool, about 5 minutes
+    python benchmarks/population.py --engines       # local Dask workers, about 15 minutes
 
 Scene: the quick preset's swimmer (h_E = 1/64, box 3 x 1.5, float32, implicit solid
 update) tracking a straight target, run for ``--t-end`` (default 0.3) so that every size
 fits in minutes; costs scale linearly with the run length. Modes, side by side in one run:
 one process (the population one vmapped call) and one worker process pinned per core
-(``make_population_evaluator(processes=N)``, each vmapping its share). Sequential = the
-same jitted single-genome rollout called once per genome, in this process. Writes
-``benchmarks/results/population.json`` and a table in ``benchmarks/README.md``.
+(:class:`fishjax.evaluation.LocalWorkers`, the population cut into one batch per worker,
+each one vmapped call). Sequential = the same jitted single-genome rollout called once
+per genome, in this process. Writes ``benchmarks/results/population.json`` and a table in
+``benchmarks/README.md``.
 
-``--engines``: the same population evaluated side by side in one run by this process
-(one vmapped call), the pinned worker pool (2 workers) and a Dask ``LocalCluster`` of 1
-and 2 single-threaded (unpinned) workers (:func:`fishjax.evaluation.dask_evaluator`), each
-after its compile, best of 3. ``overhead_fraction`` of a Dask row: (its wall time - this
-process's for the same batches) / its wall time: scheduling and serialisation, per
-generation; ``speedup_2_workers``: 1-worker wall over 2-worker wall. Writes
+``--engines``: the same 8 genomes evaluated side by side in one run by this process and by
+:class:`~fishjax.evaluation.LocalWorkers` clusters of 1 and 2 workers, pinned and
+unpinned (:func:`fishjax.evaluation.dask_evaluator`), in batches of 4 (one per worker
+with two), each after its compile, best of 3, at t = 0.3 and 1 per genome; then the study
+setting (t = 12) with pinned workers, one call each after the compile.
+``overhead_fraction``: the engine's share of the call (its wall time less the longest time
+a worker spent inside its evaluator, over the wall time): scheduling and serialisation,
+per generation; ``speedup_2_workers``: 1-worker wall over 2-worker wall. Writes
 ``benchmarks/results/population_engines.json`` and its table.
 """
 
@@ -35,10 +38,10 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def _worker_peak_mb(ev) -> float:
-    """Sum of the workers' peak resident memory (VmHWM), MB."""
+def _worker_peak_mb(pids) -> float:
+    """Sum of the worker processes' peak resident memory (VmHWM), MB."""
     total = 0.0
-    for pid in ev.pids:
+    for pid in pids:
         for line in open(f"/proc/{pid}/status"):
             if line.startswith("VmHWM:"):
                 total += float(line.split()[1]) / 1024
@@ -60,7 +63,7 @@ def main():
     import jax.numpy as jnp
     import numpy as np
 
-    from fishjax.evaluation import make_population_evaluator
+    from fishjax.evaluation import LocalWorkers, dask_evaluator, local_evaluator
     from fishjax.tracking import tracking_scene, tracking_setup
     from fishjax.population import make_tracking_rollout
     from fishjax.runner import jit_rollout
@@ -85,9 +88,11 @@ def main():
     modes = [1] if args.devices > 1 else [1, len(usable_cores())]
     records = []
     for processes in modes:
-        ev = make_population_evaluator(cfg, processes=processes)
+        cluster = LocalWorkers(processes) if processes > 1 else None
         for n in args.sizes:
             X = rng.uniform(0, hi, (n, 6))
+            share = tracking_setup("quick", t_end=args.t_end, batch=-(-n // processes))
+            ev = dask_evaluator(share, cluster.client) if cluster else local_evaluator(share)
             t0 = time.time()
             ev(X)
             first = time.time() - t0
@@ -100,10 +105,11 @@ def main():
                    "wall_s": wall, "compile_s": first - wall, "s_per_genome": wall / n,
                    "sequential_s_per_genome": seq, "batched_over_sequential": (wall / n) / seq,
                    "genome_rollouts_per_hour_at_t80": 3600 / (wall / n * 80 / args.t_end),
-                   "peak_rss_mb": rss + (_worker_peak_mb(ev) if processes > 1 else 0.0)}
+                   "peak_rss_mb": rss + (_worker_peak_mb(cluster.pids) if cluster else 0.0)}
             records.append(rec)
             print(json.dumps(rec), flush=True)
-        ev.close()
+        if cluster:
+            cluster.close()
     out = os.path.join(HERE, "results", "population.json")
     old = json.load(open(out)) if os.path.exists(out) else []
     key = lambda r: (r["devices"], r.get("processes", 1))
@@ -130,65 +136,59 @@ def main():
 def engines(args):
     import numpy as np
 
-    from fishjax.evaluation import dask_evaluator, local_cluster, local_evaluator
-    from fishjax.evaluation import make_population_evaluator
+    from fishjax.evaluation import LocalWorkers, dask_evaluator, local_evaluator
     from fishjax.tracking import tracking_setup
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
 
     rng = np.random.default_rng(0)
     hi = np.array([0.5, 0.05, 2.0, 0.2, 0.02, 1.0])
+    X = rng.uniform(0, hi, (8, 6))
+
+    def best(ev, reps):
+        """Best wall time of `reps` calls after the compile, with the engine's share of
+        that call for a Dask evaluator (wall - the longest time inside a worker)."""
+        ev(X)                                                 # compile
+        runs = []
+        for _ in range(reps):
+            t0 = time.time()
+            ev(X)
+            wall = time.time() - t0
+            runs.append((wall, (wall - ev.last_compute_s) / wall
+                         if hasattr(ev, "last_compute_s") else None))
+        return min(runs)
+
     records = []
-    for t_end in (0.3, 1.0):
-        cfg = tracking_setup("quick", t_end=t_end)
-        X = rng.uniform(0, hi, (8, 6))
-
-        def best(ev, reps=3):
-            """Best wall time of `reps` calls after the compile, and for a Dask evaluator
-            the engine's share of that call (wall - the longest time inside a worker's
-            evaluator)."""
-            ev(X)                                                 # compile
-            runs = []
-            for _ in range(reps):
-                t0 = time.time()
-                ev(X)
-                wall = time.time() - t0
-                runs.append((wall, (wall - ev.last_compute_s) / wall
-                             if hasattr(ev, "last_compute_s") else None))
-            return min(runs)
-
-        local = local_evaluator(cfg)
-        t_one = best(local)[0]
-        pool = make_population_evaluator(cfg, processes=2)
-        t_pool = best(pool)[0]
-        pool.close()
-        base = {"population": 8, "t_end": t_end, "preset": "quick"}
-        records += [{**base, "engine": "one process", "workers": 1, "wall_s": t_one},
-                    {**base, "engine": "pool (pinned)", "workers": 2, "wall_s": t_pool}]
-        for pin in (False, True):
+    for t_end, pins, reps in ((0.3, (True, False), 3), (1.0, (True, False), 3), (12.0, (True,), 1)):
+        cfg = tracking_setup("study" if t_end == 12.0 else "quick", t_end=t_end, batch=4)
+        base = {"population": 8, "batch": 4, "t_end": t_end, "preset": cfg["preset"]}
+        if t_end < 12.0:
+            records.append({**base, "engine": "one process", "workers": 1,
+                            "wall_s": best(local_evaluator(cfg), reps)[0]})
+        for pin in pins:
             walls, overhead = {}, {}
             for n in (1, 2):
-                client = local_cluster(n, pin=pin)
-                walls[n], overhead[n] = best(dask_evaluator(cfg, client))
-                client.close()
-                client.cluster.close()
+                with LocalWorkers(n, pin=pin) as cluster:
+                    walls[n], overhead[n] = best(dask_evaluator(cfg, cluster.client), reps)
             name = "dask (pinned)" if pin else "dask (unpinned)"
             records += [{**base, "engine": name, "workers": 1, "wall_s": walls[1],
                          "overhead_fraction": overhead[1]},
                         {**base, "engine": name, "workers": 2, "wall_s": walls[2],
                          "overhead_fraction": overhead[2], "speedup_2_workers": walls[1] / walls[2]}]
-        for r in records[-6:]:
-            print(json.dumps(r), flush=True)
+        for r in records:
+            if r["t_end"] == t_end:
+                print(json.dumps(r), flush=True)
     json.dump(records, open(os.path.join(HERE, "results", "population_engines.json"), "w"), indent=1)
     lines = ["## Population engines side by side (`benchmarks/population.py --engines`)", "",
-             "8 genomes of the quick-preset swimmer (h_E = 1/64, float32), best of 3 after the "
-             "compile, one run on this 2-core machine. Overhead fraction of a Dask row: the "
-             "engine's share of the generation (wall time less the longest time a worker "
+             "8 genomes of the quick-preset swimmer (h_E = 1/64, float32) in batches of 4, "
+             "one run on this 2-core machine: best of 3 after the compile at t = 0.3 and 1, "
+             "one call after the compile at the study setting (t = 12). Overhead fraction: "
+             "the engine's share of the generation (wall time less the longest time a worker "
              "spent inside its evaluator, over the wall time).", "",
              "| t per genome | engine | workers | wall s per generation | overhead fraction | speedup, 2 workers |",
              "|---|---|---|---|---|---|"]
     for r in records:
-        of = f"{r['overhead_fraction']:.3f}" if "overhead_fraction" in r else "-"
+        of = f"{100 * r['overhead_fraction']:.2f}%" if "overhead_fraction" in r else "-"
         sp = f"{r['speedup_2_workers']:.2f}" if "speedup_2_workers" in r else "-"
         lines.append(f"| {r['t_end']} | {r['engine']} | {r['workers']} | {r['wall_s']:.2f} | {of} | {sp} |")
     write_readme_section("population-engines", "\n".join(lines))

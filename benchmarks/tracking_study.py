@@ -58,7 +58,7 @@ def run_scene(name: str, preset: str, overrides: dict) -> str:
     optimize(evaluate, out, pop_size=cfg["pop_size"], n_gen=cfg["n_gen"], seed=cfg["seed"],
              config={**cfg, "dt": evaluate.dt}, progress=False)
     evaluate.close()
-    print(f"{name}: {time.time() - t0:.0f} s on {evaluate.processes} processes", flush=True)
+    print(f"{name}: {time.time() - t0:.0f} s on {evaluate.workers} workers", flush=True)
     return out
 
 

@@ -175,12 +175,10 @@ def _optimize(args, extra) -> int:
     p.add_argument("--out", default="fishjax-out/run.h5", help="HDF5 run file (resumed if it exists)")
     p.add_argument("--config", help="TOML file of settings (keys as the flags below)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--processes", type=int, default=None,
-                   help="worker processes, one pinned per core (default: every usable core "
-                        "on a CPU-only host, 1 on a GPU host)")
     p.add_argument("--workers", type=int, default=None,
-                   help="evaluate on a local Dask cluster of N single-threaded worker "
-                        "processes (needs fishjax[cluster])")
+                   help="worker processes on this machine (a local Dask cluster, one worker "
+                        "pinned per core; default: every usable core on a CPU-only host, 1 on "
+                        "a GPU host; 1: evaluate in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="evaluate on an existing Dask cluster, e.g. tcp://host:8786 (a "
                         "dask-jobqueue SLURMCluster's; docs/cluster.md)")
@@ -206,26 +204,21 @@ def _optimize(args, extra) -> int:
         over = _toml(ns.config)
         over.update({k: v for k, v in vars(ns).items()
                      if v is not None and k not in ("preset", "out", "config", "no_progress",
-                                                    "cpu_devices", "processes", "workers",
+                                                    "cpu_devices", "workers",
                                                     "scheduler")})
         cfg = tracking_setup(ns.preset, **over)
-        engines = [f for f in ("processes", "workers", "scheduler") if getattr(ns, f) is not None]
-        if len(engines) > 1:
-            raise ValueError(f"--{engines[0]} and --{engines[1]} choose two ways to evaluate; "
-                             f"give one")
-        if ns.workers is not None or ns.scheduler is not None:
-            from .evaluation import dask_evaluator, local_cluster
+        if ns.workers is not None and ns.scheduler is not None:
+            raise ValueError("--workers and --scheduler choose two ways to evaluate; give one")
+        if ns.scheduler is not None:
+            from distributed import Client
 
-            if ns.scheduler is not None:
-                from distributed import Client
+            from .evaluation import dask_evaluator
 
-                client = Client(ns.scheduler)
-            else:
-                client = local_cluster(ns.workers)
+            client = Client(ns.scheduler)
             evaluate = dask_evaluator(cfg, client)
-            evaluate.close = lambda: (client.close(), ns.scheduler is None and client.cluster.close())
+            evaluate.close = client.close
         else:
-            evaluate = make_population_evaluator(cfg, processes=ns.processes)
+            evaluate = make_population_evaluator(cfg, workers=ns.workers)
         import os
         os.makedirs(os.path.dirname(os.path.abspath(ns.out)), exist_ok=True)
         try:

@@ -1,14 +1,23 @@
-"""How a population of PID genomes is evaluated: ``evaluate(X (N, 6)) -> (F (N, 3),
-flags (N,))``, one jitted, vmapped closed-loop rollout per call in this process
-(:func:`local_evaluator`, sharded over the devices: :func:`population_sharding`), in one
-pinned worker process per CPU core (:func:`make_population_evaluator`, through
-:class:`fishjax.workers.CorePool`), or on a Dask cluster, local or on many machines
-(:func:`dask_evaluator`).
+"""How a population of PID genomes is evaluated: ``evaluate(X (N, 6), done=None) -> (F (N, 3),
+flags (N,))``.
+
+The population is always cut the same way, into batches of ``cfg["batch"]`` genomes (the last
+holding the rest), each batch one jitted, vmapped closed-loop rollout compiled once per
+batch size. Who runs the batches is the engine: this process (:func:`local_evaluator`, each
+batch sharded over the devices: :func:`population_sharding`) or the workers of a Dask cluster
+(:func:`dask_evaluator`): a :class:`LocalWorkers` cluster of worker processes pinned one per
+core on this machine (what :func:`make_population_evaluator` starts on a CPU host), or any
+cluster given its scheduler's address. Because every engine runs the same batches, the
+objectives are the same bits on every engine and any number of workers (same backend and
+dtype). ``done(n)``, when given, is called as each batch finishes with its number of genomes
+(the progress bar of :func:`fishjax.optimize.optimize`).
 """
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 
@@ -22,6 +31,14 @@ def check_genomes(X) -> None:
     check_gains(X, np.zeros(6), np.full(6, np.inf))
 
 
+def batches(X, batch: int) -> list:
+    """The rows of ``X`` (N, 6) cut into ``ceil(N / batch)`` batches of ``batch`` rows, the
+    last holding the rest: the one way every engine cuts a population (a vmapped batch's
+    size changes the last bits of its members' objectives; its place on a worker does not)."""
+    X = np.asarray(X, float)
+    return [X[k:k + batch] for k in range(0, len(X), batch)]
+
+
 def population_sharding():
     """The population axis split over every available device (``jax.sharding``): several
     GPUs, several hosts under ``jax.distributed``, or one CPU device per core when
@@ -33,9 +50,10 @@ def population_sharding():
 
 
 def local_evaluator(cfg: dict):
-    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))`` in this process: one jitted,
-    vmapped call per population, sharded over every device (:func:`population_sharding`),
-    compiled once per scene and N."""
+    """``evaluate(X (N, 6), done=None) -> (F (N, 3), flags (N,))`` in this process, one
+    batch after another (:func:`batches`), each batch sharded over every device
+    (:func:`population_sharding`; a batch is padded to a multiple of the device count),
+    compiled once per scene. ``evaluate.run_batch(B)`` evaluates one batch as it is."""
     import jax
     import jax.numpy as jnp
 
@@ -46,27 +64,35 @@ def local_evaluator(cfg: dict):
     batched = jit_rollout(jax.vmap(make_tracking_rollout(scene), in_axes=(0, None, None, None, None)))
     shard = population_sharding()
     dtype = jnp.dtype(cfg["dtype"])
+    scalars = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
 
-    def evaluate(X):
-        check_genomes(X)
-        n = len(X)
+    def run_batch(B):
+        n = len(B)
         pad = (-n) % shard.mesh.size
-        Xp = np.concatenate([X, np.repeat(X[-1:], pad, 0)]) if pad else np.asarray(X)
-        F, _, status = batched(jax.device_put(jnp.asarray(Xp, dtype), shard),
-                               jnp.asarray(cfg["re"], dtype), jnp.asarray(dt, dtype),
-                               jnp.asarray(cfg["G"], dtype), jnp.asarray(cfg["K0"], dtype))
+        Bp = np.concatenate([B, np.repeat(B[-1:], pad, 0)]) if pad else np.asarray(B)
+        F, _, status = batched(jax.device_put(jnp.asarray(Bp, dtype), shard), *scalars)
         return np.asarray(F, float)[:n], np.asarray(status.code, np.int32)[:n]
 
+    def evaluate(X, done=None):
+        check_genomes(X)
+        out = []
+        for B in batches(X, cfg["batch"]):
+            out.append(run_batch(B))
+            if done is not None:
+                done(len(B))
+        return np.concatenate([F for F, _ in out]), np.concatenate([f for _, f in out])
+
+    evaluate.run_batch = run_batch
     evaluate.dt = dt
     evaluate.scene = scene
-    evaluate.processes = 1
+    evaluate.workers = 1
     evaluate.close = lambda: None
     return evaluate
 
 
-def default_processes() -> int:
-    """Worker processes for a population: one per usable core on a CPU-only host with a
-    single JAX device, else 1 (one vmapped call, sharded over the GPUs or forced host
+def default_workers() -> int:
+    """Workers for a population: one per usable core on a CPU-only host with a single JAX
+    device, else 1 (one vmapped call per batch, sharded over the GPUs or forced host
     devices)."""
     import jax
 
@@ -77,46 +103,42 @@ def default_processes() -> int:
     return len(usable_cores())
 
 
-def make_population_evaluator(cfg: dict, processes: int | None = None):
-    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))`` for a run configuration (keys in
-    :func:`fishjax.tracking.tracking_scene`), with ``evaluate.dt``, ``.scene``, ``.processes``,
-    ``.close()`` (stops the workers) and, with workers, ``.pids``.
+def make_population_evaluator(cfg: dict, workers: int | None = None):
+    """``evaluate(X (N, 6), done=None) -> (F (N, 3), flags (N,))`` for a run configuration
+    (keys in :func:`fishjax.tracking.tracking_scene`), with ``evaluate.dt``, ``.scene``,
+    ``.workers`` and ``.close()`` (stops the workers).
 
-    `processes`: None picks :func:`default_processes` (both cores on this CPU); 1 is one
-    vmapped call in this process (:func:`local_evaluator`); N > 1 starts N worker
-    processes pinned one per core (:class:`fishjax.workers.CorePool`), each running its
-    share as one vmapped call. Every form gives the same objectives.
+    `workers`: None picks :func:`default_workers` (both cores on this CPU); 1 runs the
+    batches in this process (:func:`local_evaluator`); N > 1 (CPU hosts only) starts a
+    :class:`LocalWorkers` cluster of N worker processes pinned one per core and evaluates
+    on it (:func:`dask_evaluator`). Every form gives the same objectives, bit for bit.
     """
-    from .workers import CorePool, usable_cores
+    import jax
 
-    n = default_processes() if processes is None else processes
+    n = default_workers() if workers is None else workers
     if not isinstance(n, int) or n < 1:
-        raise ValueError(f"processes must be an integer >= 1 (or None for one per core); got {n!r}")
+        raise ValueError(f"workers must be an integer >= 1 (or None for one per core); got {n!r}")
+    if n > 1 and jax.default_backend() != "cpu":
+        raise ValueError(f"workers must be 1 on a {jax.default_backend().upper()} host (this "
+                         f"process holds the devices and shards each batch over them); got "
+                         f"{n}: for one worker per GPU start a Dask cluster of them "
+                         f"(docs/cluster.md)")
     if n == 1:
         return local_evaluator(cfg)
-    scene, dt = tracking_scene(cfg)
-    cores = usable_cores()
-    pool = CorePool("fishjax.evaluation:local_evaluator", cfg,
-                    [cores[i % len(cores)] for i in range(n)], x64=cfg["dtype"] == "float64")
-
-    def evaluate(X):
-        check_genomes(X)
-        return pool(X)
-
-    evaluate.dt = dt
-    evaluate.scene = scene
-    evaluate.processes = n
-    evaluate.pids = pool.pids
-    evaluate.close = pool.close
+    tracking_scene(cfg)                  # a bad configuration fails here, before any worker starts
+    cluster = LocalWorkers(n)
+    evaluate = dask_evaluator(cfg, cluster.client)
+    evaluate.close = cluster.close
+    evaluate.pids = cluster.pids
     return evaluate
 
 
 #: Evaluators built on this process when it is a Dask worker, by run configuration: each
-#: is compiled once per worker (and batch size) and reused every generation.
+#: is compiled once per worker and reused every generation.
 _ON_WORKER: dict = {}
 
 
-def _batch_on_worker(cfg_json: str, X):
+def _batch_on_worker(cfg_json: str, B):
     """One batch on a Dask worker: ``(F, flags, worker address, seconds inside the
     evaluator)``."""
     import time
@@ -132,96 +154,152 @@ def _batch_on_worker(cfg_json: str, X):
             jax.config.update("jax_enable_x64", True)
         evaluate = _ON_WORKER[cfg_json] = local_evaluator(cfg)
     t0 = time.perf_counter()
-    F, flags = evaluate(X)
+    F, flags = evaluate.run_batch(B)
     return F, flags, get_worker().address, time.perf_counter() - t0
 
 
 def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = None):
-    """``evaluate(X (N, 6)) -> (F (N, 3), flags (N,))`` on the workers of a Dask
-    ``distributed.Client``: a :class:`~distributed.LocalCluster` on this machine
-    (:func:`local_cluster`), or any cluster given its scheduler's address (Slurm or PBS
-    through dask-jobqueue, for example).
+    """``evaluate(X (N, 6), done=None) -> (F (N, 3), flags (N,))`` on the workers of a Dask
+    ``distributed.Client``: a :class:`LocalWorkers` cluster on this machine, or any cluster
+    given its scheduler's address (Slurm or PBS through dask-jobqueue, for example).
 
-    The population is split into one contiguous batch per worker (``numpy.array_split``,
-    workers in address order), each batch one vmapped rollout (:func:`local_evaluator`)
-    compiled once per worker and kept there for every later generation. A batch whose
-    worker dies is run again elsewhere (the scheduler's reassignment); one that raises is
-    retried ``retries`` times; a batch that still fails, or takes longer than ``timeout``
-    seconds, is flagged (:data:`fishjax.runner.WORKER`, objectives
-    :data:`~fishjax.population.PENALTY`) and the other batches keep their results.
-    ``evaluate.last_workers`` names the worker that evaluated each genome of the last call
-    (or why none did); the run log keeps it (:class:`fishjax.optimize.RunLog`);
-    ``evaluate.last_compute_s`` is the longest time a worker spent inside its evaluator
-    (the rest of the call's wall time is the engine's: scheduling, transfer). With the
-    same backend and dtype the objectives are those of :func:`local_evaluator`.
+    The population's batches (:func:`batches`, ``cfg["batch"]`` genomes each) are dealt out
+    in contiguous runs, one run per worker (workers in address order), each batch a task;
+    every worker compiles the rollout once (:func:`local_evaluator`) and keeps it for every
+    later generation. A batch whose worker dies is run again elsewhere (the scheduler's
+    reassignment); one that raises is retried ``retries`` times; a batch that still fails,
+    or is not done ``timeout`` seconds after the call began, is flagged
+    (:data:`fishjax.runner.WORKER`, objectives :data:`~fishjax.population.PENALTY`) and the
+    other batches keep their results. ``evaluate.last_workers`` names the worker that
+    evaluated each genome of the last call (or why none did); the run log keeps it
+    (:class:`fishjax.optimize.RunLog`); ``evaluate.last_compute_s`` is the longest time a
+    worker spent inside its evaluator, summed over its batches (the rest of the call's
+    wall time is the engine's: scheduling, transfer). With the same backend and dtype the objectives are those of
+    :func:`local_evaluator`, bit for bit, for any number of workers.
     """
+    import time
+
+    from distributed import as_completed
+
     from .population import PENALTY
     from .runner import WORKER
 
     scene, dt = tracking_scene(cfg)
     key = json.dumps(cfg, sort_keys=True)
 
-    def evaluate(X):
+    def evaluate(X, done=None):
         X = np.asarray(X, float)
         check_genomes(X)
         workers = sorted(client.scheduler_info()["workers"])
         if not workers:
             raise RuntimeError("the Dask cluster has no workers")
-        shares = [s for s in np.array_split(X, len(workers)) if len(s)]
-        futures = [client.submit(_batch_on_worker, key, share, workers=[w],
+        parts = batches(X, cfg["batch"])
+        owner = np.repeat(np.arange(len(workers)), [len(r) for r in
+                                                     np.array_split(np.arange(len(parts)), len(workers))])
+        futures = [client.submit(_batch_on_worker, key, B, workers=[workers[w]],
                                  allow_other_workers=True, retries=retries, pure=False)
-                   for w, share in zip(workers, shares)]
-        F, flags, where, compute = [], [], [], [0.0]
-        for future, share in zip(futures, shares):
-            try:
-                f, fl, w, seconds = future.result(timeout=timeout)
-                compute.append(seconds)
-            except Exception as e:  # noqa: BLE001 - a lost batch is flagged, never fatal
+                   for B, w in zip(parts, owner)]
+        index = {f.key: k for k, f in enumerate(futures)}
+        results, t0 = [None] * len(parts), time.perf_counter()
+        try:
+            left = None if timeout is None else max(0.0, timeout - (time.perf_counter() - t0))
+            for future in as_completed(futures, timeout=left):
+                k = index[future.key]
+                try:
+                    results[k] = future.result()
+                except Exception as e:  # noqa: BLE001 - a lost batch is flagged, never fatal
+                    results[k] = e
+                if done is not None:
+                    done(len(parts[k]))
+        except TimeoutError:
+            pass
+        F, flags, where, busy = [], [], [], {}
+        for future, B, r in zip(futures, parts, results):
+            if r is None or isinstance(r, Exception):
                 future.cancel()
-                f = np.full((len(share), 3), PENALTY)
-                fl = np.full(len(share), WORKER, np.int32)
-                w = f"failed ({type(e).__name__}: {e})"
+                why = (f"{type(r).__name__}: {r}" if r is not None
+                       else f"not done within the timeout of {timeout} s")
+                r = (np.full((len(B), 3), PENALTY), np.full(len(B), WORKER, np.int32),
+                     f"failed ({why})", 0.0)
+            f, fl, w, seconds = r
             F.append(np.asarray(f, float))
             flags.append(np.asarray(fl, np.int32))
-            where += [w] * len(share)
+            where += [w] * len(B)
+            busy[w] = busy.get(w, 0.0) + seconds
         evaluate.last_workers = where
-        evaluate.last_compute_s = max(compute)
+        evaluate.last_compute_s = max(busy.values())
         return np.concatenate(F), np.concatenate(flags)
 
     evaluate.dt = dt
     evaluate.scene = scene
-    evaluate.processes = len(client.scheduler_info()["workers"])
+    evaluate.workers = len(client.scheduler_info()["workers"])
     evaluate.last_workers = []
     evaluate.close = lambda: None
     return evaluate
 
 
-def local_cluster(workers: int, pin: bool = True):
-    """A ``distributed.Client`` on a new :class:`~distributed.LocalCluster` of `workers`
-    single-threaded worker processes (no dashboard); ``client.close()`` and
-    ``client.cluster.close()`` stop it.
+class LocalWorkers:
+    """A Dask cluster on this machine: a scheduler in this process and `workers` worker
+    processes (``dask worker``, one thread each, under a nanny that restarts a worker that
+    dies), ``client`` a ``distributed.Client`` on it; ``close()`` (or leaving a ``with``
+    block) stops it, and the workers die with this process.
 
-    `pin`: each worker (worker ``k`` of the cluster, also when restarted after a crash)
-    pins its process to usable core ``k mod n`` (:func:`fishjax.workers.pin_process`)
-    before JAX starts, as the worker pool does: unpinned, every worker's XLA threads
-    share every core, and two workers gave 1.45-1.49x one worker against 1.94-2.05x
-    pinned (benchmarks/population.py --engines). Nothing is pinned on a GPU host."""
-    from distributed import Client, LocalCluster
-    from distributed.diagnostics.plugin import WorkerPlugin
+    `pin`: worker ``k`` starts pinned to usable core ``k mod n``
+    (:func:`fishjax.workers.pinned_popen`), so JAX sizes its thread pool for one core
+    before it starts: unpinned, every worker's XLA threads share every core (two workers
+    1.45-1.49x one worker, against 1.94-2.05x pinned: benchmarks/population.py --engines).
+    Nothing is pinned on a GPU host. The workers are fresh interpreters, so a script that
+    starts them needs no ``if __name__ == "__main__"`` guard."""
 
-    from .workers import pin_process, usable_cores
+    def __init__(self, workers: int, pin: bool = True, timeout: float = 120.0):
+        import jax
+        from distributed import Client, LocalCluster
 
-    if not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
+        from .workers import pinned_popen, usable_cores
 
-    class PinToCore(WorkerPlugin):
-        def setup(self, worker):
-            cores = usable_cores()
-            pin_process(cores[int(worker.name) % len(cores)])
+        if not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
+        pin = pin and jax.default_backend() == "cpu"
+        self.cluster = LocalCluster(n_workers=0, processes=True, host="127.0.0.1",
+                                    dashboard_address=None)
+        self.client = Client(self.cluster)
+        cores, self._procs = usable_cores(), []
+        for k in range(workers):
+            args = [sys.executable, "-m", "distributed.cli.dask_worker",
+                    self.cluster.scheduler_address, "--name", str(k), "--nthreads", "1",
+                    "--no-dashboard", "--memory-limit", "0",
+                    "--preload", "fishjax.workers", "--preload-nanny", "fishjax.workers"]
+            kw = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            self._procs.append(pinned_popen(args, cores[k % len(cores)], **kw) if pin
+                               else subprocess.Popen(args, **kw))
+        try:
+            self.client.wait_for_workers(workers, timeout=timeout)
+        except Exception:
+            self.close()
+            raise RuntimeError(f"the {workers} local Dask workers did not start within "
+                               f"{timeout} s") from None
 
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None)
-    client = Client(cluster)
-    if pin:
-        client.register_plugin(PinToCore())
-    return client
+    @property
+    def pids(self) -> list[int]:
+        """The worker processes' ids (the nannies' children), in worker order."""
+        info = self.client.run(__import__("os").getpid)
+        names = {a: w["name"] for a, w in self.client.scheduler_info()["workers"].items()}
+        return [info[a] for a in sorted(info, key=lambda a: int(names[a]))]
+
+    def close(self) -> None:
+        self.client.close()
+        self.cluster.close()
+        for proc in self._procs:
+            proc.terminate()
+        for proc in self._procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        self._procs = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

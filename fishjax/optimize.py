@@ -18,6 +18,7 @@ repeats none that finished. A log whose configuration or genomes do not match ra
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import math
 import os
@@ -169,7 +170,10 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
     **Arguments:**
 
     - `evaluate(X)`: genomes (pop_size, 6) -> objectives (pop_size, 3) and int flags
-      (pop_size,) (0 = healthy). Always called with exactly ``pop_size`` rows.
+      (pop_size,) (0 = healthy). Always called with exactly ``pop_size`` rows. An evaluator
+      with a ``done`` parameter (every one of :mod:`fishjax.evaluation`) is called as
+      ``evaluate(X, done=callback)`` and reports each finished batch's genomes, so that the
+      progress bar counts genomes as the workers finish them.
     - `out`: the HDF5 run file (created, or resumed when it exists).
     - `config`: everything else that defines the run (scene, preset), stored and checked.
     """
@@ -203,18 +207,23 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
             raise ValueError(f"{out}: generation {k} does not replay (pymoo version or settings "
                              f"changed); the file was left untouched")
         tell(pop, F_log[: X.shape[0]], flags_log)
-    bar = tqdm(total=n_gen, initial=len(done), desc="U-NSGA-III", unit="gen", disable=not progress)
+    bar = tqdm(total=n_gen * pop_size, initial=len(done) * pop_size, unit="genome",
+               disable=not progress)
+    streams = "done" in inspect.signature(evaluate).parameters
+    gen = len(done)
     while algo.has_next():
+        bar.set_description(f"U-NSGA-III generation {gen + 1}/{n_gen}")
         pop = algo.ask()
         X = pop.get("X")
         n = X.shape[0]
         Xp = np.concatenate([X, np.repeat(X[-1:], pop_size - n, 0)]) if n < pop_size else X
         t0 = time.time()
-        F, flags = evaluate(Xp)
+        F, flags = evaluate(Xp, done=bar.update) if streams else evaluate(Xp)
         F, flags = np.asarray(F, float), np.asarray(flags, np.int32)
         log.append(Xp, F, flags, time.time() - t0, workers=getattr(evaluate, "last_workers", None))
         tell(pop, F[:n], flags)
-        bar.update(1)
+        gen += 1
+        bar.update(gen * pop_size - bar.n)      # exact at each generation's end
     bar.close()
     final = algo.pop
     return final.get("X"), final.get("F"), np.asarray(final.get("G")[:, 0] > 0, np.int32)

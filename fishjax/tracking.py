@@ -44,7 +44,7 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
                target="straight", target_speed=0.2, target_amplitude=2.0,
                target_offset=(1.0, 0.0), kernel="peskin4",
-               solid_update="implicit", dtype="float32", dt=None, seed=0, preset=preset)
+               solid_update="implicit", dtype="float32", dt=None, seed=0, batch=8, preset=preset)
     cfg.update(PRESETS[preset])
     check_known("optimisation settings", overrides, cfg)
     cfg.update(overrides)
@@ -79,6 +79,9 @@ SETTING_HELP = {
     "t_forward": "time the position loop switches on (>= 0)",
     "t_heading": "time the heading loop switches on (>= 0)",
     "target_offset": "the target's start relative to the swimmer's CoM (L)",
+    "batch": "genomes per vmapped call (an integer >= 1): every engine cuts the population "
+             "into such batches, so that the objectives do not depend on the number of "
+             "workers; on a GPU, the population's share per GPU",
 }
 
 
@@ -88,6 +91,7 @@ def check_tracking_setup(cfg: dict) -> None:
     :meth:`fishjax.scene.SwimSetup.check` and the preflight's stability bound on dt."""
     for name, lo, bounds, integer in (("pop_size", 3, "[]", True),   # one per objective at least
                                       ("n_gen", 1, "[]", True), ("seed", 0, "[]", True),
+                                      ("batch", 1, "[]", True),
                                       ("t_end", 0, "()", False), ("dt_c", 0, "()", False),
                                       ("alpha_max", 0, "()", False),
                                       ("target_speed", 0, "[]", False),

@@ -1,6 +1,7 @@
 """How fishjax uses a CPU's cores: a single simulation runs on one core (:func:`one_core`);
-a population is evaluated by one worker process pinned to each core, each running its
-share of the genomes as one jitted, vmapped rollout (:class:`CorePool`).
+a population is evaluated by one Dask worker process pinned to each core
+(:class:`fishjax.evaluation.LocalWorkers`, started by :func:`pinned_popen`), each running
+its batches of genomes as jitted, vmapped rollouts.
 
 Why not one process: in JAX 0.10 the CPU FFT runs on one thread even for a batched
 transform, and XLA's forced host devices share one thread pool, so a vmapped population
@@ -14,21 +15,19 @@ applies: the population is one vmapped call, sharded over the devices
 (:func:`fishjax.evaluation.population_sharding`).
 
 A worker is started with its parent's thread pinned to the worker's core, so the child
-inherits the mask before JAX sizes its thread pool; it dies with its parent (Linux
-``PR_SET_PDEATHSIG``, and end of file on its pipe elsewhere), so a killed optimisation
-leaves no orphans computing.
+inherits the mask before JAX sizes its thread pool (pinned later, a worker whose JAX had
+already started keeps a pool of two threads on its one core: measured 1.3-1.5x slower);
+this module is also the workers' Dask preload (:func:`dask_setup`), through which each
+worker and its nanny die with their parent (Linux ``PR_SET_PDEATHSIG``), so a killed
+optimisation leaves no orphans computing.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import pickle
 import subprocess
-import sys
 import time
-
-import numpy as np
 
 
 def usable_cores() -> list[int]:
@@ -77,8 +76,8 @@ def one_core(core: int | None = None):
     its CPU backend, the pool is sized for one core and the gain is largest; entered
     later, it still holds (the pool's threads then share the core). The command-line
     ``swim``, ``demo``, ``validate`` and ``report --trajectories`` run inside it unless
-    given ``--all-cores``; populations use :class:`CorePool` instead (one pinned process
-    per core).
+    given ``--all-cores``; populations use one pinned worker process per core instead
+    (:class:`fishjax.evaluation.LocalWorkers`).
 
     On a host whose default JAX backend is not the CPU nothing is pinned. Yields the
     core, or ``None`` when nothing was pinned. A process whose CPU backend started inside
@@ -100,22 +99,6 @@ def one_core(core: int | None = None):
         yield core
     finally:
         _restore(masks, set(cores))
-
-
-def pin_process(core: int) -> int | None:
-    """Pin every thread of this process to ``core`` for good, and with them the threads
-    they start (XLA's pool among them): for a worker process that exists to run on one
-    core, such as a Dask worker of :func:`fishjax.evaluation.local_cluster`. On a host
-    whose JAX backend is not the CPU the masks are given back; returns the core, or
-    ``None`` when nothing stays pinned."""
-    cores = usable_cores()
-    _pin_threads(core)
-    import jax
-
-    if jax.default_backend() != "cpu":
-        _restore({}, set(cores))
-        return None
-    return core
 
 
 def _pin_threads(core: int) -> dict:
@@ -152,6 +135,7 @@ def pinned_popen(args: list[str], core: int, **kwargs) -> subprocess.Popen:
 
 
 def _die_with_parent() -> None:
+    """Ask Linux to kill this process when the thread that started it ends."""
     try:
         import ctypes
         import signal
@@ -161,113 +145,8 @@ def _die_with_parent() -> None:
         pass
 
 
-def serve(requests, replies) -> None:
-    """Worker loop (``python -m fishjax.workers FD``): read ``(factory, argument, x64)``,
-    build ``evaluate = factory(argument)`` (``factory`` named ``"module:function"``), then
-    answer each pickled ``X`` with ``("ok", evaluate(X))`` until ``None`` or end of file; a
-    failure is answered ``("error", message)``."""
+def dask_setup(server) -> None:
+    """Dask preload hook (``dask worker --preload fishjax.workers --preload-nanny
+    fishjax.workers``): the nanny dies with the process that started it, the worker with
+    its nanny."""
     _die_with_parent()
-    import importlib
-
-    import jax
-
-    def reply(obj):
-        pickle.dump(obj, replies)
-        replies.flush()
-
-    try:
-        factory, argument, x64 = pickle.load(requests)
-        if x64:
-            jax.config.update("jax_enable_x64", True)
-        module, name = factory.split(":")
-        evaluate = getattr(importlib.import_module(module), name)(argument)
-        reply(("ready", None))
-        while (X := pickle.load(requests)) is not None:
-            reply(("ok", evaluate(X)))
-    except (EOFError, BrokenPipeError):
-        return
-    except Exception as e:  # reported to the parent, which raises it
-        reply(("error", f"{type(e).__name__}: {e}"))
-
-
-class CorePool:
-    """``pool(X (N, ...)) -> (F, flags)`` over one worker process per core.
-
-    Each worker builds its own ``evaluate = factory(argument)`` (``factory`` named
-    ``"module:function"``, importable in a fresh process; ``argument`` picklable; ``x64``
-    turns on double precision there first), which maps a share of the rows of X to a
-    pair of arrays with one row each. The pool knows nothing of what it runs: the
-    population evaluator (:func:`fishjax.evaluation.make_population_evaluator`) passes
-    ``"fishjax.evaluation:local_evaluator"`` and the run configuration.
-
-    Workers are plain subprocesses (``python -m fishjax.workers``), so a script or a
-    notebook needs no ``if __name__ == "__main__"`` guard. The rows are split into
-    contiguous shares (``numpy.array_split``), one per worker; calls with the same N
-    compile nothing new after the first. ``close()``, garbage collection or the parent's
-    exit stops the workers.
-    """
-
-    def __init__(self, factory: str, argument, cores: list[int], x64: bool = False):
-        if len(cores) < 1:
-            raise ValueError(f"cores must name at least one core; got {cores}")
-        self._procs, self._replies = [], []
-        for core in cores:
-            r, w = os.pipe()
-            proc = pinned_popen([sys.executable, "-m", "fishjax.workers", str(w)], core,
-                                stdin=subprocess.PIPE, pass_fds=(w,))
-            os.close(w)
-            self._procs.append(proc)
-            self._replies.append(os.fdopen(r, "rb"))
-            pickle.dump((factory, argument, x64), proc.stdin)
-            proc.stdin.flush()
-        for k in range(len(self._procs)):
-            self._receive(k)
-
-    def _receive(self, k: int):
-        try:
-            kind, value = pickle.load(self._replies[k])
-        except EOFError:
-            self.close()
-            raise RuntimeError("a population worker process died (out of memory?)") from None
-        if kind == "error":
-            self.close()
-            raise RuntimeError(f"a population worker failed: {value}")
-        return value
-
-    def __len__(self) -> int:
-        return len(self._procs)
-
-    @property
-    def pids(self) -> list[int]:
-        """The workers' process ids."""
-        return [p.pid for p in self._procs]
-
-    def __call__(self, X):
-        X = np.asarray(X, float)
-        shares = [s for s in np.array_split(X, len(self._procs)) if len(s)]
-        for proc, share in zip(self._procs, shares):
-            pickle.dump(share, proc.stdin)
-            proc.stdin.flush()
-        out = [self._receive(k) for k in range(len(shares))]
-        return (np.concatenate([F for F, _ in out]), np.concatenate([f for _, f in out]))
-
-    def close(self) -> None:
-        for proc, replies in zip(self._procs, self._replies):
-            try:
-                pickle.dump(None, proc.stdin)
-                proc.stdin.close()
-            except (OSError, ValueError):
-                pass
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-            replies.close()
-        self._procs, self._replies = [], []
-
-    def __del__(self):
-        self.close()
-
-
-if __name__ == "__main__":
-    serve(sys.stdin.buffer, os.fdopen(int(sys.argv[1]), "wb"))

@@ -1,4 +1,5 @@
-"""Populations on a real Dask cluster (a LocalCluster of two worker processes here)."""
+"""Populations on a real Dask cluster (fishjax.evaluation.LocalWorkers: a scheduler here and
+two pinned worker processes)."""
 
 import os
 import signal
@@ -11,12 +12,13 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from fishjax.evaluation import dask_evaluator, local_cluster, local_evaluator  # noqa: E402
+from fishjax.evaluation import LocalWorkers, dask_evaluator, local_evaluator  # noqa: E402
 from fishjax.optimize import optimize  # noqa: E402
 from fishjax.runner import WORKER  # noqa: E402
 from fishjax.tracking import tracking_setup  # noqa: E402
 
-CFG = dict(t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64", pop_size=4)
+CFG = dict(t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64", pop_size=4,
+           batch=2)
 X = np.array([[0.1, 0, 0, 0.1, 0, 0], [0.3, 0.01, 0.5, 0.05, 0, 0.2],
               [0.2, 0, 1, 0, 0, 0.5], [0.05, 0.02, 0.2, 0.1, 0.01, 0.1]])
 
@@ -27,29 +29,26 @@ def client():
     # while it compiles
     cache = os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
     try:
-        c = local_cluster(2)
+        cluster = LocalWorkers(2)
     finally:
         if cache is not None:
             os.environ["JAX_COMPILATION_CACHE_DIR"] = cache
-    yield c
-    c.close()
-    c.cluster.close()
+    yield cluster.client
+    cluster.close()
 
 
 @pytest.mark.slow
 def test_batches_per_worker_give_the_local_objectives_and_survive_a_killed_worker(client):
-    """One contiguous batch per worker: bit for bit the objectives of the same batches
-    evaluated in this process (and within 1e-9 of one batch of all four: a vmapped batch's
-    size changes the last bits); each batch on its own worker. A worker killed while it
-    compiles loses only its batch, which runs again elsewhere with the same result."""
+    """Batches of two genomes, one per worker: bit for bit the objectives of this process
+    (which runs the same batches), each batch on its own worker, and every finished
+    batch reported to ``done``. A worker killed while it compiles loses only its batch,
+    which runs again elsewhere with the same result."""
     cfg = tracking_setup("quick", **CFG)
     ev = dask_evaluator(cfg, client)
-    F, flags = ev(X)
-    local = local_evaluator(cfg)
-    same_batches = np.concatenate([local(X[:2])[0], local(X[2:])[0]])
-    np.testing.assert_array_equal(F, same_batches)
-    np.testing.assert_allclose(F, local(X)[0], rtol=1e-9)
-    assert list(flags) == [0, 0, 0, 0]
+    reported = []
+    F, flags = ev(X, done=reported.append)
+    np.testing.assert_array_equal(F, local_evaluator(cfg)(X)[0])
+    assert list(flags) == [0, 0, 0, 0] and reported == [2, 2]
     assert len(set(ev.last_workers[:2])) == 1 and len(set(ev.last_workers)) == 2
 
     cfg2 = tracking_setup("quick", **{**CFG, "t_end": 0.06})   # a new program to compile
@@ -64,8 +63,7 @@ def test_batches_per_worker_give_the_local_objectives_and_survive_a_killed_worke
     thread.join(timeout=240)
     F2, flags2 = out["r"]
     assert list(flags2) == [0, 0, 0, 0]
-    ref = local_evaluator(cfg2)
-    np.testing.assert_array_equal(F2, np.concatenate([ref(X[:2])[0], ref(X[2:])[0]]))
+    np.testing.assert_array_equal(F2, local_evaluator(cfg2)(X)[0])
     assert victim not in ev2.last_workers                    # its batch ran elsewhere
 
 
@@ -73,7 +71,8 @@ def test_batches_per_worker_give_the_local_objectives_and_survive_a_killed_worke
 def test_a_batch_past_its_timeout_is_flagged_and_a_run_logs_its_workers(client, tmp_path):
     """A batch that does not finish within the timeout is flagged (code WORKER) with the
     penalty objectives, not an exception; an optimisation on the cluster logs which worker
-    evaluated each genome, and resumes on another engine (this process) from its log."""
+    evaluated each genome, and resumed on another engine (this process) it gives the run
+    of that engine alone, bit for bit: every generation and the final front."""
     cfg = tracking_setup("quick", **{**CFG, "t_end": 0.07})
     F, flags = dask_evaluator(cfg, client, timeout=0.01)(X)
     assert list(flags) == [WORKER] * 4 and np.all(F == 1e6)
@@ -84,7 +83,13 @@ def test_a_batch_past_its_timeout_is_flagged_and_a_run_logs_its_workers(client, 
         workers = [w.decode() for w in f["worker"][0]]
         assert f["worker"].attrs["description"].startswith("the Dask worker")
     assert all(w.startswith("tcp://") for w in workers) and len(set(workers)) == 2
-    X2, F2, _ = optimize(local_evaluator(tracking_setup("quick", **CFG)), out, pop_size=4,
-                         n_gen=2, seed=3, config=CFG, progress=False)
-    with h5py.File(out) as f:
+    local = local_evaluator(tracking_setup("quick", **CFG))
+    X2, F2, _ = optimize(local, out, pop_size=4, n_gen=2, seed=3, config=CFG, progress=False)
+    alone = str(tmp_path / "alone.h5")
+    X3, F3, _ = optimize(local, alone, pop_size=4, n_gen=2, seed=3, config=CFG, progress=False)
+    with h5py.File(out) as f, h5py.File(alone) as g:
         assert int(f.attrs["complete"]) == 2 and f["worker"].shape[0] == 1
+        for name in ("X", "F", "flags"):
+            np.testing.assert_array_equal(f[name][:], g[name][:])
+    np.testing.assert_array_equal(X2, X3)
+    np.testing.assert_array_equal(F2, F3)

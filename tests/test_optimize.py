@@ -215,7 +215,9 @@ def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
     (["--target-speed", "-1e-2"], "target_speed must be >= 0; got -0.01"),
     (["--kernel", "peskin"], "kernel must be one of ('bilinear', 'roma3', 'peskin4'); got 'peskin'"),
     (["--config", "TYPO.toml"], "unknown: 'popsize' (did you mean 'pop_size'?)"),
-    (["--processes", "1", "--workers", "2"], "--processes and --workers choose two ways"),
+    (["--workers", "1", "--scheduler", "tcp://host:8786"], "--workers and --scheduler choose two ways"),
+    (["--workers", "0"], "workers must be an integer >= 1"),
+    (["--batch", "0"], "batch must be >= 1; got 0"),
 ])
 def test_optimize_refuses_what_it_cannot_run_before_starting(tmp_path, capsys, argv, message):
     (tmp_path / "TYPO.toml").write_text("popsize = 8\n")

@@ -58,7 +58,7 @@ def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
 
 SHARD_SCRIPT = """
 import os, sys, json
-devices, processes = int(sys.argv[1]), int(sys.argv[2])
+devices, workers = int(sys.argv[1]), int(sys.argv[2])
 os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=" + str(devices)
 import jax
 jax.config.update("jax_enable_x64", True)
@@ -66,11 +66,11 @@ import numpy as np
 from fishjax.evaluation import make_population_evaluator
 from fishjax.tracking import tracking_setup
 cfg = tracking_setup("quick", t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64",
-                     pop_size=3)
-ev = make_population_evaluator(cfg, processes=processes)
+                     pop_size=3, batch=2)
+ev = make_population_evaluator(cfg, workers=workers)
 X = np.array([[0.1, 0, 0, 0.1, 0, 0], [0.3, 0.01, 0.5, 0.05, 0, 0.2], [0.2, 0, 1, 0, 0, 0.5]])
 F, flags = ev(X)
-print(json.dumps({"devices": jax.device_count(), "processes": ev.processes, "F": F.tolist(),
+print(json.dumps({"devices": jax.device_count(), "workers": ev.workers, "F": F.tolist(),
                   "flags": flags.tolist()}), flush=True)
 if len(sys.argv) > 3:                  # hang with the workers alive, to be killed
     import time
@@ -90,15 +90,26 @@ def _shard_run(tmp_path, *args):
 
 
 @pytest.mark.slow
-def test_population_sharded_over_two_devices_or_two_processes_matches_one(tmp_path):
+def test_population_sharded_over_two_devices_or_two_workers_matches_one(tmp_path):
+    """Two pinned worker processes run the same batches as one process: the same bits.
+    Two devices split each batch (another program): the same objectives to 1e-9."""
     one = _shard_run(tmp_path, 1, 1)
     two_devices = _shard_run(tmp_path, 2, 1)
-    two_processes = _shard_run(tmp_path, 1, 2)
+    two_workers = _shard_run(tmp_path, 1, 2)
     assert one["devices"] == 1 and two_devices["devices"] == 2
-    assert two_processes["processes"] == 2
+    assert two_workers["workers"] == 2
+    assert two_workers["F"] == one["F"]
     np.testing.assert_allclose(two_devices["F"], one["F"], rtol=1e-9)
-    np.testing.assert_allclose(two_processes["F"], one["F"], rtol=1e-9)
-    assert two_devices["flags"] == two_processes["flags"] == [0, 0, 0]
+    assert two_devices["flags"] == two_workers["flags"] == [0, 0, 0]
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (Linux)."""
+    out = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        for child in map(int, open(f"/proc/{pid}/task/{task}/children").read().split()):
+            out += [child] + _descendants(child)
+    return out
 
 
 @pytest.mark.slow
@@ -110,9 +121,9 @@ def test_population_workers_die_with_a_killed_parent(tmp_path):
     script.write_text(SHARD_SCRIPT)
     proc = subprocess.Popen([sys.executable, str(script), "1", "2", "hang"],
                             stdout=subprocess.PIPE, text=True)
-    assert '"processes": 2' in proc.stdout.readline()      # evaluated on 2 live workers
-    children = [int(p) for p in open(f"/proc/{proc.pid}/task/{proc.pid}/children").read().split()]
-    assert len(children) == 2
+    assert '"workers": 2' in proc.stdout.readline()      # evaluated on 2 live workers
+    children = _descendants(proc.pid)                     # the workers and their nannies
+    assert len(children) >= 4
     proc.kill()
     proc.wait()
     deadline = time.time() + 10
@@ -123,10 +134,10 @@ def test_population_workers_die_with_a_killed_parent(tmp_path):
     assert alive == []
 
 
-def test_population_processes_must_be_a_positive_integer():
+def test_population_workers_must_be_a_positive_integer():
     import pytest
 
     from fishjax.evaluation import make_population_evaluator
     from fishjax.tracking import tracking_setup
-    with pytest.raises(ValueError, match="processes must be an integer >= 1"):
-        make_population_evaluator(tracking_setup("quick"), processes=0)
+    with pytest.raises(ValueError, match="workers must be an integer >= 1"):
+        make_population_evaluator(tracking_setup("quick"), workers=0)
