@@ -174,11 +174,9 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
     evaluated each genome of the last call (or why none did); the run log keeps it
     (:class:`fishjax.optimize.RunLog`); ``evaluate.last_compute_s`` is the longest time a
     worker spent inside its evaluator, summed over its batches (the rest of the call's
-    wall time is the engine's: scheduling, transfer). With the same backend and dtype the objectives are those of
-    :func:`local_evaluator`, bit for bit, for any number of workers.
+    wall time is the engine's: scheduling, transfer). With the same backend and dtype the
+    objectives are those of :func:`local_evaluator`, bit for bit, for any number of workers.
     """
-    import time
-
     from distributed import as_completed
 
     from .population import PENALTY
@@ -194,16 +192,14 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
         if not workers:
             raise RuntimeError("the Dask cluster has no workers")
         parts = batches(X, cfg["batch"])
-        owner = np.repeat(np.arange(len(workers)), [len(r) for r in
-                                                     np.array_split(np.arange(len(parts)), len(workers))])
+        owner = [k * len(workers) // len(parts) for k in range(len(parts))]   # contiguous runs
         futures = [client.submit(_batch_on_worker, key, B, workers=[workers[w]],
                                  allow_other_workers=True, retries=retries, pure=False)
                    for B, w in zip(parts, owner)]
         index = {f.key: k for k, f in enumerate(futures)}
-        results, t0 = [None] * len(parts), time.perf_counter()
+        results = [None] * len(parts)
         try:
-            left = None if timeout is None else max(0.0, timeout - (time.perf_counter() - t0))
-            for future in as_completed(futures, timeout=left):
+            for future in as_completed(futures, timeout=timeout):
                 k = index[future.key]
                 try:
                     results[k] = future.result()
@@ -247,7 +243,7 @@ class LocalWorkers:
     `pin`: worker ``k`` starts pinned to usable core ``k mod n``
     (:func:`fishjax.workers.pinned_popen`), so JAX sizes its thread pool for one core
     before it starts: unpinned, every worker's XLA threads share every core (two workers
-    1.45-1.49x one worker, against 1.94-2.05x pinned: benchmarks/population.py --engines).
+    1.49-1.78x one worker, against 1.74-2.05x pinned: benchmarks/population.py --engines).
     Nothing is pinned on a GPU host. The workers are fresh interpreters, so a script that
     starts them needs no ``if __name__ == "__main__"`` guard."""
 
