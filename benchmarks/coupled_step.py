@@ -2,17 +2,21 @@
 
     python benchmarks/coupled_step.py timing      # ms per step, side by side, one core
     python benchmarks/coupled_step.py accuracy    # work-precision in dt (resumable)
+    python benchmarks/coupled_step.py refresh     # one factorisation for R steps: error and cost (resumable)
     python benchmarks/coupled_step.py stability   # stiff and extreme scenes at 1x, 2x the default dt
     python benchmarks/coupled_step.py table       # redraw the tables from the JSON
 
 **timing**: the default swimmer (box 3 x 1.5, float32, one process pinned to one core) at
 h_E = 1/64 and 1/128; each solid update's step and the flow step alone on the same grid,
-jitted scans of 200 steps, best of 3, the flow step timed before and after the coupled
-ones (its faster value kept). ``implicit-cg`` is the previous default (matrix-free CG, 24
-iterations), ``implicit`` the assembled tangent with the exact block-tridiagonal solve,
-both at the default dt = 8 / omega_max. Records ``{impl, nx, ny, nodes, coupled_ms,
-fluid_ms, ratio, dt, wall_s_per_time_unit}`` with ``wall_s_per_time_unit = coupled_ms /
-dt / 1000``.
+jitted rollouts of 200 steps (``fishjax.rollout``, so the implicit update's factorisation
+serves ``refresh`` steps as in any rollout), compiled first, then timed in 7 interleaved
+rounds (each variant once per round, the best kept). ``implicit-cg`` is the matrix-free
+CG update (24 iterations), ``implicit`` the assembled tangent with the exact
+block-tridiagonal solve, factorised every step (refresh 1) or at the default refresh
+(``fishjax.scene.refresh_for`` the dt: 12 at 1/64, 23 at 1/128), all at the default
+dt = 8 / omega_max. Records ``{impl, refresh, nx, ny, nodes,
+coupled_ms, fluid_ms, ratio, dt, wall_s_per_time_unit}`` with ``wall_s_per_time_unit =
+coupled_ms / dt / 1000``.
 
 **accuracy**: the alpha0 = 0.15 and 0.25 swimmers at h = 0.05 and 0.03, h_E = 1/64 and
 1/128, t = 8, U and E over t = 4-8, C_ot and the interface loss over the run, at
@@ -21,6 +25,11 @@ against the smallest-dt run of the same scene (k = 80, dt = 2.5e-4; k = 160 for 
 seed's swimmer at 1/128, where 2.5e-4 is itself not converged). ``u_peak``: the largest
 ``|u - U|`` seen (from the CFL series). One line per run is printed, the JSON rewritten
 after each (a killed run resumes where it stopped).
+
+**refresh**: the alpha0 = 0.15 and 0.25 swimmers (h = 0.05) at h_E = 1/64 and 1/128, the
+default dt, t = 8, with one factorisation of the implicit system serving R steps
+(``Implicit(refresh=R)``), U and E over t = 4-8 and the work on the fluid, each against
+R = 1 (a factorisation every step) of the same scene; ``wall_s`` includes the compile.
 
 **stability**: the G x K0 map (G 1e2-1e4, K0 1e3-1e5), alpha0 = 0.4, Re = 50, Re = 5000 at
 h_E = 1/64 from rest to t = 4, at the default dt and at 2x it; stable = no health flag in
@@ -54,40 +63,49 @@ def _save(part: str, records, **extra):
     os.replace(tmp, OUT)
 
 
+#: Timing rounds; every variant is timed once per round, the best kept.
+REPEATS = 7
+
+
 def timing():
     if not os.path.exists("/dev/nvidiactl"):                   # a CPU host: one core, before JAX starts
         os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     import jax
     from fishjax import fluid
     from fishjax.coupling import init_swim_state, make_swim_step
-    from fishjax.runner import jit_rollout
+    from fishjax.runner import jit_rollout, rollout
     from fishjax.scene import SwimSetup, build
 
-    def ms(step, state, params, n=200, reps=3):
-        run = jit_rollout(lambda s: jax.lax.scan(lambda c, _: (step(c, params), None), s, None,
-                                                 length=n)[0])
+    def compiled(step, state, params, n=200):
+        run = jit_rollout(lambda s: rollout(step, s, params, 1, n)[0])
         jax.block_until_ready(run(state))
-        best = float("inf")
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            jax.block_until_ready(run(state))
-            best = min(best, time.perf_counter() - t0)
-        return 1e3 * best / n
+        return lambda: jax.block_until_ready(run(state))
 
     recs = []
     for n in (64, 128):
         rows = []
-        for impl in ("implicit-cg", "implicit"):
+        for impl, refresh in (("implicit-cg", None), ("implicit", 1), ("implicit", None)):
             config, params = build(SwimSetup(box=(3.0, 1.5), cells_per_length=n,
-                                             solid_update=impl))
+                                             solid_update=impl, tangent_refresh=refresh))
             state = init_swim_state(config, params, dtype="float32")
-            rows.append((impl, config, params, ms(make_swim_step(config), state, params)))
+            rows.append((impl, config.solid_update.refresh, config, params,
+                         compiled(make_swim_step(config), state, params)))
         fstep = fluid.make_flow_step(config.flow)
-        fluid_ms = ms(lambda s, p: fstep(s, p.flow_params()), state.flow, params)
-        for impl, config, params, c_ms in rows:
+        runs = [r[-1] for r in rows] + [compiled(lambda s, p: fstep(s, p.flow_params()),
+                                                 state.flow, params)]
+        best = [float("inf")] * len(runs)
+        for _ in range(REPEATS):                      # interleaved, so that noise hits all alike
+            for i, run in enumerate(runs):
+                t0 = time.perf_counter()
+                run()
+                best[i] = min(best[i], time.perf_counter() - t0)
+        fluid_ms = 1e3 * best[-1] / 200
+        for (impl, refresh, config, params, _), b in zip(rows, best):
             grid = config.flow.grid
             dt = float(params.dt)
-            recs.append({"impl": impl, "nx": grid.nx, "ny": grid.ny, "nodes": config.mesh.n_nodes,
+            c_ms = 1e3 * b / 200
+            recs.append({"impl": impl, "refresh": refresh, "nx": grid.nx, "ny": grid.ny,
+                         "nodes": config.mesh.n_nodes,
                          "coupled_ms": c_ms, "fluid_ms": fluid_ms, "ratio": c_ms / fluid_ms,
                          "dt": dt, "wall_s_per_time_unit": c_ms / dt / 1e3})
             print(json.dumps(recs[-1]), flush=True)
@@ -143,6 +161,46 @@ def accuracy():
             print(json.dumps(rec), flush=True)
 
 
+REFRESH_SCENES = {(64, 0.15): (1, 6, 12, 24, 48), (64, 0.25): (1, 6, 12, 24, 48),
+                  (128, 0.15): (1, 23), (128, 0.25): (1, 23)}
+
+
+def refresh():
+    import numpy as np
+    from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
+    from fishjax.runner import describe, jit_rollout, rollout
+    from fishjax.scene import SwimSetup, build
+    from fishjax.solid_update import Implicit
+
+    data = _load()
+    recs = data.setdefault("refresh", [])
+    done = {(r["cells_per_length"], r["alpha0"], r["refresh"]) for r in recs}
+    for (n, a), rs in REFRESH_SCENES.items():
+        for r in rs:
+            if (n, a, r) in done:
+                continue
+            k = {64: 46, 128: 92}[n]                    # the default dt to within 0.1%
+            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, alpha0=a, dt=0.02 / k)
+            config, params = build(setup)
+            config = dataclasses.replace(config, solid_update=Implicit(refresh=r))
+            step = make_swim_step(config)
+            t0 = time.time()
+            _, status, obs = jit_rollout(lambda s: rollout(
+                step, s, params, 400, k, observe(config), swim_check(config)))(
+                init_swim_state(config, params, dtype="float32"))
+            obs = {key: np.asarray(v) for key, v in obs.items()}
+            t, com, strain = obs["t"], obs["com"], obs["strain_integral"]
+            i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
+            recs.append({"cells_per_length": n, "thickness": 0.05, "alpha0": a, "refresh": r,
+                         "dt": float(params.dt), "status": describe(status, float(params.dt)),
+                         "wall_s": time.time() - t0,
+                         "U": float(np.linalg.norm(com[j] - com[i]) / (t[j] - t[i])),
+                         "E": float((strain[j] - strain[i]) / (t[j] - t[i])),
+                         "work_fluid": float(obs["work_fluid"][-1])})
+            _save("refresh", recs)
+            print(json.dumps(recs[-1]), flush=True)
+
+
 def stability():
     import jax.numpy as jnp
     from fishjax.material import Material
@@ -177,10 +235,11 @@ def table():
     from fluid_step import write_readme_section
 
     data = _load()
-    rows = ["| solid update | grid | nodes | dt | coupled ms | flow ms | ratio | wall s per time unit |",
-            "|---|---|---|---|---|---|---|---|"]
+    rows = ["| solid update | refresh | grid | nodes | dt | coupled ms | flow ms | ratio "
+            "| wall s per time unit |", "|---|---|---|---|---|---|---|---|---|"]
     for r in data["timing"]:
-        rows.append(f"| {r['impl']} | {r['nx']} x {r['ny']} | {r['nodes']} | {r['dt']:.3g} "
+        rows.append(f"| {r['impl']} | {r.get('refresh') or '-'} | {r['nx']} x {r['ny']} "
+                    f"| {r['nodes']} | {r['dt']:.3g} "
                     f"| {r['coupled_ms']:.3f} | {r['fluid_ms']:.3f} | {r['ratio']:.2f} "
                     f"| {r['wall_s_per_time_unit']:.3f} |")
     ref = {}
@@ -199,6 +258,15 @@ def table():
                    f"| {val('U', '.5f')} | {val('E', '.5f')} | {val('C_ot', '.4g')} | {100 * r['interface_loss']:.1f}% "
                    f"| {err('U')} | {err('E')} | {err('C_ot')} | {r['u_peak']:.3f} "
                    f"| {r['max_residual']:.1e} | {r['status']} | {r['wall_s']:.1f} |")
+    base = {(r["cells_per_length"], r["alpha0"]): r for r in data.get("refresh", []) if r["refresh"] == 1}
+    lag = ["| h_E | alpha0 | dt | refresh R | R dt | U | E | work on the fluid | U err | E err "
+           "| work err | status | wall s |", "|" + "---|" * 13]
+    for r in sorted(data.get("refresh", []), key=lambda r: (r["cells_per_length"], r["alpha0"], r["refresh"])):
+        b = base.get((r["cells_per_length"], r["alpha0"]))
+        err = lambda q: "ref" if r is b else f"{100 * (r[q] / b[q] - 1):+.2f}%" if b else "-"
+        lag.append(f"| 1/{r['cells_per_length']} | {r['alpha0']:g} | {r['dt']:.3g} | {r['refresh']} "
+                   f"| {r['refresh'] * r['dt']:.3g} | {r['U']:.5f} | {r['E']:.5f} | {r['work_fluid']:.4f} "
+                   f"| {err('U')} | {err('E')} | {err('work_fluid')} | {r['status']} | {r['wall_s']:.1f} |")
     stab = ["| scene | default dt | 1x: status, E_max per period | 2x: status, E_max per period "
             "| ratio 2x / 1x | verdict |", "|---|---|---|---|---|---|"]
     for r in data["stability"]:
@@ -212,6 +280,8 @@ def table():
         f"measured {data.get('timing_measured', '?')} on {data.get('timing_device', '?')}.\n\n" + "\n".join(rows)
         + "\n\nWork-precision in dt (t = 8; U, E over t = 4-8; errors against the smallest dt "
         "of the same scene and grid):\n\n" + "\n".join(acc)
+        + "\n\nOne factorisation of the implicit system for R steps (default dt, t = 8; U, E over "
+        "t = 4-8, the work on the fluid over the run; errors against R = 1):\n\n" + "\n".join(lag)
         + "\n\nStability at the default dt and 2x it (h_E = 1/64, t = 0-4):\n\n" + "\n".join(stab)))
 
 

@@ -86,6 +86,7 @@ def probe(setup: SwimSetup, c: float, t_run: float, omega: float, ref_energy=Non
     return {"c": c, "dt": dt, "stable": healthy and energy_ok, "status": describe(status, dt),
             "period_max_energy": per_period,
             "cg_iterations": getattr(config.solid_update, "iterations", 0),
+            "refresh": getattr(config.solid_update, "refresh", None),
             "t_fail": None if healthy else float(status.step) * dt, "max_strain_energy": e_max,
             "energy_ratio": None if ref_energy is None else e_max / ref_energy,
             "max_cfl": float(np.nanmax(np.asarray(obs["cfl"]))),

@@ -167,14 +167,15 @@ def apply(levels: list, r):
     return x
 
 
-def solve(D, U, r):
+def solve(D, U, r, levels: list | None = None):
     """Solve ``A x = r`` for the symmetric block-tridiagonal ``A`` (:func:`assemble`) and
-    ``r`` (n, b) by block cyclic reduction; returns x (n, b).
+    ``r`` (n, b) by block cyclic reduction; returns x (n, b). `levels`: ``factor(D, U)``
+    when it is at hand (computed here otherwise).
 
     Differentiated implicitly (``jax.lax.custom_linear_solve``): a tangent or cotangent
     costs one more :func:`apply` of the same factorisation and a product with the blocks'
     derivative, ``dx = A^-1 (dr - dA x)``, instead of the derivative of every elimination
-    step."""
-    levels = factor(D, U)
+    step; no derivative flows through `levels` themselves."""
+    levels = factor(D, U) if levels is None else levels
     return jax.lax.custom_linear_solve(lambda x: matvec(D, U, x), r,
                                        lambda _, b: apply(levels, b), symmetric=True)

@@ -202,31 +202,64 @@ def _cast(stretch, dtype):
     return None if stretch is None else stretch.astype(dtype)
 
 
-def make_swim_step(config: SwimmerConfig):
-    """Build the pure coupled step ``step(state, params) -> state``."""
-    flow, mesh, update = config.flow, config.mesh, config.solid_update
-    grid = flow.grid
+class SwimStep(eqx.Module):
+    """The pure coupled step of a :class:`SwimmerConfig`, ``step(state, params) -> state``
+    (made by :func:`make_swim_step`).
 
-    def step(state: SwimState, p: SwimParams) -> SwimState:
-        dtype = state.x.dtype
+    ``step.prepare(state, params)`` gives what the solid update can reuse over several
+    steps (the factorised implicit system of :class:`~fishjax.solid_update.Implicit`,
+    ``None`` for the other updates), and ``step(state, params, prepared)`` uses it instead
+    of making its own; ``step.refresh`` says for how many steps it may serve (``None``: no
+    reuse). :func:`fishjax.runner.rollout` does this by itself; a step called without
+    ``prepared`` factorises the current tangent, so a loop of your own is always exact.
+    """
+
+    config: SwimmerConfig
+
+    @property
+    def refresh(self) -> int | None:
+        return self.config.solid_update.refresh
+
+    def _frozen(self, state: SwimState, p: SwimParams):
+        """The step's dtype-cast parameters, time step, nodal areas, active stretch at
+        ``t^{n+1}`` and inertia terms."""
+        config, dtype = self.config, state.x.dtype
         p = cast_floats(p, dtype)
-        fs, dt = state.flow, p.dt
-        dv = jnp.asarray(mesh.area, dtype)
-        t1 = (fs.n + 1) * dt
-        weights = stencil(config.kernel, grid, state.x, fs.x0)
+        t1 = (state.flow.n + 1) * p.dt
         stretch = _cast(active_field(config, t1, p.alpha_l, p.alpha_r), dtype)
         inertia = None if config.neutral else Inertia(p.rho_r, p.froude, p.gravity)
+        return p, jnp.asarray(config.mesh.area, dtype), stretch, inertia
+
+    def prepare(self, state: SwimState, p: SwimParams):
+        """The solid update's factorisation at this state (``None`` if it has none)."""
+        update = self.config.solid_update
+        if update.refresh is None:
+            return None
+        p, dv, stretch, inertia = self._frozen(state, p)
+        return update.factorise(self.config.mesh, p.material, stretch, state.x, p.dt, dv, inertia)
+
+    def __call__(self, state: SwimState, p: SwimParams, prepared=None) -> SwimState:
+        config = self.config
+        flow, mesh, update, grid = config.flow, config.mesh, config.solid_update, config.flow.grid
+        p, dv, stretch, inertia = self._frozen(state, p)
+        fs, dt = state.flow, p.dt
+        weights = stencil(config.kernel, grid, state.x, fs.x0)
         # 1. fluid predictor with the previous multiplier as a body force
-        u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(weights, grid, state.lam, dv))
+        force = spread(weights, grid, state.lam, dv)
+        u_star, g = fluid.predict(flow, fs, p.flow_params(), force)
         # 2. solid sub-problem at the nodes
+        reuse = {} if update.refresh is None else {"factorised": prepared}
         v, lam, x, residual = update(mesh, p.material, stretch, state.x, state.v, state.lam,
-                                     interpolate(weights, u_star), dt, dv, inertia)
+                                     interpolate(weights, u_star), dt, dv, inertia, **reuse)
         # 3. fluid correction with the same weights
-        u_new = u_star + dt * spread(weights, grid, lam - state.lam, dv)
+        force_change = spread(weights, grid, lam - state.lam, dv)
+        u_new = u_star + dt * force_change
         # 4. frame
         frame_u = config.frame(fs.frame_u, v, dv, dt, config.period)
         power = jnp.sum(dv[:, None] * lam * v)
-        power_fluid = jnp.sum(dv[:, None] * lam * interpolate(weights, 0.5 * (fs.u + u_new)))
+        # sum lam^{n+1} . I[(u^n + u^{n+1})/2] dV, on the grid: spreading is interpolation's
+        # adjoint, and S[lam^{n+1}] is the sum of the two fields spread above
+        power_fluid = 0.5 * grid.cell_area * jnp.sum((force + force_change) * (fs.u + u_new))
         energy = strain_energy(mesh, x, p.material, stretch)
         acc = state.acc
         acc = Accumulators(work=acc.work + dt * power,
@@ -236,7 +269,11 @@ def make_swim_step(config: SwimmerConfig):
                            residual=jnp.maximum(acc.residual, residual))
         return SwimState(flow=fluid.advance(fs, u_new, g, dt, frame_u), x=x, v=v, lam=lam, acc=acc)
 
-    return step
+
+def make_swim_step(config: SwimmerConfig) -> SwimStep:
+    """The pure coupled step ``step(state, params) -> state`` of `config` (a
+    :class:`SwimStep`)."""
+    return SwimStep(config)
 
 
 def swim_check(config: SwimmerConfig):

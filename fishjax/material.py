@@ -13,7 +13,11 @@ with the mesh's ``iso`` and ``vol`` quadrature sets (selective-reduced integrati
 the default element). Lengths in body lengths; stresses in rho_f U_c^2.
 
 Internal nodal forces are hand-coded, ``f_a = -sum_q w_q P(F_q) grad N_a``, and tested
-against ``-jax.grad`` of the total energy.
+against ``-jax.grad`` of the total energy. The functions the coupled step calls every step
+(:func:`internal_forces`, :func:`strain_energy`) work on the four components of F as
+separate ``(nq, Ne)`` arrays, the element axis last (:func:`_components`): XLA's CPU code
+for arrays whose last two axes are the 2 x 2 of a tensor is several times slower
+(measured at h_E = 1/128, 1280 elements: the strain energy 0.55 ms against 0.06 ms).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .mesh import FEMesh, Quadrature
 from .params import check_range
@@ -79,24 +84,44 @@ def total_energy(mesh: FEMesh, x, material: Material, lam_iso, lam_vol=None):
             + jnp.sum(wv * volumetric_energy_density(Fv, material.G, material.K0)))
 
 
-def _scatter(mesh: FEMesh, q: Quadrature, P):
-    """``-sum_q w_q P grad N_a`` assembled to nodes, (Nn, 2)."""
-    fe = -jnp.einsum("eq,eqij,eqaj->eai", jnp.asarray(q.w, P.dtype), P, jnp.asarray(q.dN, P.dtype))
-    return jnp.zeros((mesh.n_nodes, 2), P.dtype).at[q.conn].add(fe)
+def _components(q: Quadrature, x):
+    """``((F00, F01), (F10, F11))`` at every point, each (nq, Ne) (element axis last), and
+    the shape-function gradients ``(dN_0, dN_1)``, each (nq, nen, Ne), as arrays."""
+    dN = [jnp.asarray(np.moveaxis(q.dN[..., j], 0, -1), x.dtype) for j in range(2)]
+    conn = q.conn.T                                                           # (nen, Ne)
+    xs = [x[:, i][conn] for i in range(2)]
+    F = [[sum(xs[i][a] * dN[j][:, a] for a in range(conn.shape[0])) for j in range(2)]
+         for i in range(2)]
+    if q.F0 is not None:
+        F = [[F[i][j] + jnp.asarray(q.F0[..., i, j].T, x.dtype) for j in range(2)] for i in range(2)]
+    return F, dN
+
+
+def _nodal(mesh: FEMesh, q: Quadrature, P, dN, dtype):
+    """``-sum_q w_q P grad N_a`` assembled to nodes, (Nn, 2), from the components ``P[i][j]``
+    (nq, Ne) of a stress at the points of ``q``."""
+    w = jnp.asarray(q.w.T, dtype)
+    fe = [-jnp.sum(w[:, None] * (P[i][0][:, None] * dN[0] + P[i][1][:, None] * dN[1]), axis=0)
+          for i in range(2)]                                                  # (nen, Ne) each
+    return jnp.zeros((mesh.n_nodes, 2), dtype).at[q.conn].add(jnp.stack(fe, -1).swapaxes(0, 1))
 
 
 def internal_forces(mesh: FEMesh, x, material: Material, lam_iso):
     """Internal nodal forces ``-dPi/dx`` (Nn, 2); they sum to zero and exert no torque.
     ``lam_iso=None``: a passive body (no active strain term in the compiled function)."""
-    Fi = deformation_gradient(mesh.iso, x)
-    FC = Fi if lam_iso is None else Fi * jnp.stack([1 / lam_iso**2, lam_iso**2], axis=-1)[..., None, :]
-    f = _scatter(mesh, mesh.iso, material.G * FC)                            # G F C_a^-1
-    Fv = Fi if mesh.vol is mesh.iso else deformation_gradient(mesh.vol, x)
-    J = _det(Fv)
-    inv_t = jnp.stack([jnp.stack([Fv[..., 1, 1], -Fv[..., 1, 0]], -1),
-                       jnp.stack([-Fv[..., 0, 1], Fv[..., 0, 0]], -1)], -2) / J[..., None, None]
-    coef = material.K0 * jnp.log(J) - material.G
-    return f + _scatter(mesh, mesh.vol, coef[..., None, None] * inv_t)
+    Fi, dNi = _components(mesh.iso, x)
+    if lam_iso is None:
+        P = [[material.G * Fi[i][j] for j in range(2)] for i in range(2)]
+    else:                                                                     # G F C_a^-1
+        c = (1 / lam_iso.T**2, lam_iso.T**2)
+        P = [[material.G * Fi[i][j] * c[j] for j in range(2)] for i in range(2)]
+    f = _nodal(mesh, mesh.iso, P, dNi, x.dtype)
+    Fv, dNv = (Fi, dNi) if mesh.vol is mesh.iso else _components(mesh.vol, x)
+    (a, b), (c, d) = Fv
+    J = a * d - b * c
+    coef = (material.K0 * jnp.log(J) - material.G) / J                       # times F^-T J
+    P = [[coef * d, -coef * c], [-coef * b, coef * a]]
+    return f + _nodal(mesh, mesh.vol, P, dNv, x.dtype)
 
 
 def kirchhoff_stress(F, lam, material: Material):
@@ -117,12 +142,16 @@ def strain_energy(mesh: FEMesh, x, material: Material, lam_iso, isochoric: bool 
     K0 = 1e4. With ``isochoric=True`` (default) the integrand is ``G (tr(J^-1 B_e) - 2)``,
     which is >= 0 and equals the seed's expression wherever J = 1; ``isochoric=False`` gives
     the literal formula."""
-    Fi = deformation_gradient(mesh.iso, x)
-    dens = 2 * isochoric_energy_density(Fi, lam_iso, material.G)
+    ((a, b), (c, d)), _ = _components(mesh.iso, x)
+    if lam_iso is None:
+        tr = a**2 + b**2 + c**2 + d**2
+    else:
+        lam = lam_iso.T
+        tr = (a**2 + c**2) / lam**2 + (b**2 + d**2) * lam**2
+    dens = material.G * (tr - 2)
     if isochoric:
-        J = _det(Fi)
-        dens = (dens + 2 * material.G) / J - 2 * material.G
-    return jnp.sum(jnp.asarray(mesh.iso.w, x.dtype) * dens)
+        dens = (dens + 2 * material.G) / (a * d - b * c) - 2 * material.G
+    return jnp.sum(jnp.asarray(mesh.iso.w.T, x.dtype) * dens)
 
 
 def jacobians(mesh: FEMesh, x):

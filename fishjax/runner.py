@@ -91,16 +91,20 @@ def rollout(step: Callable[[Any, Any], Any], state, params, n_chunks: int, every
     - `check(state, params)`: int32 reason code (0 = healthy), or ``None`` for no check.
     - `status`: a previous :class:`Status` to continue from.
 
+    A step with a ``refresh`` count and a ``prepare(state, params)`` method (the coupled
+    step, :class:`fishjax.coupling.SwimStep`) gets what ``prepare`` returns (the solid
+    update's factorisation) as a third argument: made at the start of each chunk and
+    again so that none serves more than ``refresh`` steps (a chunk is cut into
+    ``ceil(every / refresh)`` runs of as equal length as can be).
+
     **Returns:** ``(state, status, observations)``.
     """
     status = Status.healthy() if status is None else status
-
-    def advance(s, _):
-        return step(s, params), None
+    advance = _advance(step, params, every)
 
     def chunk(carry, _):
         s, st = carry
-        new = jax.lax.scan(advance, s, None, length=every)[0]
+        new = advance(s)
         if check is not None:
             code = check(new, params)
             newly = (st.code == OK) & (code != OK)
@@ -113,6 +117,31 @@ def rollout(step: Callable[[Any, Any], Any], state, params, n_chunks: int, every
 
     (state, status), obs = jax.lax.scan(chunk, (state, status), None, length=n_chunks)
     return state, status, obs
+
+
+def _advance(step, params, every: int):
+    """``state -> state`` after `every` steps (see :func:`rollout` for ``refresh``)."""
+    refresh = getattr(step, "refresh", None)
+    if refresh is None:
+        return lambda s: jax.lax.scan(lambda c, _: (step(c, params), None), s, None, length=every)[0]
+
+    def run(s, length):                 # one factorisation for `length` steps
+        prepared = step.prepare(s, params)
+        return jax.lax.scan(lambda c, _: (step(c, params, prepared), None), s, None, length=length)[0]
+
+    runs = -(-every // refresh)
+    short, longer = every // runs, every % runs           # `longer` runs of short + 1 steps
+    sizes = [(longer, short + 1), (runs - longer, short)]
+
+    def advance(s):
+        for count, length in sizes:
+            if count == 1:
+                s = run(s, length)
+            elif count > 1:
+                s = jax.lax.scan(lambda c, _: (run(c, length), None), s, None, length=count)[0]
+        return s
+
+    return advance
 
 
 def _step_count(state):

@@ -40,7 +40,9 @@ class SwimSetup:
     Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
     docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `solid_update`
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
-    `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `dt` (``None``:
+    `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `tangent_refresh`
+    (steps one factorisation of the implicit system serves, ``None``: :func:`refresh_for`
+    the time step; :class:`~fishjax.solid_update.Implicit`), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
     Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
     nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
@@ -61,6 +63,7 @@ class SwimSetup:
     kernel: str = "peskin4"
     solid_update: str = "implicit"
     cg_iterations: int | None = None
+    tangent_refresh: int | None = None
     dt: float | None = None
     dtype: str = "float32"
     fringe_width: float = 0.1
@@ -75,7 +78,7 @@ class SwimSetup:
         name the user gave it), before anything is built or compiled."""
         for name, kind, lo, hi, bounds in _RANGES:
             value = getattr(self, name)
-            if value is None and name in ("dt", "cg_iterations"):
+            if value is None and name in ("dt", "cg_iterations", "tangent_refresh"):
                 continue
             if kind is str:
                 ok = isinstance(value, str) and (value in lo if lo else bool(value))
@@ -112,6 +115,7 @@ FIELD_HELP = {
     "kernel": "Eulerian-Lagrangian transfer kernel",
     "solid_update": "solid sub-problem of the coupled step",
     "cg_iterations": "CG iterations of implicit-cg, by default from dt",
+    "tangent_refresh": "steps one factorisation of the implicit solid system serves, by default from dt",
     "dt": "time step, by default from the solid's highest frequency within the flow's limits",
     "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",
     "fringe_strength": "fringe relaxation rate (1/time)", "t_end": "run length",
@@ -146,7 +150,8 @@ _RANGES = (("re", float, 0, None, "()"), ("G", float, 0, None, "()"),
            ("cells_per_length", int, 8, None, "[]"),
            ("kernel", str, tuple(KERNELS), None, ""),
            ("solid_update", str, SOLID_UPDATES, None, ""),
-           ("cg_iterations", int, 1, None, "[]"), ("dt", float, 0, None, "()"),
+           ("cg_iterations", int, 1, None, "[]"), ("tangent_refresh", int, 1, None, "[]"),
+           ("dt", float, 0, None, "()"),
            ("dtype", str, ("float32", "float64"), None, ""),
            ("fringe_width", float, 0, 0.5, "()"),
            ("fringe_strength", float, 0, None, "()"), ("t_end", float, 0, None, "()"),
@@ -165,7 +170,7 @@ def build(setup: SwimSetup):
                    int(round(geom.thickness * n / 0.8)))
     mesh = make_beam_mesh(geom, int(round(1.25 * n)), n_across)
     fringe = fluid.Fringe(width=setup.fringe_width, strength=setup.fringe_strength)
-    update = from_name(setup.solid_update, 1)     # the CG count is set below, from dt
+    update = from_name(setup.solid_update, 1)     # the CG count and refresh: below, from dt
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                            mesh=mesh, actuation=Sinusoidal(setup.period, setup.first_face),
                            kernel=kernel_from_name(setup.kernel), solid_update=update)
@@ -177,6 +182,10 @@ def build(setup: SwimSetup):
         n_cg = setup.cg_iterations
         config = dataclasses.replace(config, solid_update=ImplicitCG(
             cg_iterations_for(dt * omega) if n_cg is None else n_cg))
+    if update.refresh is not None:
+        refresh = setup.tangent_refresh
+        config = dataclasses.replace(config, solid_update=dataclasses.replace(
+            update, refresh=refresh_for(dt) if refresh is None else refresh))
     al, ar = setup.alphas()
     params = SwimParams(re=jnp.asarray(setup.re), dt=jnp.asarray(dt),
                         material=Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)),
@@ -215,11 +224,22 @@ IMPLICIT_DT_OMEGA = 8.0
 #: Below this ``dt * omega_max`` the implicit update leaves sub-kernel modes alive; the
 #: preflight warns.
 IMPLICIT_MIN_DT_OMEGA = 4.0
+#: Time (units L/U_c) one factorisation of the implicit system serves by default
+#: (:func:`refresh_for`); the preflight warns above twice it. Measured on the seed's
+#: swimmer at h_E = 1/64, alpha0 = 0.25 (t = 8, against a factorisation every step): U
+#: -0.3% at 0.0052, -0.6% at 0.010, -1.0% at 0.021 (docs/method.md 3.4).
+IMPLICIT_REFRESH_TIME = 0.005
 #: Conjugate-gradient iterations per unit of ``dt * omega_max`` (the system
 #: ``I + dt^2 K`` has condition number ``1 + (dt omega_max)^2``). Measured: at 7.4, 12
 #: iterations agree with 25 to 0.2% in E and 6 are 45% off; at 14.7, 25 agree with 50 to
 #: 0.1% in E but not in U (19%), so 3 per unit.
 CG_PER_DT_OMEGA = 3.0
+
+
+def refresh_for(dt: float) -> int:
+    """Steps one factorisation of the implicit system serves by default:
+    ``max(1, round(IMPLICIT_REFRESH_TIME / dt))``."""
+    return max(1, int(round(IMPLICIT_REFRESH_TIME / dt)))
 
 
 def cg_iterations_for(dt_omega: float) -> int:
@@ -263,8 +283,9 @@ MIN_CELLS_ACROSS = 3.2
 def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):
     """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate; warn
     when the grid has fewer than :data:`MIN_CELLS_ACROSS` cells across the thickness, and,
-    with the implicit solid update, when ``dt omega_max < IMPLICIT_MIN_DT_OMEGA`` or
-    `cg_iterations` is below :func:`cg_iterations_for` it."""
+    with the implicit solid update, when ``dt omega_max < IMPLICIT_MIN_DT_OMEGA``, when one
+    factorisation serves more than :data:`IMPLICIT_REFRESH_TIME`, or when `cg_iterations` is
+    below :func:`cg_iterations_for` it."""
     across = setup.thickness * setup.cells_per_length
     if across < MIN_CELLS_ACROSS - 1e-9:
         need = int(np.ceil(MIN_CELLS_ACROSS / setup.thickness / 2)) * 2
@@ -281,6 +302,13 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
                           f"the body's sub-kernel modes and the strain energy carries them "
                           f"(+7% at 3.7, docs/method.md 3.4); dt >= {IMPLICIT_MIN_DT_OMEGA / omega:.3g} "
                           f"is better")
+    refresh = config.solid_update.refresh
+    if refresh is not None and refresh > max(1, 2 * refresh_for(dt)):
+        warnings.warn(f"tangent_refresh = {refresh} steps of dt = {dt:.3g} lets one factorisation "
+                      f"of the implicit system serve {refresh * dt:.3g} time units, over twice the "
+                      f"default {IMPLICIT_REFRESH_TIME:g}: the lagged tangent's error in U grows "
+                      f"with it (-1% at 0.021, docs/method.md 3.4); tangent_refresh = "
+                      f"{refresh_for(dt)} is the default")
     if isinstance(config.solid_update, ImplicitCG):
         need = cg_iterations_for(dt * omega)
         if config.solid_update.iterations < need:

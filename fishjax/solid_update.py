@@ -14,7 +14,8 @@ rollout (:func:`fishjax.coupling.swim_check`).
   tangent assembled from element matrices and the block-tridiagonal system solved exactly
   by cyclic reduction. Its cost does not depend on the time step and it is stable for any
   dt; its default dt is still ``8 / omega_max``, for accuracy (the coupling's splitting
-  error in U grows with dt: docs/method.md 3.4).
+  error in U grows with dt: docs/method.md 3.4). In a rollout one factorisation serves
+  ``refresh`` steps (:meth:`Implicit.factorise`, made at the start of each chunk).
 - :class:`ImplicitCG`: the same scheme solved matrix-free by a fixed number of conjugate
   gradient iterations (the previous default); its cost and accuracy depend on
   ``dt omega_max``.
@@ -72,6 +73,7 @@ class Explicit(eqx.Module):
     ``V^{n+1} = u*_l + dt (f_e - lam^n)``, and the inertia terms are absent."""
 
     neutral_only = False
+    refresh = None               # nothing to factorise
 
     def __call__(self, mesh: FEMesh, material: Material, stretch, x, v, lam, us, dt, dv,
                  inertia: Inertia | None = None):
@@ -97,6 +99,7 @@ class ImplicitCG(eqx.Module):
     iterations: int = 24
     tolerance: float = 1e-2
     neutral_only = True
+    refresh = None               # matrix-free: nothing to factorise
 
     def __check_init__(self):
         _require(isinstance(self.iterations, int) and self.iterations >= 1, "cg_iterations",
@@ -111,31 +114,66 @@ class ImplicitCG(eqx.Module):
         return v_new, f_e - dt * stiff(v_new), x + dt * v_new, res
 
 
+class Factorised(eqx.Module):
+    """The implicit system's matrix ``A = M (or rho_r M) + dt^2 K`` as blocks `D`, `U`
+    (:func:`fishjax.blocktri.assemble`) and its block cyclic reduction `levels`
+    (:func:`fishjax.blocktri.factor`), made by :meth:`Implicit.factorise`."""
+
+    D: jax.Array
+    U: jax.Array
+    levels: list
+
+
 class Implicit(eqx.Module):
     """The implicit scheme (module docstring) with the tangent assembled exactly
     (:func:`fishjax.material.element_tangents`) and solved by block cyclic reduction
     (:mod:`fishjax.blocktri`): one solve per step at any dt, no iteration count, any
-    density ratio. `tolerance`: the largest relative residual ``|A V - r| / |r|`` a
-    rollout accepts (a solve above it, e.g. a singular system, is a health failure)."""
+    density ratio.
+
+    - `tolerance`: the largest relative residual ``|A V - r| / |r|`` a rollout accepts (a
+      solve above it, e.g. a singular system, is a health failure).
+    - `refresh`: how many steps one factorisation serves in a rollout
+      (:func:`fishjax.runner.rollout` factorises at the start of every chunk and at least
+      every `refresh` steps): the stiffness ``K`` of the system is then the tangent at the
+      run's first step (lagged), while the elastic force ``f_e(X^n)`` stays current.
+      **[R]** 11 (0.005 time units at the default dt of h_E = 1/64;
+      :class:`~fishjax.scene.SwimSetup` takes it from dt,
+      :func:`fishjax.scene.refresh_for`): measured on the seed's swimmer (h_E = 1/64, t = 8,
+      alpha0 = 0.25, R = 12) U within 0.3% and E within 0.03% of a factorisation every
+      step (docs/method.md 3.4). A step called on its own (no factorisation passed) factorises
+      the current tangent, as ``refresh = 1``.
+    """
 
     tolerance: float = 1e-3
+    refresh: int = 11
     neutral_only = False
 
-    def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None):
+    def __check_init__(self):
+        _require(isinstance(self.refresh, int) and self.refresh >= 1, "tangent_refresh",
+                 "an integer >= 1 (steps per factorisation)", self.refresh)
+
+    def factorise(self, mesh, material, stretch, x, dt, dv, inertia=None) -> Factorised:
+        """The system's matrix at the nodes `x`, assembled and factorised."""
+        pattern = _pattern(mesh)
+        diag = jnp.repeat(dv, 2) if inertia is None else inertia.rho_r * jnp.repeat(dv, 2)
+        D, U = blocktri.assemble(pattern, dt**2 * element_tangents(mesh, x, material, stretch),
+                                 diag)
+        return Factorised(D=D, U=U, levels=blocktri.factor(D, U))
+
+    def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None,
+                 factorised: Factorised | None = None):
+        if factorised is None:
+            factorised = self.factorise(mesh, material, stretch, x, dt, dv, inertia)
         pattern = _pattern(mesh)
         f_e = internal_forces(mesh, x, material, stretch) / dv[:, None]
         mass = jnp.repeat(dv, 2).reshape(pattern.n, pattern.b)
         rhs = us + dt * (f_e - lam)
-        if inertia is None:
-            diag = mass
-        else:
+        if inertia is not None:
             rho = inertia.rho_r
-            diag = rho * mass
             rhs = rhs + (rho - 1) * (v + dt * inertia.froude * inertia.gravity)
-        D, U = blocktri.assemble(pattern, dt**2 * element_tangents(mesh, x, material, stretch),
-                                 diag.ravel())
+        D, U = factorised.D, factorised.U
         r = mass * rhs.reshape(mass.shape)
-        vb = blocktri.solve(D, U, r)
+        vb = blocktri.solve(D, U, r, factorised.levels)
         av = blocktri.matvec(D, U, vb)
         res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
         v_new = vb.reshape(x.shape)
@@ -150,13 +188,15 @@ class Implicit(eqx.Module):
 SOLID_UPDATES = ("implicit", "implicit-cg", "explicit")
 
 
-def from_name(name: str, cg_iterations: int | None = None):
+def from_name(name: str, cg_iterations: int | None = None, refresh: int | None = None):
     """The update called `name` (:data:`SOLID_UPDATES`); `cg_iterations` is read only by
-    ``"implicit-cg"`` (default 24)."""
+    ``"implicit-cg"`` (default 24), `refresh` only by ``"implicit"`` (default 11)."""
     _require(name in SOLID_UPDATES, "solid_update", f"one of {SOLID_UPDATES}", name)
     if name == "implicit-cg":
         return ImplicitCG(24 if cg_iterations is None else cg_iterations)
-    return Implicit() if name == "implicit" else Explicit()
+    if name == "implicit":
+        return Implicit() if refresh is None else Implicit(refresh=refresh)
+    return Explicit()
 
 
 @functools.lru_cache(maxsize=16)

@@ -232,6 +232,30 @@ def test_implicit_solid_update_conserves_momentum(update):
 
 
 @pytest.mark.slow
+def test_lagged_factorisation_converges_to_the_exact_step():
+    """A rollout's implicit system factorised every step is the plain step loop (which
+    always factorises); one factorisation serving R steps moves the body by an error that
+    falls with R (fitted order from R = 4, 16), and keeps the momentum at round-off."""
+    cfg = small_scene(n_per=16, solid_update="implicit")
+    p = _params(dt=2e-4)
+    n = 320
+    step = make_swim_step(cfg)
+    plain = jax.jit(lambda s: jax.lax.fori_loop(0, n, lambda i, s: step(s, p), s))(init_swim_state(cfg, p))
+    runs = {}
+    for r in (1, 4, 16):
+        c = dataclasses.replace(cfg, solid_update=Implicit(refresh=r))
+        runs[r] = jax.jit(lambda s: rollout(make_swim_step(c), s, p, 2, n // 2)[0])(init_swim_state(c, p))
+    disp = float(jnp.max(jnp.abs(plain.x - init_swim_state(cfg, p).x)))
+    err = {r: float(jnp.max(jnp.abs(s.x - plain.x))) / disp for r, s in runs.items()}
+    assert err[1] < 1e-12
+    assert 1e-7 < err[4] < err[16] < 1e-4, err
+    order = np.log(err[16] / err[4]) / np.log(4)
+    assert 1.0 < order < 2.5, (order, err)
+    mom = jnp.sum(runs[16].flow.u, axis=(1, 2)) * cfg.flow.grid.cell_area
+    assert float(jnp.max(jnp.abs(mom))) < 1e-12 * float(jnp.sum(jnp.abs(runs[16].flow.u)) * cfg.flow.grid.cell_area)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("element", ["q1-sri", "q1", "p1"])
 def test_element_tangents_are_the_hessian_of_the_energy(element):
     from fishjax.material import element_tangents, total_energy

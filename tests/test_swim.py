@@ -71,7 +71,7 @@ def test_implicit_default_dt_and_its_preflight_warnings():
     from fishjax.material import Material
     from fishjax.solid import max_frequency
     from fishjax.solid_update import Implicit, ImplicitCG
-    from fishjax.scene import IMPLICIT_DT_OMEGA, default_dt
+    from fishjax.scene import IMPLICIT_DT_OMEGA, IMPLICIT_REFRESH_TIME, default_dt, refresh_for
 
     for name, update in (("implicit", Implicit), ("implicit-cg", ImplicitCG)):
         setup = SwimSetup(**TINY, solid_update=name)
@@ -80,10 +80,15 @@ def test_implicit_default_dt_and_its_preflight_warnings():
         assert isinstance(config.solid_update, update)
         assert abs(float(params.dt) * omega - IMPLICIT_DT_OMEGA) < 1e-9
         assert float(params.dt) == default_dt(config, setup.re, setup.G, setup.K0, omega)
+        if name == "implicit":            # one factorisation per IMPLICIT_REFRESH_TIME
+            assert config.solid_update.refresh == refresh_for(float(params.dt))
+            assert abs(refresh_for(float(params.dt)) * float(params.dt) - IMPLICIT_REFRESH_TIME) \
+                <= 0.5 * float(params.dt)
     assert config.solid_update.iterations == 24                 # 3 per unit of dt omega_max
     for kwargs, match in ((dict(dt=1e-5), "no longer damps"),
                           (dict(dt=1e-5, solid_update="implicit-cg"), "no longer damps"),
-                          (dict(cg_iterations=3, solid_update="implicit-cg"), "cg_iterations = 3 is below")):
+                          (dict(cg_iterations=3, solid_update="implicit-cg"), "cg_iterations = 3 is below"),
+                          (dict(tangent_refresh=400), "tangent_refresh = 400 steps")):
         setup = SwimSetup(**TINY, **kwargs)
         with pytest.warns(UserWarning, match=match):
             preflight(setup, *build(setup))
@@ -95,6 +100,7 @@ def test_implicit_default_dt_and_its_preflight_warnings():
                                          (dict(cells_per_length=7), "cells_per_length"),
                                          (dict(cg_iterations=0, solid_update="implicit-cg"),
                                           "cg_iterations"),
+                                         (dict(tangent_refresh=0), "tangent_refresh"),
                                          (dict(solid_update="newton"), "solid_update")])
 def test_bad_swim_input(kwargs, name):
     with pytest.raises(ValueError, match=rf"^{name} must be"):
