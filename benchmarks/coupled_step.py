@@ -282,9 +282,8 @@ def table():
         "of the same scene and grid):\n\n" + "\n".join(acc)
         + "\n\nOne factorisation of the implicit system for R steps (default dt, t = 8; U, E over "
         "t = 4-8, the work on the fluid over the run; errors against R = 1):\n\n" + "\n".join(lag)
-        + "\n\nStability at the default dt and 2x it (h_E = 1/64, t = 0-4; a record with "
-        "`refresh` in its probes ran at the default refresh, one without it factorised every "
-        "step):\n\n" + "\n".join(stab)))
+        + "\n\nStability at the default dt and 2x it (h_E = 1/64, t = 0-4, one "
+        "factorisation per 0.005 time units):\n\n" + "\n".join(stab)))
 
 
 if __name__ == "__main__":
