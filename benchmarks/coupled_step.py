@@ -122,10 +122,29 @@ ACC_SCENES = ([(64, h, a) for h in (0.05, 0.03) for a in (0.15, 0.25)]
 ACC_EXTRA = {(128, 0.05, 0.15): (160, 92), (64, 0.05, 0.15): (46,)}   # 92, 46: the default dt
 
 
-def accuracy():
+def _run_t8(config, params, k: int):
+    """The scene from rest to t = 8 in 400 chunks of k steps (float32): ``(status,
+    observations as numpy, wall s with the compile, U and E over t = 4-8)``."""
     import numpy as np
     from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
-    from fishjax.runner import describe, jit_rollout, rollout
+    from fishjax.runner import jit_rollout, rollout
+
+    step = make_swim_step(config)
+    t0 = time.time()
+    _, status, obs = jit_rollout(lambda s: rollout(
+        step, s, params, 400, k, observe(config), swim_check(config)))(
+        init_swim_state(config, params, dtype="float32"))
+    obs = {key: np.asarray(v) for key, v in obs.items()}
+    wall = time.time() - t0
+    t, com, strain = obs["t"], obs["com"], obs["strain_integral"]
+    i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
+    return (status, obs, wall, float(np.linalg.norm(com[j] - com[i]) / (t[j] - t[i])),
+            float((strain[j] - strain[i]) / (t[j] - t[i])))
+
+
+def accuracy():
+    import numpy as np
+    from fishjax.runner import describe
     from fishjax.scene import SwimSetup, build
     from fishjax.analysis import swim_metrics
 
@@ -138,21 +157,11 @@ def accuracy():
             dt = 0.02 / k
             setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, thickness=h, alpha0=a, dt=dt)
             config, params = build(setup)
-            step = make_swim_step(config)
-            t0 = time.time()
-            _, status, obs = jit_rollout(lambda s: rollout(
-                step, s, params, 400, k, observe(config), swim_check(config)))(
-                init_swim_state(config, params, dtype="float32"))
-            obs = {key: np.asarray(v) for key, v in obs.items()}
-            wall = time.time() - t0
-            t, com, strain = obs["t"], obs["com"], obs["strain_integral"]
-            i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
+            status, obs, wall, U, E = _run_t8(config, params, k)
             m = swim_metrics(obs, setup.period)
             h_e = min(config.flow.grid.hx, config.flow.grid.hy)
             rec = {"cells_per_length": n, "thickness": h, "alpha0": a, "k": k, "dt": dt,
-                   "status": describe(status, dt), "wall_s": wall,
-                   "U": float(np.linalg.norm(com[j] - com[i]) / (t[j] - t[i])),
-                   "E": float((strain[j] - strain[i]) / (t[j] - t[i])),
+                   "status": describe(status, dt), "wall_s": wall, "U": U, "E": E,
                    "C_ot": m["C_ot"], "interface_loss": m["interface_loss"],
                    "u_peak": float(np.max(obs["cfl"])) * h_e / dt,
                    "max_residual": float(np.max(obs["solve_residual"]))}
@@ -166,9 +175,7 @@ REFRESH_SCENES = {(64, 0.15): (1, 6, 12, 24, 48), (64, 0.25): (1, 6, 12, 24, 48)
 
 
 def refresh():
-    import numpy as np
-    from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_check
-    from fishjax.runner import describe, jit_rollout, rollout
+    from fishjax.runner import describe
     from fishjax.scene import SwimSetup, build
     from fishjax.solid_update import Implicit
 
@@ -183,19 +190,10 @@ def refresh():
             setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, alpha0=a, dt=0.02 / k)
             config, params = build(setup)
             config = dataclasses.replace(config, solid_update=Implicit(refresh=r))
-            step = make_swim_step(config)
-            t0 = time.time()
-            _, status, obs = jit_rollout(lambda s: rollout(
-                step, s, params, 400, k, observe(config), swim_check(config)))(
-                init_swim_state(config, params, dtype="float32"))
-            obs = {key: np.asarray(v) for key, v in obs.items()}
-            t, com, strain = obs["t"], obs["com"], obs["strain_integral"]
-            i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
+            status, obs, wall, U, E = _run_t8(config, params, k)
             recs.append({"cells_per_length": n, "thickness": 0.05, "alpha0": a, "refresh": r,
                          "dt": float(params.dt), "status": describe(status, float(params.dt)),
-                         "wall_s": time.time() - t0,
-                         "U": float(np.linalg.norm(com[j] - com[i]) / (t[j] - t[i])),
-                         "E": float((strain[j] - strain[i]) / (t[j] - t[i])),
+                         "wall_s": wall, "U": U, "E": E,
                          "work_fluid": float(obs["work_fluid"][-1])})
             _save("refresh", recs)
             print(json.dumps(recs[-1]), flush=True)
