@@ -17,7 +17,8 @@ against ``-jax.grad`` of the total energy. The functions the coupled step calls 
 (:func:`internal_forces`, :func:`strain_energy`) work on the four components of F as
 separate ``(nq, Ne)`` arrays, the element axis last (:func:`_components`): XLA's CPU code
 for arrays whose last two axes are the 2 x 2 of a tensor is several times slower
-(measured at h_E = 1/128, 1280 elements: the strain energy 0.55 ms against 0.06 ms).
+(measured at h_E = 1/128, 1280 elements: the strain energy 1.10 ms against 0.05 ms, the
+forces 0.37 ms against 0.12 ms).
 """
 
 from __future__ import annotations

@@ -284,7 +284,7 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
     """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate; warn
     when the grid has fewer than :data:`MIN_CELLS_ACROSS` cells across the thickness, and,
     with the implicit solid update, when ``dt omega_max < IMPLICIT_MIN_DT_OMEGA``, when one
-    factorisation serves more than :data:`IMPLICIT_REFRESH_TIME`, or when `cg_iterations` is
+    factorisation serves over twice :data:`IMPLICIT_REFRESH_TIME`, or when `cg_iterations` is
     below :func:`cg_iterations_for` it."""
     across = setup.thickness * setup.cells_per_length
     if across < MIN_CELLS_ACROSS - 1e-9:
