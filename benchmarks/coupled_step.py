@@ -4,6 +4,8 @@
     python benchmarks/coupled_step.py accuracy    # work-precision in dt (resumable)
     python benchmarks/coupled_step.py refresh     # one factorisation for R steps: error and cost (resumable)
     python benchmarks/coupled_step.py stability   # stiff and extreme scenes at 1x, 2x the default dt
+    python benchmarks/coupled_step.py parts       # where the step's time goes (1/64, one core)
+    python benchmarks/coupled_step.py subset [GRID ...]  # the accuracy sweep at coupling_stride (2, 2)
     python benchmarks/coupled_step.py table       # redraw the tables from the JSON
 
 **timing**: the default swimmer (box 3 x 1.5, float32, one process pinned to one core) at
@@ -84,9 +86,11 @@ def timing():
     recs = []
     for n in (64, 128):
         rows = []
-        for impl, refresh in (("implicit-cg", None), ("implicit", 1), ("implicit", None)):
+        for impl, refresh, stride in (("implicit-cg", None, (1, 1)), ("implicit", 1, (1, 1)),
+                                      ("implicit", None, (1, 1)), ("implicit", None, (2, 2))):
             config, params = build(SwimSetup(box=(3.0, 1.5), cells_per_length=n,
-                                             solid_update=impl, tangent_refresh=refresh))
+                                             solid_update=impl, tangent_refresh=refresh,
+                                             coupling_stride=stride))
             state = init_swim_state(config, params, dtype="float32")
             rows.append((impl, config.solid_update.refresh, config, params,
                          compiled(make_swim_step(config), state, params)))
@@ -106,6 +110,8 @@ def timing():
             c_ms = 1e3 * b / 200
             recs.append({"impl": impl, "refresh": refresh, "nx": grid.nx, "ny": grid.ny,
                          "nodes": config.mesh.n_nodes,
+                         "coupling_stride": list(config.coupling_stride),
+                         "coupling_points": len(config.coupling_points()[1]),
                          "coupled_ms": c_ms, "fluid_ms": fluid_ms, "ratio": c_ms / fluid_ms,
                          "dt": dt, "wall_s_per_time_unit": c_ms / dt / 1e3})
             print(json.dumps(recs[-1]), flush=True)
@@ -114,12 +120,77 @@ def timing():
                          else jax.devices()[0].device_kind))
 
 
+def parts():
+    """Where the default step's time goes at h_E = 1/64 (one core, best of 7 interleaved
+    rounds, 220 steps from a state at t = 0.19): the step, and the step with pieces
+    replaced by stand-ins of the same shapes: no strain energy, no solid update (the body
+    moves with the fluid, no factorisation), then also no spreading, then no transfer at
+    all (the plumbing of a coupled step around the flow step), against the flow step
+    alone. Each variant is its own compiled program."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    import jax
+    import jax.numpy as jnp
+    from fishjax import coupling, fluid
+    from fishjax.coupling import init_swim_state, make_swim_step
+    from fishjax.runner import jit_rollout, rollout
+    from fishjax.scene import SwimSetup, build
+    from fishjax.solid_update import Implicit
+
+    config, params = build(SwimSetup(box=(3.0, 1.5), cells_per_length=64))
+    state = init_swim_state(config, params, dtype="float32")
+    state = jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, 440)[0])(state)
+
+    def compiled(step, st, n=220):
+        run = jit_rollout(lambda s: rollout(step, s, params, 1, n)[0])
+        jax.block_until_ready(run(st))
+        return lambda: jax.block_until_ready(run(st))
+
+    class Moving(Implicit):                  # the body moves with the fluid, nothing solved
+        def factorise(self, *a, **k):
+            return None
+
+        def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None, **k):
+            return us, lam, x + dt * us, jnp.zeros((), x.dtype)
+
+    fstep = fluid.make_flow_step(config.flow)
+    runs = {"coupled step": compiled(make_swim_step(config), state),
+            "flow step": compiled(lambda s, p: fstep(s, p.flow_params()), state.flow)}
+    saved = {k: getattr(coupling, k) for k in ("strain_energy", "spread", "interpolate")}
+    try:
+        coupling.strain_energy = lambda *a: jnp.zeros((), jnp.float32)
+        runs["no strain energy"] = compiled(make_swim_step(config), state)
+        moving = dataclasses.replace(config, solid_update=Moving(refresh=config.solid_update.refresh))
+        runs["no strain energy, no solid update"] = compiled(make_swim_step(moving), state)
+        coupling.spread = lambda w, g, lam, dv: jnp.zeros((2,) + g.shape, lam.dtype) + jnp.sum(lam)
+        runs["... and no spreading"] = compiled(make_swim_step(moving), state)
+        coupling.interpolate = lambda w, u: jnp.zeros((w.base.shape[0], 2), u.dtype) + u[0, 0, 0]
+        runs["... and no interpolation"] = compiled(make_swim_step(moving), state)
+    finally:
+        for k, f in saved.items():
+            setattr(coupling, k, f)
+    best = {k: float("inf") for k in runs}
+    for _ in range(REPEATS):
+        for k, run in runs.items():
+            t0 = time.perf_counter()
+            run()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    recs = [{"variant": k, "ms": 1e3 * b / 220, "ratio_to_flow": b / best["flow step"]}
+            for k, b in best.items()]
+    for r in recs:
+        print(json.dumps(r), flush=True)
+    _save("parts", recs, parts_measured=time.strftime("%Y-%m-%d"))
+
+
 ACC_KS = {64: (80, 40, 20, 10, 4), 128: (80, 40, 20, 10)}
 ACC_SCENES = ([(64, h, a) for h in (0.05, 0.03) for a in (0.15, 0.25)]
               + [(128, h, 0.15) for h in (0.05, 0.03)] + [(128, h, 0.25) for h in (0.05, 0.03)])
 #: A smaller-dt reference where dt = 2.5e-4 is itself not converged (k = 160: dt = 1.25e-4),
 #: and the default dt = 8 / omega_max of the seed's swimmer to within 0.1%.
 ACC_EXTRA = {(128, 0.05, 0.15): (160, 92), (64, 0.05, 0.15): (46,)}   # 92, 46: the default dt
+#: The multiplier on every other station and node (``coupling_stride = (2, 2)``), the seed's
+#: thickness: its own reference at k = 160 (dt = 1.25e-4) on both grids.
+SUBSET_KS = {64: (160, 80, 46, 40, 20, 10, 4), 96: (80,), 128: (160, 92, 80, 40, 20, 10)}
+SUBSET_SCENES = [(n, 0.05, a) for n in (64, 128) for a in (0.15, 0.25)] + [(96, 0.05, 0.15)]
 
 
 def _run_t8(config, params, k: int):
@@ -142,20 +213,34 @@ def _run_t8(config, params, k: int):
             float((strain[j] - strain[i]) / (t[j] - t[i])))
 
 
-def accuracy():
+def _stride(r) -> tuple:
+    return tuple(r.get("coupling_stride", (1, 1)))
+
+
+def accuracy(stride=(1, 1), grids=(64, 96, 128)):
+    """The dt sweeps at every node's multiplier (``stride = (1, 1)``, :data:`ACC_SCENES`) or
+    on a coarser subset (:data:`SUBSET_SCENES`), on the grids named (two processes can share
+    the sweep by grid: each record is appended to the file as re-read just before)."""
     import numpy as np
     from fishjax.runner import describe
     from fishjax.scene import SwimSetup, build
     from fishjax.analysis import swim_metrics
 
-    data = _load()
-    done = {(r["cells_per_length"], r["thickness"], r["alpha0"], r["k"]) for r in data["accuracy"]}
-    for n, h, a in ACC_SCENES:
-        for k in ACC_EXTRA.get((n, h, a), ()) + ACC_KS[n]:
-            if (n, h, a, k) in done:
+    stride = tuple(stride)
+    scenes = [(n, h, a, ACC_EXTRA.get((n, h, a), ()) + ACC_KS[n]) for n, h, a in ACC_SCENES]
+    if stride != (1, 1):
+        scenes = [(n, h, a, SUBSET_KS[n]) for n, h, a in SUBSET_SCENES]
+    done = {(r["cells_per_length"], r["thickness"], r["alpha0"], r["k"], _stride(r))
+            for r in _load()["accuracy"]}
+    for n, h, a, ks in scenes:
+        if n not in grids:
+            continue
+        for k in ks:
+            if (n, h, a, k, stride) in done:
                 continue
             dt = 0.02 / k
-            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, thickness=h, alpha0=a, dt=dt)
+            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, thickness=h, alpha0=a, dt=dt,
+                              coupling_stride=stride)
             config, params = build(setup)
             status, obs, wall, U, E = _run_t8(config, params, k)
             m = swim_metrics(obs, setup.period)
@@ -164,9 +249,10 @@ def accuracy():
                    "status": describe(status, dt), "wall_s": wall, "U": U, "E": E,
                    "C_ot": m["C_ot"], "interface_loss": m["interface_loss"],
                    "u_peak": float(np.max(obs["cfl"])) * h_e / dt,
-                   "max_residual": float(np.max(obs["solve_residual"]))}
-            data["accuracy"].append(rec)
-            _save("accuracy", data["accuracy"])
+                   "max_residual": float(np.max(obs["solve_residual"])),
+                   "coupling_stride": list(stride)}
+            records = _load()["accuracy"] + [rec]
+            _save("accuracy", records)
             print(json.dumps(rec), flush=True)
 
 
@@ -233,26 +319,27 @@ def table():
     from fluid_step import write_readme_section
 
     data = _load()
-    rows = ["| solid update | refresh | grid | nodes | dt | coupled ms | flow ms | ratio "
-            "| wall s per time unit |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| solid update | refresh | stride | grid | nodes (coupled) | dt | coupled ms | flow ms "
+            "| ratio | wall s per time unit |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in data["timing"]:
-        rows.append(f"| {r['impl']} | {r.get('refresh') or '-'} | {r['nx']} x {r['ny']} "
-                    f"| {r['nodes']} | {r['dt']:.3g} "
+        rows.append(f"| {r['impl']} | {r.get('refresh') or '-'} | {' x '.join(map(str, _stride(r)))} "
+                    f"| {r['nx']} x {r['ny']} | {r['nodes']} ({r.get('coupling_points', r['nodes'])}) "
+                    f"| {r['dt']:.3g} "
                     f"| {r['coupled_ms']:.3f} | {r['fluid_ms']:.3f} | {r['ratio']:.2f} "
                     f"| {r['wall_s_per_time_unit']:.3f} |")
     ref = {}
+    scene = lambda r: (_stride(r), r["cells_per_length"], -r["thickness"], r["alpha0"])
     for r in data["accuracy"]:                 # the smallest dt of each scene
-        key = (r["cells_per_length"], r["thickness"], r["alpha0"])
-        if key not in ref or r["dt"] < ref[key]["dt"]:
-            ref[key] = r
-    acc = ["| h_E | h | alpha0 | dt | U | E | C_ot | interface loss | U err | E err | C_ot err "
-           "| u_peak | max residual | status | wall s |", "|" + "---|" * 15]
-    for r in sorted(data["accuracy"], key=lambda r: (r["cells_per_length"], -r["thickness"], r["alpha0"], -r["dt"])):
-        base = ref.get((r["cells_per_length"], r["thickness"], r["alpha0"]))
+        if scene(r) not in ref or r["dt"] < ref[scene(r)]["dt"]:
+            ref[scene(r)] = r
+    acc = ["| stride | h_E | h | alpha0 | dt | U | E | C_ot | interface loss | U err | E err | C_ot err "
+           "| u_peak | max residual | status | wall s |", "|" + "---|" * 16]
+    for r in sorted(data["accuracy"], key=lambda r: scene(r) + (-r["dt"],)):
+        base = ref.get(scene(r))
         ok = r["status"] == "ok"
         err = lambda q: ("ref" if r is base else f"{100 * (r[q] / base[q] - 1):+.2f}%" if ok else "-")
         val = lambda q, f: format(r[q], f) if ok else "-"
-        acc.append(f"| 1/{r['cells_per_length']} | {r['thickness']:g} | {r['alpha0']:g} | {r['dt']:.3g} "
+        acc.append(f"| {' x '.join(map(str, _stride(r)))} | 1/{r['cells_per_length']} | {r['thickness']:g} | {r['alpha0']:g} | {r['dt']:.3g} "
                    f"| {val('U', '.5f')} | {val('E', '.5f')} | {val('C_ot', '.4g')} | {100 * r['interface_loss']:.1f}% "
                    f"| {err('U')} | {err('E')} | {err('C_ot')} | {r['u_peak']:.3f} "
                    f"| {r['max_residual']:.1e} | {r['status']} | {r['wall_s']:.1f} |")
@@ -285,5 +372,8 @@ def table():
 
 
 if __name__ == "__main__":
-    for part in sys.argv[1:] or ["timing", "accuracy", "stability", "table"]:
-        globals()[part]()
+    if sys.argv[1:2] == ["subset"]:             # subset [GRID ...]: the (2, 2) sweeps
+        accuracy((2, 2), tuple(int(g) for g in sys.argv[2:]) or (64, 96, 128))
+    else:
+        for part in sys.argv[1:] or ["timing", "accuracy", "stability", "table"]:
+            globals()[part]()

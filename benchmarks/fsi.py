@@ -5,6 +5,8 @@
     python benchmarks/fsi.py cfd2        # Turek & Hron's rigid CFD2 test (resumable)
     python benchmarks/fsi.py fsi3        # Turek & Hron's FSI3 test (resumable)
     python benchmarks/fsi.py fsi2        # Turek & Hron's FSI2 test (resumable)
+    python benchmarks/fsi.py slab-subset # the slab, the multiplier on every other row (resumable)
+    python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
     python benchmarks/fsi.py table       # redraw the tables from the JSON
 
 **slab**: ``fishjax validate slab-shear`` (exact time-periodic solution) for the four
@@ -24,6 +26,11 @@ drag and lift against Turek & Hron's 136.7 and 10.53 N/m.
 to the test's default final time) at :data:`FSI_CELLS` cells per diameter with Peskin-4
 (the elastic default) and bilinear: the tip's u_y and u_x amplitudes and frequencies,
 drag mean and lift amplitude against the published values.
+
+**slab-subset**, **fsi3-subset**: the same with the body's multiplier on a coarser subset of
+its nodes (``coupling_stride``, docs/method.md 3.4): the slab's every other row across the
+layer (stride 2 x 1, implicit, Peskin-4, 32 and 64 cells), FSI3's bar at 2 x 2 (Peskin-4,
+15 and 20 cells). Their records carry ``coupling_stride``.
 
 **profile**: cases (1, 1, 10) and (1, 100, 100) at 64 cells, explicit update, both kernels:
 the largest error of the grid velocity over the third period at each height, against the
@@ -68,7 +75,14 @@ def _save(part: str, value):
     os.replace(tmp, OUT)
 
 
-def slab():
+def _stride(r) -> tuple:
+    """A record's multiplier stride (records before it existed: every node)."""
+    return tuple(r.get("coupling_stride", (1, 1)))
+
+
+def slab(stride=(1, 1)):
+    """The slab's sweep; with a `stride` other than (1, 1) the implicit update and Peskin-4
+    only, the multiplier on that subset (stations run across the layer)."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     import jax
 
@@ -76,39 +90,43 @@ def slab():
     from fishjax.validation.fsi_cases import SLAB_PARAMETERS, slab_shear
 
     records = _load()["records"]
-    done = {(r["case"], r["kernel"], r["solid_update"], r["h_E"]) for r in records}
+    done = {(r["case"], r["kernel"], r["solid_update"], r["h_E"], _stride(r)) for r in records
+            if r["case"].startswith("slab")}
+    full = stride == (1, 1)
     for name in SLAB_PARAMETERS:
-        for update in ("implicit", "explicit"):
-            for kernel in ("peskin4", "bilinear"):
+        for update in ("implicit", "explicit") if full else ("implicit",):
+            for kernel in ("peskin4", "bilinear") if full else ("peskin4",):
                 for cells in SLAB_CELLS:
-                    key = (f"slab-shear/{name}", kernel, update, 1 / cells)
+                    key = (f"slab-shear/{name}", kernel, update, 1 / cells, stride)
                     if key in done or (update == "implicit" and cells > IMPLICIT_MAX_CELLS):
                         continue
-                    r = slab_shear(parameters=name, cells=cells, kernel=kernel, solid_update=update)
+                    r = slab_shear(parameters=name, cells=cells, kernel=kernel, solid_update=update,
+                                   coupling_stride=stride)
                     m = r["metrics"]
                     for metric in ("error", "body_error"):
                         records.append(
                             {"case": key[0], "kernel": kernel, "solid_update": update,
                              "h_E": key[3], "metric": metric, "value": m[metric],
                              "reference": 0.0, "rel_error": m[metric], "wall_s": m["wall_s"],
-                             "default": kernel == "peskin4" and update == "implicit",
+                             "default": kernel == "peskin4" and update == "implicit" and full,
                              "dt": r["parameters"]["dt"], "status": m["status"],
-                             "error_from_face": m["error_from_face"]})
+                             "error_from_face": m["error_from_face"],
+                             "coupling_stride": list(stride)})
                     _save("records", records)
                     print(json.dumps(records[-2]), flush=True)
     _save("device", f"a {os.cpu_count()}-core CPU, one core")
 
 
-def _channel(case: str, cells_list, kernels, run, reference, default_kernel):
+def _channel(case: str, cells_list, kernels, run, reference, default_kernel, stride=(1, 1)):
     """Run `run(cells, kernel) -> result` over grids and kernels, one record per metric of
     `reference` (metric -> published value); resumes where a killed run stopped."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     records = _load()["records"]
-    done = {(r["case"], r["kernel"], r["h_E"]) for r in records}
+    done = {(r["case"], r["kernel"], r["h_E"], _stride(r)) for r in records}
     for kernel in kernels:
         for cells in cells_list:
             h = 0.1 / cells
-            if (case, kernel, h) in done:
+            if (case, kernel, h, stride) in done:
                 continue
             r = run(cells, kernel)
             m = r["metrics"]
@@ -117,7 +135,8 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel):
                 records.append({"case": case, "kernel": kernel, "h_E": h, "metric": metric,
                                 "value": m[metric], "reference": ref,
                                 "rel_error": m[metric] / ref - 1, "wall_s": m["wall_s"],
-                                "default": kernel == default_kernel, "dt": r["parameters"]["dt"],
+                                "default": kernel == default_kernel and stride == (1, 1),
+                                "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
                                 "status": m["status"], "cells_per_diameter": cells,
                                 **({} if update is None else {"solid_update": update})})
             _save("records", records)
@@ -132,13 +151,17 @@ def cfd2():
              "bilinear")
 
 
-def _fsi(test: str):
+def _fsi(test: str, stride=(1, 1)):
+    """The sweep of one FSI test; with a `stride` other than (1, 1), Peskin-4 at 15 and 20
+    cells with the bar's multiplier on that subset."""
     from fishjax.validation.channel_cases import FSI_TESTS, turek_hron_fsi
 
     spec = FSI_TESTS[test]
-    _channel(f"turek-hron-{test}", FSI_CELLS[test], ("peskin4", "bilinear"),
-             lambda c, k: turek_hron_fsi(test, c, k),
-             {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, "peskin4")
+    full = stride == (1, 1)
+    _channel(f"turek-hron-{test}", FSI_CELLS[test] if full else (15, 20),
+             ("peskin4", "bilinear") if full else ("peskin4",),
+             lambda c, k: turek_hron_fsi(test, c, k, coupling_stride=stride),
+             {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, "peskin4", stride)
 
 
 def profile():
@@ -196,16 +219,18 @@ def table():
     rows = ["| case (rho_r, G, Re) | solid update | kernel | error at 1/32 | 1/64 | 1/128 "
             "| order | wall s at 1/64 |", "|---|---|---|---|---|---|---|---|"]
     labels = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
-    keys = sorted({(r["case"], r["solid_update"], r["kernel"]) for r in recs})
-    for case, update, kernel in keys:
-        sel = {r["h_E"]: r for r in recs if (r["case"], r["solid_update"], r["kernel"]) == (case, update, kernel)}
+    keys = sorted({(r["case"], r["solid_update"], r["kernel"], _stride(r)) for r in recs})
+    for case, update, kernel, stride in keys:
+        sel = {r["h_E"]: r for r in recs
+               if (r["case"], r["solid_update"], r["kernel"], _stride(r)) == (case, update, kernel, stride)}
+        label = update if stride == (1, 1) else f"{update}, multiplier stride {stride[0]} x {stride[1]}"
         hs = sorted(sel, reverse=True)
         ok = [h for h in hs if sel[h]["status"] == "ok"]
         order = (np.polyfit(np.log(ok), np.log([sel[h]["value"] for h in ok]), 1)[0]
                  if len(ok) >= 2 else float("nan"))
         cell = lambda h: (f"{100 * sel[h]['value']:.2f}%" if h in sel and sel[h]["status"] == "ok"
                           else sel[h]["status"] if h in sel else "-")
-        rows.append(f"| {case.split('/')[1]} {labels[case.split('/')[1]]} | {update} | {kernel} "
+        rows.append(f"| {case.split('/')[1]} {labels[case.split('/')[1]]} | {label} | {kernel} "
                     f"| {cell(1 / 32)} | {cell(1 / 64)} | {cell(1 / 128)} | {order:.2f} "
                     f"| {sel[1 / 64]['wall_s']:.1f} |" if 1 / 64 in sel else "")
     write_readme_section("fsi-slab", "\n".join(r for r in rows if r))
@@ -225,15 +250,17 @@ def _channel_table():
                     for m in metrics) + ")", "",
                 "| kernel | cells per D | " + " | ".join(metrics) + " | wall s |",
                 "|---|---|" + "---|" * (len(metrics) + 1)]
-        for kernel, cells in sorted({(r["kernel"], r["cells_per_diameter"]) for r in sel}):
+        for kernel, stride, cells in sorted({(r["kernel"], _stride(r), r["cells_per_diameter"])
+                                             for r in sel}):
             row = {r["metric"]: r for r in sel
-                   if (r["kernel"], r["cells_per_diameter"]) == (kernel, cells)}
+                   if (r["kernel"], _stride(r), r["cells_per_diameter"]) == (kernel, stride, cells)}
             first = next(iter(row.values()))
             cell = lambda m: (f"{row[m]['value']:.4g} ({100 * row[m]['rel_error']:+.1f}%)"
                               if m in row else "-")
             cells_text = (" | ".join(cell(m) for m in metrics) if first["status"] == "ok" else
                           " | ".join([first["status"]] + [""] * (len(metrics) - 1)))
-            out.append(f"| {kernel}{' (default)' if first['default'] else ''} "
+            label = "" if stride == (1, 1) else f", multiplier stride {stride[0]} x {stride[1]}"
+            out.append(f"| {kernel}{label}{' (default)' if first['default'] else ''} "
                        f"| {cells} | {cells_text} | {first['wall_s']:.0f} |")
         out.append("")
     return "\n".join(out).rstrip()
@@ -241,4 +268,5 @@ def _channel_table():
 
 if __name__ == "__main__":
     {"slab": slab, "cfd2": cfd2, "fsi3": lambda: _fsi("fsi3"), "fsi2": lambda: _fsi("fsi2"),
+     "slab-subset": lambda: slab((2, 1)), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
      "profile": profile, "table": table}[sys.argv[1] if len(sys.argv) > 1 else "table"]()

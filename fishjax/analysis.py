@@ -10,7 +10,7 @@ import h5py
 import jax.numpy as jnp
 import numpy as np
 
-from .scene import SwimSetup, build
+from .scene import build, setup_from_dict
 
 
 def swim_metrics(series: dict, period: float, last_periods: int = 2) -> dict:
@@ -76,8 +76,7 @@ def last_snapshots(path: str, periods: float = 1.0, fields=("t", "x")):
         keep = np.nonzero(t > t[-1] - periods * cfg["period"] + 1e-9)[0]
         window = slice(keep[0], keep[-1] + 1)
         snaps = {k: f["snapshots"][k][window] for k in fields}
-    cfg["box"] = tuple(cfg["box"])
-    setup = SwimSetup(**cfg)
+    setup = setup_from_dict(cfg)
     return setup, build(setup)[0], snaps
 
 

@@ -132,6 +132,9 @@ def _swim(args, extra) -> int:
     for name, f in fields.items():
         if name == "box":
             p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"), help=field_help(name))
+        elif name == "coupling_stride":
+            p.add_argument("--coupling-stride", type=int, nargs=2, metavar=("ALONG", "WITHIN"),
+                           dest=name, help=field_help(name))
         else:
             typ = {"int": int, "float": float, "str": str}.get(
                 str(f.type).split("|")[0].strip(), float)
@@ -142,8 +145,9 @@ def _swim(args, extra) -> int:
         values = _toml(ns.config)
         check_known(f"config keys in {ns.config} (options of fishjax swim)", values, fields)
         values.update({k: v for k, v in vars(ns).items() if k in fields and v is not None})
-        if "box" in values:
-            values["box"] = tuple(values["box"])
+        for pair in ("box", "coupling_stride"):
+            if pair in values:
+                values[pair] = tuple(values[pair])
         if ns.restart:
             values = {**dataclasses.asdict(stored_setup(ns.restart)), "dt": None,
                       "cg_iterations": None, "out": ns.restart, **values}

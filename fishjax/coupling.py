@@ -25,6 +25,8 @@ to zero and the total momentum stays at its initial value to round-off.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -32,7 +34,7 @@ import numpy as np
 
 from . import fluid
 from .actuation import LAWS, Constant, Sinusoidal, check_amplitudes
-from .mesh import FEMesh
+from .mesh import FEMesh, coupling_subset
 from .diagnostics import kinetic_energy, max_cfl
 from .grid import _require
 from .kernels import Kernel, Peskin4, check_kernel, interpolate, spread, stencil
@@ -73,6 +75,14 @@ class SwimmerConfig(eqx.Module):
     - `clamped`: indices of body nodes held where they start (a bar fixed to a wall), or
       ``None``. A held node's velocity is zero and its multiplier the one that holds the
       fluid there; its rows and columns of the implicit system are dropped.
+    - `coupling_stride`: ``(along, within)``: the multiplier lives on every ``along``-th
+      station and every ``within``-th node of a station
+      (:func:`fishjax.mesh.coupling_subset`); the nodes between carry none and are held in
+      elastic equilibrium with the coupled ones (no inertia of their own at ``rho_r = 1``).
+      ``(1, 1)`` (default): every node. A coarser multiplier than the FE mesh (``(2, 2)``:
+      about 1.6 h_E apart) removes the body modes finer than the kernel that the fluid
+      cannot move but the multiplier holds (docs/method.md 3.4). Implicit update only, at
+      ``rho_r >= 1``.
     """
 
     flow: fluid.FlowConfig
@@ -85,8 +95,18 @@ class SwimmerConfig(eqx.Module):
     solid_update: Explicit | Implicit | ImplicitCG = eqx.field(static=True, default=Implicit())
     obstacles: PointCloud | None = eqx.field(static=True, default=None)
     clamped: tuple[int, ...] | None = eqx.field(static=True, default=None)
+    coupling_stride: tuple[int, int] = eqx.field(static=True, default=(1, 1))
 
     def __check_init__(self):
+        st = self.coupling_stride
+        _require(isinstance(st, tuple) and len(st) == 2
+                 and all(isinstance(k, int) and k >= 1 for k in st), "coupling_stride",
+                 "two integers >= 1 (stations, nodes within a station)", st)
+        _require(st == (1, 1) or isinstance(self.solid_update, Implicit), "coupling_stride",
+                 "(1, 1) unless solid_update is Implicit() (the nodes between the coupled "
+                 "ones need its solve)", st)
+        if st != (1, 1):
+            self.coupling_points()           # a stride that cannot cut the mesh fails here
         _require(self.obstacles is None or isinstance(self.obstacles, PointCloud), "obstacles",
                  "a fishjax.rigid.PointCloud or None", self.obstacles)
         if self.clamped is not None:
@@ -110,6 +130,13 @@ class SwimmerConfig(eqx.Module):
                       and self.period is None), "frame",
                  "Follow(tau=...) with a time constant, or Fixed(), for a body whose actuation "
                  "has no period", self.frame)
+
+    def coupling_points(self):
+        """``(index, area)``: the nodes that carry the multiplier and their areas (numpy),
+        ``index = None`` when every node does (:func:`fishjax.mesh.coupling_subset`)."""
+        if self.coupling_stride == (1, 1):
+            return None, self.mesh.area
+        return _subset(self.mesh, self.coupling_stride)
 
     @property
     def period(self) -> float | None:
@@ -178,8 +205,9 @@ class Accumulators(eqx.Module):
 
 class SwimState(eqx.Module):
     """State of the coupled step: `flow` (:class:`~fishjax.fluid.FlowState`), body node
-    positions `x` and velocities `v` (Nl, 2, absolute frame), multiplier `lam` (Nl, 2,
-    force per unit area), the :class:`Accumulators` `acc`, and the obstacles' multiplier
+    positions `x` and velocities `v` (Nn, 2, absolute frame), multiplier `lam` (Nc, 2,
+    force per unit area at the coupling points: every node, Nc = Nn, unless
+    ``config.coupling_stride`` keeps fewer), the :class:`Accumulators` `acc`, and the obstacles' multiplier
     `lam_obstacles` (No, 2; ``None`` without obstacles)."""
 
     flow: fluid.FlowState
@@ -194,6 +222,12 @@ class SwimState(eqx.Module):
         return self.flow.n
 
 
+@functools.lru_cache(maxsize=16)
+def _subset(mesh: FEMesh, stride: tuple[int, int]):
+    """:func:`fishjax.mesh.coupling_subset`, built once per mesh and stride."""
+    return coupling_subset(mesh, stride)
+
+
 def place_body(mesh: FEMesh, head=(0.0, 0.0), heading: float = 0.0):
     """Reference node positions with the head at ``head``, rotated to ``heading`` (rad)."""
     c, s = np.cos(heading), np.sin(heading)
@@ -205,6 +239,11 @@ def init_swim_state(config: SwimmerConfig, params: SwimParams, x0=None, u0=None,
     """Fluid at rest (or ``u0``), body in its reference shape at ``x0`` (default: head at
     the box centre plus L/2, so the body is centred), multipliers zero."""
     grid = config.flow.grid
+    index, _ = config.coupling_points()
+    if index is not None and not config.neutral and params.rho_r is not None:
+        check_range("rho_r", params.rho_r, lo=1.0,
+                    allowed=">= 1 with a coupling_stride other than (1, 1) (the uncoupled "
+                            "nodes' excess mass rho_r - 1 must not be negative)")
     if x0 is None:
         _require(hasattr(config.mesh, "geometry"), "x0", "the node positions (Nn, 2) of a body "
                  "that is not a beam", None)
@@ -215,7 +254,8 @@ def init_swim_state(config: SwimmerConfig, params: SwimParams, x0=None, u0=None,
     fs = fluid.init_flow_state(config.flow, u0, params.flow_params())
     zero = jnp.zeros((), dtype)
     obstacles = config.obstacles
-    return SwimState(flow=fs, x=x0, v=jnp.zeros_like(x0), lam=jnp.zeros_like(x0),
+    lam = jnp.zeros_like(x0) if index is None else jnp.zeros((len(index), 2), dtype)
+    return SwimState(flow=fs, x=x0, v=jnp.zeros_like(x0), lam=lam,
                      acc=Accumulators(work=zero, work_pos=zero, work_fluid=zero, strain=zero,
                                       residual=zero),
                      lam_obstacles=None if obstacles is None
@@ -270,9 +310,20 @@ class SwimStep(eqx.Module):
         if update.refresh is None:
             return None
         p, dv, stretch, inertia = self._frozen(state, p)
-        held = {} if config.clamped is None else {"free": config.free_mask(state.x.dtype)}
+        held = self._solid_extras(state.x.dtype)
         return update.factorise(config.mesh, p.material, stretch, state.x, p.dt, dv, inertia,
                                 **held)
+
+    def _solid_extras(self, dtype) -> dict:
+        """The solid update's optional inputs: the held nodes' mask and the coupling
+        subset (each only when the scene has it)."""
+        config, extras = self.config, {}
+        if config.clamped is not None:
+            extras["free"] = config.free_mask(dtype)
+        index, area = config.coupling_points()
+        if index is not None:
+            extras["coupled"] = (index, jnp.asarray(area, dtype))
+        return extras
 
     def __call__(self, state: SwimState, p: SwimParams, prepared=None) -> SwimState:
         config = self.config
@@ -280,8 +331,12 @@ class SwimStep(eqx.Module):
         obstacles = config.obstacles
         p, dv, stretch, inertia = self._frozen(state, p)
         fs, dt = state.flow, p.dt
-        # the transfer points: the body's nodes, then the obstacles' (if any)
-        points, areas, lam_old = state.x, dv, state.lam
+        # the transfer points: the body's coupling points, then the obstacles' (if any)
+        index, area = config.coupling_points()
+        points = state.x if index is None else state.x[index]
+        areas, lam_old = (dv if index is None else jnp.asarray(area, dv.dtype)), state.lam
+        n_body = points.shape[0]
+        v_body = lambda v: v if index is None else v[index]
         if obstacles is not None:
             points = jnp.concatenate([points, jnp.asarray(obstacles.points, points.dtype)])
             areas = jnp.concatenate([areas, jnp.asarray(obstacles.weights, areas.dtype)])
@@ -292,10 +347,8 @@ class SwimStep(eqx.Module):
         u_star, g = fluid.predict(flow, fs, p.flow_params(), force)
         us = interpolate(weights, u_star)
         # 2. solid sub-problem at the nodes (the obstacles: held at rest by direct forcing)
-        n_body = state.x.shape[0]
         reuse = {} if update.refresh is None else {"factorised": prepared}
-        if config.clamped is not None:
-            reuse["free"] = config.free_mask(state.x.dtype)
+        reuse.update(self._solid_extras(state.x.dtype))
         v, lam, x, residual = update(mesh, p.material, stretch, state.x, state.v, state.lam,
                                      us[:n_body], dt, dv, inertia, **reuse)
         lam_new, lam_obstacles = lam, None
@@ -307,7 +360,7 @@ class SwimStep(eqx.Module):
         u_new = u_star + dt * force_change
         # 4. frame
         frame_u = config.frame(fs.frame_u, v, dv, dt, config.period)
-        power = jnp.sum(dv[:, None] * lam * v)
+        power = jnp.sum(areas[:n_body, None] * lam * v_body(v))
         # sum lam^{n+1} . I[(u^n + u^{n+1})/2] dV, on the grid: spreading is interpolation's
         # adjoint, and S[lam^{n+1}] is the sum of the two fields spread above
         power_fluid = 0.5 * grid.cell_area * jnp.sum((force + force_change) * (fs.u + u_new))
@@ -327,6 +380,14 @@ def obstacle_loads(config: SwimmerConfig, state: SwimState):
     (:func:`fishjax.rigid.cloud_loads`)."""
     cloud = config.obstacles
     return cloud_loads(cloud, jnp.asarray(cloud.points, state.x.dtype), state.lam_obstacles)
+
+
+def body_multiplier_force(config: SwimmerConfig, state: SwimState):
+    """(2,) ``sum lam dV`` over the body's coupling points: the force the multiplier applies
+    to the fluid (the fluid's force on the body, ``-`` this, plus the rate of change of the
+    fictitious fluid's momentum inside it)."""
+    _, area = config.coupling_points()
+    return jnp.sum(state.lam * jnp.asarray(area, state.lam.dtype)[:, None], 0)
 
 
 def make_swim_step(config: SwimmerConfig) -> SwimStep:
@@ -370,11 +431,13 @@ def observe(config: SwimmerConfig):
         stretch = _cast(active_field(config, t, p.alpha_l, p.alpha_r), dtype)
         ends = ({"head": jnp.mean(state.x[mesh.head_face], 0),
                  "tail": jnp.mean(state.x[mesh.tail_face], 0)} if beam else {})
+        index, area = config.coupling_points()
+        v_c = state.v if index is None else state.v[index]
         return {"t": t,
                 "com": jnp.sum(dv[:, None] * state.x, 0) / m,
                 "u_com": jnp.sum(dv[:, None] * state.v, 0) / m, **ends,
                 "strain_energy": strain_energy(mesh, state.x, p.material, stretch),
-                "power": jnp.sum(dv[:, None] * state.lam * state.v),
+                "power": jnp.sum(jnp.asarray(area, dtype)[:, None] * state.lam * v_c),
                 "work": state.acc.work, "work_pos": state.acc.work_pos,
                 "work_fluid": state.acc.work_fluid,
                 "strain_integral": state.acc.strain, "solve_residual": state.acc.residual,

@@ -68,6 +68,10 @@ class FEMesh:
     stations: int
     per_station: int
 
+    #: Whether the nodes of a station close on themselves (the periodic strip) rather
+    #: than end at two faces (the beam's thickness).
+    station_wraps = False
+
     @property
     def n_nodes(self) -> int:
         return self.X.shape[0]
@@ -142,3 +146,56 @@ def lumped_areas(iso: Quadrature, n_nodes: int) -> np.ndarray:
     area = np.zeros(n_nodes)
     np.add.at(area, iso.conn, np.einsum("eq,qa->ea", iso.w, iso.N))
     return area
+
+
+
+def _kept(n: int, stride: int, wraps: bool) -> list[int]:
+    """Every ``stride``-th of ``n`` nodes in a row from the first, and the last unless the
+    row wraps."""
+    keep = list(range(0, n, stride))
+    return keep if wraps or keep[-1] == n - 1 else keep + [n - 1]
+
+
+def _share(n: int, stride: int, wraps: bool) -> np.ndarray:
+    """(n, m) linear hat weights sharing each node of a row between the ``m`` kept nodes
+    (:func:`_kept`) on either side of it; every row sums to 1."""
+    keep = _kept(n, stride, wraps)
+    W = np.zeros((n, len(keep)))
+    for i in range(n):
+        j = max(k for k, node in enumerate(keep) if node <= i)
+        a = keep[j]
+        b = keep[j + 1] if j + 1 < len(keep) else (n if wraps else a)
+        t = 0.0 if b == a else (i - a) / (b - a)
+        W[i, j] += 1 - t
+        if t > 0:
+            W[i, (j + 1) % len(keep)] += t
+    return W
+
+
+def coupling_subset(mesh: FEMesh, stride: tuple[int, int]):
+    """The nodes that carry the coupling's multiplier when it lives on every ``stride[0]``-th
+    station and every ``stride[1]``-th node of a station (the first and last station, and
+    the last node of a station that does not wrap, always among them), with their areas
+    (:func:`share_to_subset` of the lumped areas, so that they sum to the body's;
+    docs/method.md 3.4). Returns ``(index (Nc,), area (Nc,))``; ``stride = (1, 1)`` gives
+    every node and ``mesh.area``."""
+    along, within = stride
+    if mesh.station_wraps and mesh.per_station % within:
+        raise ValueError(f"coupling_stride: the second stride must divide the {mesh.per_station} "
+                         f"nodes of a station that wraps, got {within}")
+    kept_s = np.asarray(_kept(mesh.stations, along, False))
+    kept_m = np.asarray(_kept(mesh.per_station, within, mesh.station_wraps))
+    index = (kept_s[:, None] * mesh.per_station + kept_m[None, :]).ravel()
+    return index, share_to_subset(mesh, stride, mesh.area)
+
+
+def share_to_subset(mesh: FEMesh, stride: tuple[int, int], values: np.ndarray) -> np.ndarray:
+    """Nodal quantities (Nn, ...) summed onto the coupling subset's nodes (Nc, ...), each
+    node's share split between the kept nodes around it by linear hat weights along the
+    stations and within them (so that totals are kept)."""
+    along, within = stride
+    Ws = _share(mesh.stations, along, False)
+    Wm = _share(mesh.per_station, within, mesh.station_wraps)
+    v = np.asarray(values).reshape((mesh.stations, mesh.per_station) + np.shape(values)[1:])
+    out = np.einsum("sa,mb,sm...->ab...", Ws, Wm, v)
+    return out.reshape((-1,) + np.shape(values)[1:])

@@ -42,7 +42,9 @@ class SwimSetup:
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
     `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `tangent_refresh`
     (steps one factorisation of the implicit system serves, ``None``: :func:`refresh_for`
-    the time step; :class:`~fishjax.solid_update.Implicit`), `dt` (``None``:
+    the time step; :class:`~fishjax.solid_update.Implicit`), `coupling_stride` (the
+    multiplier on every (stations, nodes)-th node, ``(1, 1)``: every node [R];
+    :class:`~fishjax.coupling.SwimmerConfig`), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
     Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
     nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
@@ -64,6 +66,7 @@ class SwimSetup:
     solid_update: str = "implicit"
     cg_iterations: int | None = None
     tangent_refresh: int | None = None
+    coupling_stride: tuple = (1, 1)
     dt: float | None = None
     dtype: str = "float32"
     fringe_width: float = 0.1
@@ -92,6 +95,12 @@ class SwimSetup:
                      "two positive numbers", self.box)
             check_range("box", float(length), lo=self.thickness, lo_open=True,
                         allowed=f"two lengths > thickness ({self.thickness:g})")
+        st = self.coupling_stride
+        _require(isinstance(st, (tuple, list)) and len(st) == 2
+                 and all(isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in st),
+                 "coupling_stride", "two integers >= 1 (stations, nodes within a station)", st)
+        _require(tuple(st) == (1, 1) or self.solid_update == "implicit", "coupling_stride",
+                 "1 1 unless solid_update is implicit", st)
 
     def alphas(self) -> tuple[float, float]:
         """(alpha_L, alpha_R) from alpha0 and beta by the seed's split with its envelope
@@ -101,6 +110,16 @@ class SwimSetup:
 
         a_l, a_r = split_bias(self.alpha0, self.beta, 1.0)   # float32 unless x64 is on
         return float(a_l), float(a_r)
+
+
+def setup_from_dict(cfg: dict) -> SwimSetup:
+    """The :class:`SwimSetup` of a stored configuration (a run file's JSON: its pairs come
+    back as lists, fields it lacks take their defaults, keys that are not fields are
+    dropped)."""
+    names = {f.name for f in dataclasses.fields(SwimSetup)}
+    cfg = {k: (tuple(v) if k in ("box", "coupling_stride") else v)
+           for k, v in cfg.items() if k in names}
+    return SwimSetup(**cfg)
 
 
 #: What each :class:`SwimSetup` field means, for the command line's help (units: body
@@ -116,6 +135,7 @@ FIELD_HELP = {
     "solid_update": "solid sub-problem of the coupled step",
     "cg_iterations": "CG iterations of implicit-cg, by default from dt",
     "tangent_refresh": "steps one factorisation of the implicit solid system serves, by default from dt",
+    "coupling_stride": "the multiplier on every ALONG-th station and WITHIN-th node of a station (1 1: every node)",
     "dt": "time step, by default from the solid's highest frequency within the flow's limits",
     "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",
     "fringe_strength": "fringe relaxation rate (1/time)", "t_end": "run length",
@@ -129,7 +149,8 @@ def field_help(name: str) -> str:
     default = {f.name: f.default for f in dataclasses.fields(SwimSetup)}[name]
     rng = {r[0]: r[1:] for r in _RANGES}.get(name)
     if rng is None:
-        allowed = "two lengths > thickness" if name == "box" else None
+        allowed = {"box": "two lengths > thickness",
+                   "coupling_stride": "two integers >= 1"}.get(name)
     elif rng[0] is str:
         allowed = f"one of {', '.join(rng[1])}" if rng[1] else None
     else:
@@ -173,7 +194,8 @@ def build(setup: SwimSetup):
     update = from_name(setup.solid_update, 1)     # the CG count and refresh: below, from dt
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                            mesh=mesh, actuation=Sinusoidal(setup.period, setup.first_face),
-                           kernel=kernel_from_name(setup.kernel), solid_update=update)
+                           kernel=kernel_from_name(setup.kernel), solid_update=update,
+                           coupling_stride=tuple(setup.coupling_stride))
     omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
     dt = setup.dt
     if dt is None:

@@ -16,6 +16,9 @@ rollout (:func:`fishjax.coupling.swim_check`).
   dt; its default dt is still ``8 / omega_max``, for accuracy (the coupling's splitting
   error in U grows with dt: docs/method.md 3.4). In a rollout one factorisation serves
   ``refresh`` steps (:meth:`Implicit.factorise`, made at the start of each chunk).
+  With the multiplier on a subset of the nodes
+  (:attr:`~fishjax.coupling.SwimmerConfig.coupling_stride`) only those carry the fluid's
+  mass; the others are held in elastic equilibrium with them (:meth:`Implicit._coupled`).
 - :class:`ImplicitCG`: the same scheme solved matrix-free by a fixed number of conjugate
   gradient iterations (the previous default); its cost and accuracy depend on
   ``dt omega_max``.
@@ -155,12 +158,16 @@ class Implicit(eqx.Module):
                  "an integer >= 1 (steps per factorisation)", self.refresh)
 
     def factorise(self, mesh, material, stretch, x, dt, dv, inertia=None,
-                  free=None) -> Factorised:
+                  free=None, coupled=None) -> Factorised:
         """The system's matrix at the nodes `x`, assembled and factorised; with `free` (Nn, 1,
         0 at held nodes) the held nodes' rows and columns of ``K`` are dropped, so their
-        equations read ``M V = 0``."""
+        equations read ``M V = 0``. With `coupled` (the coupling points' node indices and
+        areas) the fluid's mass ``M`` is theirs alone (:func:`_coupled_mass`)."""
         pattern = _pattern(mesh)
-        diag = jnp.repeat(dv, 2) if inertia is None else inertia.rho_r * jnp.repeat(dv, 2)
+        if coupled is None:
+            diag = jnp.repeat(dv, 2) if inertia is None else inertia.rho_r * jnp.repeat(dv, 2)
+        else:
+            diag = jnp.repeat(_coupled_mass(coupled, dv, inertia, free), 2)
         Ke = element_tangents(mesh, x, material, stretch)
         if free is not None:
             m = jnp.repeat(free[:, 0], 2)[blocktri.element_dofs(mesh)]                  # (Ne, 2 nen)
@@ -169,9 +176,12 @@ class Implicit(eqx.Module):
         return Factorised(D=D, U=U, levels=blocktri.factor(D, U))
 
     def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None,
-                 factorised: Factorised | None = None, free=None):
+                 factorised: Factorised | None = None, free=None, coupled=None):
         if factorised is None:
-            factorised = self.factorise(mesh, material, stretch, x, dt, dv, inertia, free)
+            factorised = self.factorise(mesh, material, stretch, x, dt, dv, inertia, free, coupled)
+        if coupled is not None:
+            return self._coupled(mesh, material, stretch, x, v, lam, us, dt, dv, inertia,
+                                 factorised, free, coupled)
         pattern = _pattern(mesh)
         f_e = internal_forces(mesh, x, material, stretch) / dv[:, None]
         mass = jnp.repeat(dv, 2).reshape(pattern.n, pattern.b)
@@ -194,6 +204,47 @@ class Implicit(eqx.Module):
         if free is not None:
             v_new, lam_new = _hold(free, v_new, lam_new, lam, us, dt)
         return v_new, lam_new, x + dt * v_new, res
+
+    def _coupled(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia, factorised,
+                 free, coupled):
+        """The update with the multiplier on a subset of the nodes (`lam`, `us` (Nc, 2) at
+        them): ``(M_c + (rho_r - 1) M + dt^2 K) V^{n+1} = M_c (u*_l - dt lam^n) + dt F_e
+        + (rho_r - 1) M (V^n + dt Fr g)`` with ``M_c`` the coupling points' areas (zero at
+        the other nodes, whose rows then say that the linearised elastic force there
+        vanishes at ``X^{n+1}``), ``lam^{n+1} = lam^n + (V^{n+1} - u*_l) / dt`` at the
+        coupling points."""
+        index, area = coupled
+        pattern = _pattern(mesh)
+        at_nodes = lambda a: jnp.zeros_like(x).at[index].set(a)
+        m_c = at_nodes(area[:, None] * (us - dt * lam))
+        r = m_c + dt * internal_forces(mesh, x, material, stretch)
+        if inertia is not None:
+            rho = inertia.rho_r
+            r = r + (rho - 1) * dv[:, None] * (v + dt * inertia.froude * inertia.gravity)
+        if free is not None:
+            r = r * free
+        D, U = factorised.D, factorised.U
+        r = r.reshape(pattern.n, pattern.b)
+        vb = blocktri.solve(D, U, r, factorised.levels)
+        av = blocktri.matvec(D, U, vb)
+        res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
+        v_new = vb.reshape(x.shape)
+        lam_new = lam + (v_new[index] - us) / dt
+        if free is not None:
+            v_new = free * v_new
+            lam_new = jnp.where(free[index] > 0, lam_new, lam - us / dt)
+        return v_new, lam_new, x + dt * v_new, res
+
+
+def _coupled_mass(coupled, dv, inertia, free):
+    """(Nn,) the diagonal of the coupled-subset system: the coupling points' areas, plus
+    the excess mass ``(rho_r - 1) dV`` at every node, and ``dV`` at held nodes (their
+    equations ``dV V = 0``)."""
+    index, area = coupled
+    m = jnp.zeros_like(dv).at[index].set(area)
+    if inertia is not None:
+        m = m + (inertia.rho_r - 1) * dv
+    return m if free is None else jnp.where(free[:, 0] > 0, m, dv)
 
 
 #: The updates by their names on the command line and in :class:`~fishjax.scene.SwimSetup`.

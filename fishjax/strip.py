@@ -33,6 +33,8 @@ class StripMesh(FEMesh):
     bottom: np.ndarray
     top: np.ndarray
 
+    station_wraps = True          # a station is a row of constant y, periodic in x
+
 
 def make_strip_mesh(period: float, y0: float, y1: float, n_x: int, n_y: int,
                     element: str = "q1-sri") -> StripMesh:

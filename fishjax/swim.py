@@ -21,7 +21,7 @@ from .diagnostics import vorticity
 from .io import VERSION, append_rows, label, load_tree, save_tree
 from .params import check_range
 from .runner import Status, describe, jit_rollout, rollout
-from .scene import SwimSetup, build, preflight
+from .scene import SwimSetup, build, preflight, setup_from_dict
 
 
 #: Every time series of a run file: name -> (dimension labels, units, meaning), in
@@ -76,9 +76,7 @@ def stored_setup(path: str) -> SwimSetup:
             f["state"]
     except (OSError, KeyError, ValueError) as e:
         raise ValueError(f"restart must be a fishjax swim run file; got {path!r} ({e})") from None
-    names = {f.name for f in dataclasses.fields(SwimSetup)}
-    cfg["box"] = tuple(cfg["box"])
-    return SwimSetup(**{k: v for k, v in cfg.items() if k in names})
+    return setup_from_dict(cfg)
 
 
 def _continue(setup: SwimSetup, restart: str) -> SwimSetup:
@@ -90,7 +88,7 @@ def _continue(setup: SwimSetup, restart: str) -> SwimSetup:
         new, old = getattr(setup, f.name), getattr(stored, f.name)
         if f.name in RESTART_MAY_CHANGE or (f.name in ("dt", "cg_iterations") and new is None):
             continue
-        if (tuple(new) if f.name == "box" else new) != old:
+        if (tuple(new) if f.name in ("box", "coupling_stride") else new) != old:
             raise ValueError(f"{f.name} = {new!r} differs from {old!r} stored in {restart}; a "
                              f"restart continues the stored run (only {', '.join(RESTART_MAY_CHANGE)} "
                              f"may change)")

@@ -168,11 +168,15 @@ def test_vmap_over_actuation_and_material():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("update,dt,n", [("explicit", 2e-5, 300), ("implicit", 6e-4, 100)])
-def test_grad_of_swimming_speed_matches_finite_differences(update, dt, n):
+@pytest.mark.parametrize("update,dt,n,stride", [("explicit", 2e-5, 300, (1, 1)),
+                                               ("implicit", 6e-4, 100, (1, 1)),
+                                               ("implicit", 6e-4, 100, (2, 2))])
+def test_grad_of_swimming_speed_matches_finite_differences(update, dt, n, stride):
     """d(mean CoM x-velocity over a short rollout)/d(alpha), reverse mode vs central FD
-    (the implicit update at its default dt omega_max = 8, through 24 CG iterations)."""
-    cfg = small_scene(n_per=16, period=0.02, solid_update=update, cg_iterations=24)
+    (the implicit update at its default dt omega_max = 8, through the block solve; also with
+    the multiplier on every other station and node)."""
+    cfg = dataclasses.replace(small_scene(n_per=16, period=0.02, solid_update=update,
+                                          cg_iterations=24), coupling_stride=stride)
     mesh = cfg.mesh
     dv = jnp.asarray(mesh.area)
 
@@ -420,3 +424,65 @@ def test_mirrored_actuation_gives_the_mirrored_swimmer(update):
     moved = np.max(np.abs(a - np.asarray(base.mesh.X).reshape(a.shape) - a[0, 0] + base.mesh.X[0]))
     assert moved > 1e-4                                   # it did bend
     assert np.max(np.abs(b - mirrored)) < 1e-11, np.max(np.abs(b - mirrored))
+
+
+def test_coupling_subset_shares_the_areas_and_checks_its_input():
+    """The multiplier's points: every node at stride (1, 1); at (2, 2) every other station
+    and node plus the last of each, their areas summing to the body's, a station that wraps
+    (the slab's strip) kept periodic; a stride the update or the mesh cannot take is refused
+    before anything compiles."""
+    from fishjax.mesh import coupling_subset, share_to_subset
+    from fishjax.strip import make_strip_mesh
+
+    cfg = small_scene(n_per=16, solid_update="implicit")
+    mesh = cfg.mesh
+    index, area = coupling_subset(mesh, (1, 1))
+    np.testing.assert_array_equal(index, np.arange(mesh.n_nodes))
+    np.testing.assert_allclose(area, mesh.area, rtol=1e-14)
+    index, area = coupling_subset(mesh, (2, 2))
+    kept = [s * mesh.per_station + j for s in sorted({*range(0, mesh.stations, 2), mesh.stations - 1})
+            for j in sorted({*range(0, mesh.per_station, 2), mesh.per_station - 1})]
+    np.testing.assert_array_equal(index, kept)
+    assert abs(area.sum() - mesh.area.sum()) < 1e-14 and area.min() > 0
+    np.testing.assert_allclose(share_to_subset(mesh, (2, 2), mesh.X).sum(0), mesh.X.sum(0), atol=1e-12)
+    strip = make_strip_mesh(0.5, 0.3, 0.55, 8, 4)
+    index, area = coupling_subset(strip, (2, 2))
+    assert len(index) == 3 * 4 and np.allclose(area, area[0] * np.repeat([1, 2, 1], 4))
+    with pytest.raises(ValueError, match="coupling_stride"):
+        coupling_subset(strip, (1, 3))
+    with pytest.raises(ValueError, match="coupling_stride"):
+        dataclasses.replace(small_scene(n_per=16), coupling_stride=(2, 2))      # explicit update
+    with pytest.raises(ValueError, match="coupling_stride"):
+        dataclasses.replace(cfg, coupling_stride=(0, 2))
+    heavy = dataclasses.replace(cfg, neutral=False, coupling_stride=(2, 2))
+    light = SwimParams(re=jnp.asarray(500.0), dt=jnp.asarray(2e-4), material=_params().material,
+                       alpha_l=jnp.asarray(0.15), alpha_r=jnp.asarray(0.15), rho_r=jnp.asarray(0.5),
+                       froude=jnp.asarray(0.0), gravity=jnp.zeros(2))
+    with pytest.raises(ValueError, match="rho_r"):
+        init_swim_state(heavy, light)
+
+
+def test_coupling_subset_conserves_momentum_and_holds_the_other_nodes_in_equilibrium():
+    """With the multiplier on every other station and node, the fluid's momentum stays the
+    impulse of the multiplier to round-off (zero for the neutral swimmer), and the nodes
+    without one carry no net force: their linearised elastic force vanishes at the step's
+    end, so at ``X^{n+1}`` it is second order in the step (below 1% of the coupled nodes')."""
+    from fishjax.material import internal_forces
+
+    cfg = dataclasses.replace(small_scene(n_per=16, solid_update="implicit"), coupling_stride=(2, 2))
+    p = _params(dt=2e-4)
+    step = make_swim_step(cfg)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, 300, lambda i, s: step(s, p), s))(init_swim_state(cfg, p))
+    grid = cfg.flow.grid
+    mom = jnp.sum(s.flow.u, axis=(1, 2)) * grid.cell_area
+    assert float(jnp.max(jnp.abs(mom))) < 1e-12 * float(jnp.sum(jnp.abs(s.flow.u)) * grid.cell_area)
+    assert float(jnp.min(jacobians(cfg.mesh, s.x))) > 0.9
+    index, _ = cfg.coupling_points()
+    assert s.lam.shape == (len(index), 2) and 0 < float(s.acc.residual) < 1e-9
+    t = float(s.n * p.dt)
+    from fishjax.coupling import active_field
+    f = np.linalg.norm(np.asarray(internal_forces(cfg.mesh, s.x, p.material,
+                                                  active_field(cfg, t, p.alpha_l, p.alpha_r))), axis=1)
+    other = np.setdiff1d(np.arange(cfg.mesh.n_nodes), index)
+    assert f[other].max() < 1e-2 * f[index].max()
+

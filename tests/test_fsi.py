@@ -17,7 +17,7 @@ from fishjax.rigid import PointCloud, RigidConfig, RigidParams, init_rigid_state
 from fishjax.solid_update import Explicit, Implicit, Inertia
 from fishjax.strip import make_strip_mesh
 from fishjax.validation import run_case
-from fishjax.validation.fsi_cases import SLAB_PARAMETERS, slab_amplitude, slab_scene
+from fishjax.validation.fsi_cases import SLAB_PARAMETERS, slab_amplitude, slab_scene, slab_shear
 from fishjax.validation.registry import fitted_order
 
 
@@ -235,3 +235,16 @@ def test_turek_hron_fsi_input_is_checked_before_anything_runs():
                          ({"kernel": "foo"}, "kernel"), ({"dt": 0.0}, "dt")):
         with pytest.raises(ValueError, match=name):
             turek_hron_fsi(**kwargs)
+
+
+@pytest.mark.slow
+def test_coupling_subset_moves_the_slab_closer_to_its_exact_solution():
+    """The stiff slab (case b: a nearly rigid plate in its Stokes layer) at 32 cells, implicit
+    update: with the multiplier on every other row of nodes across the layer (about 1.6 h_E
+    apart) the error against the exact solution falls from 44% to 25% (docs/validation.md),
+    and the layer's own nodes still move with it (within 3%)."""
+    full = slab_shear("b", cells=32, solid_update="implicit")["metrics"]
+    half = slab_shear("b", cells=32, solid_update="implicit", coupling_stride=(2, 1))["metrics"]
+    assert full["status"] == half["status"] == "ok"
+    assert half["error"] < 0.3 and half["error"] < 0.65 * full["error"], (half, full)
+    assert half["body_error"] < 0.03

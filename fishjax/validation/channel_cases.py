@@ -237,14 +237,15 @@ def turek_hron_csm(test: str = "csm2", across=(4, 8, 16)):
 
 def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "peskin4",
               solid_update: str = "implicit", spacing: float = 0.8, dt: float | None = None,
-              refresh: int | None = None, **box):
+              refresh: int | None = None, coupling_stride: tuple = (1, 1), **box):
     """An FSI test of Turek & Hron in the box: ``(config, params, state, dt)``. The bar is
     a passive neo-Hookean :class:`~fishjax.beam.BeamMesh` (nodes about ``spacing h``
     apart, its free end the beam's head face at x = 0.6, its other end face clamped) of
     :func:`bar_material`; the cylinder and the walls are the obstacles (bodies 0 and 1).
     Default dt:
     ``8 / omega_max`` of the bar (the implicit update; 0.4 / omega_max explicit), at most
-    ``0.25 h / (FLOW_SPEED_FACTOR 1.5 U)``."""
+    ``0.25 h / (FLOW_SPEED_FACTOR 1.5 U)``. `coupling_stride`: the bar's multiplier points
+    (:class:`~fishjax.coupling.SwimmerConfig`; ``(1, 1)`` every node)."""
     from ..coupling import SwimmerConfig, SwimParams, init_swim_state, place_body
     from ..frame import Fixed
     from ..solid import max_frequency
@@ -262,7 +263,8 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
                            neutral=neutral, frame=Fixed(),
                            solid_update=from_name(solid_update, refresh=refresh),
                            obstacles=PointCloud.join(cylinder, walls),
-                           clamped=tuple(int(i) for i in mesh.tail_face))
+                           clamped=tuple(int(i) for i in mesh.tail_face),
+                           coupling_stride=tuple(coupling_stride))
     material = bar_material(spec["mu_s"])
     if dt is None:
         omega = max_frequency(mesh, material, density=spec["rho_r"])
@@ -292,7 +294,8 @@ def _oscillation(t, y):
 def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "peskin4",
                    solid_update: str = "implicit", t_end: float | None = None,
                    window: float | None = None, dt: float | None = None,
-                   refresh: int | None = None, spacing: float = 0.8):
+                   refresh: int | None = None, spacing: float = 0.8,
+                   coupling_stride: tuple = (1, 1)):
     """Tip point A (the middle of the bar's free end; reference (0.6, 0.2)) and the loads
     on cylinder and bar over the last `window` seconds: mean, amplitude and frequency of
     its displacement ``(u_x, u_y)``, and of drag and lift ``F = rho_f (-sum lam dV +
@@ -304,7 +307,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     within 5%."""
     import jax
 
-    from ..coupling import make_swim_step, obstacle_loads, swim_check
+    from ..coupling import body_multiplier_force, make_swim_step, obstacle_loads, swim_check
 
     spec = _spec(FSI_TESTS, test)
     t_end = spec["t_end"] if t_end is None else t_end
@@ -312,12 +315,12 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     _require(t_end > 0, "t_end", "> 0 (s)", t_end)
     _require(0 < window <= t_end, "window", f"in (0, t_end = {t_end}] (s)", window)
     config, params, state, dt = fsi_scene(test, cells_per_diameter, kernel, solid_update,
-                                          spacing, dt, refresh)
+                                          spacing, dt, refresh, coupling_stride)
     mesh = config.mesh
     dv = jnp.asarray(mesh.area, state.x.dtype)
     obs = lambda s, p: {"tip": mesh.midline(s.x)[0],
                         "force": obstacle_loads(config, s)[0][0]
-                        - jnp.sum(s.lam * dv[:, None], 0),
+                        - body_multiplier_force(config, s),
                         "momentum": jnp.sum(s.v * dv[:, None], 0)}
     sample = 1e-3 * (2.0 if test == "fsi2" else 1.0)
     every = max(1, int(round(sample / dt)))
@@ -349,7 +352,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                   {"test": test, "cells_per_diameter": cells_per_diameter, "h": grid.hx,
                    "kernel": kernel, "solid_update": solid_update, "dt": dt, "t_end": t_end,
                    "spacing": spacing, "refresh": config.solid_update.refresh,
-                   "window": window, "grid": [grid.nx, grid.ny], "nodes": mesh.n_nodes,
+                   "coupling_stride": list(config.coupling_stride), "window": window, "grid": [grid.nx, grid.ny], "nodes": mesh.n_nodes,
                    "rho_r": spec["rho_r"], "G": spec["mu_s"] / FLUID_DENSITY,
                    "reference": {k: spec[k] for k in ("ux", "uy", "drag", "lift")}})
 

@@ -36,6 +36,7 @@ from ..grid import Grid, _require
 from ..frame import Fixed
 from ..kernels import kernel_from_name
 from ..material import Material, internal_forces
+from ..mesh import share_to_subset
 from ..runner import describe, jit_rollout, rollout
 from ..solid import max_frequency
 from ..solid_update import from_name
@@ -91,12 +92,14 @@ def slab_amplitude(y, rho_r: float, G: float, re: float, faces=SLAB_FACES, omega
 
 def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                solid_update: str = "explicit", spacing: float = 0.8, dt: float | None = None,
-               dtype: str = "float64"):
+               dtype: str = "float64", coupling_stride: tuple = (1, 1)):
     """The slab scene: ``(config, params, state, every)`` started on the exact periodic
     state at t = 0, `every` steps between the :data:`SAMPLES_PER_PERIOD` samples.
 
     - `cells`: grid cells per box height (the box is ``cells/2 x cells``).
     - `spacing`: Lagrangian node spacing in grid cells (0.8: the swimmer's).
+    - `coupling_stride`: the multiplier's points (:class:`~fishjax.coupling.SwimmerConfig`;
+      stations run across the layer, a station's nodes along x).
     - `dt`: default ``0.4 / omega_max`` for the explicit update and ``4 / omega_max`` for
       the implicit one, rounded down so that a sample interval is a whole number of steps.
     """
@@ -115,7 +118,8 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     neutral = rho_r == 1.0
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, body_force=True, force_frequency=1.0),
                            mesh=mesh, actuation=None, kernel=kernel_from_name(kernel), neutral=neutral,
-                           frame=Fixed(), solid_update=from_name(solid_update))
+                           frame=Fixed(), solid_update=from_name(solid_update),
+                           coupling_stride=tuple(coupling_stride))
     material = Material(G=jnp.asarray(G), K0=jnp.asarray(10 * G))
     sample = 1.0 / SAMPLES_PER_PERIOD
     if dt is None:
@@ -136,10 +140,13 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     u0 = np.stack([amp(Yn).imag, np.zeros_like(Yn)])
     state = init_swim_state(config, params, x0=x0, u0=u0, dtype=dtype)
     dv = jnp.asarray(mesh.area, dtype)
-    lam0 = internal_forces(mesh, state.x, material, None) / dv[:, None]
+    force0 = internal_forces(mesh, state.x, material, None)
     if not neutral:                                  # lam = f_e - (rho_r - 1) dv/dt
         dvdt = 2 * np.pi * amp(mesh.X[:, 1]).real
-        lam0 = lam0 - (rho_r - 1) * jnp.asarray(np.stack([dvdt, 0 * dvdt], 1), dtype)
+        force0 = force0 - (rho_r - 1) * dv[:, None] * jnp.asarray(np.stack([dvdt, 0 * dvdt], 1), dtype)
+    index, area = config.coupling_points()
+    lam0 = (force0 / dv[:, None] if index is None else
+            share_to_subset(mesh, config.coupling_stride, np.asarray(force0)) / area[:, None])
     v0 = jnp.asarray(np.stack([amp(mesh.X[:, 1]).imag, np.zeros(mesh.n_nodes)], 1), dtype)
     state = eqx.tree_at(lambda s: (s.v, s.lam), state, (v0, lam0.astype(dtype)))
     return config, params, state, every
@@ -155,14 +162,15 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
        "dt": (float, "time step (default from the solid's highest frequency)")})
 def slab_shear(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                solid_update: str = "explicit", spacing: float = 0.8, dt: float | None = None,
-               periods: int = 3):
+               periods: int = 3, coupling_stride: tuple = (1, 1)):
     """Started on the exact periodic state, run `periods` periods; ``error``: the largest
     ``|u_x - v|`` over the grid nodes and the last period's samples, over the largest
     ``|v|``; ``body_error`` the same for the nodes' velocities; ``error_y`` where the
     fluid error peaks and ``error_from_face`` its distance to the nearer face in cells.
     Band: ``error`` below 1% at 64 cells, scaled at first order to other grids
     (``0.01 * 64 / cells``)."""
-    config, params, state, every = slab_scene(parameters, cells, kernel, solid_update, spacing, dt)
+    config, params, state, every = slab_scene(parameters, cells, kernel, solid_update, spacing, dt,
+                                              coupling_stride=coupling_stride)
     grid, mesh = config.flow.grid, config.mesh
     obs = lambda s, p: {"t": s.n * p.dt, "u": s.flow.u[0], "uy": jnp.max(jnp.abs(s.flow.u[1])),
                         "v": s.v[:, 0]}
@@ -196,4 +204,4 @@ def slab_shear(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                   {"parameters": parameters, "rho_r": rho_r, "G": G, "K0": 10 * G, "re": re,
                    "cells": cells, "kernel": kernel, "solid_update": solid_update,
                    "spacing": spacing, "dt": float(params.dt), "periods": periods,
-                   "nodes": mesh.n_nodes})
+                   "nodes": mesh.n_nodes, "coupling_stride": list(coupling_stride)})
