@@ -24,9 +24,15 @@ coupled_ms / dt / 1000``.
 1/128, t = 8, U and E over t = 4-8, C_ot and the interface loss over the run, at
 dt = 0.02 / k for k in a sweep (so the 0.02 sampling is a whole number of steps), each
 against the smallest-dt run of the same scene (k = 80, dt = 2.5e-4; k = 160 for the
-seed's swimmer at 1/128, where 2.5e-4 is itself not converged). ``u_peak``: the largest
+seed's swimmer at 1/64 and 1/128, where 2.5e-4 is itself not converged), and the seed's
+swimmer at k = 160 on 1/96 and 1/192 too (its grid study). ``u_peak``: the largest
 ``|u - U|`` seen (from the CFL series). One line per run is printed, the JSON rewritten
 after each (a killed run resumes where it stopped).
+
+**subset**: the same for the multiplier at ``coupling_stride = (2, 2)`` (docs/method.md
+3.4): the seed's thickness, alpha0 = 0.15 and 0.25 at 1/64 and 1/128 over dt, and the
+alpha0 = 0.15 swimmer at k = 160 from 1/64 to 1/256 (the grid study); ``subset 64 128``
+runs only the grids named, so two processes can share it.
 
 **refresh**: the alpha0 = 0.15 and 0.25 swimmers (h = 0.05) at h_E = 1/64 and 1/128, the
 default dt, t = 8, with one factorisation of the implicit system serving R steps
@@ -181,16 +187,19 @@ def parts():
     _save("parts", recs, parts_measured=time.strftime("%Y-%m-%d"))
 
 
-ACC_KS = {64: (80, 40, 20, 10, 4), 128: (80, 40, 20, 10)}
+ACC_KS = {64: (80, 40, 20, 10, 4), 96: (160,), 128: (80, 40, 20, 10), 192: (160,)}
 ACC_SCENES = ([(64, h, a) for h in (0.05, 0.03) for a in (0.15, 0.25)]
-              + [(128, h, 0.15) for h in (0.05, 0.03)] + [(128, h, 0.25) for h in (0.05, 0.03)])
+              + [(128, h, 0.15) for h in (0.05, 0.03)] + [(128, h, 0.25) for h in (0.05, 0.03)]
+              + [(n, 0.05, 0.15) for n in (96, 192)])    # beside the subset's grid study
 #: A smaller-dt reference where dt = 2.5e-4 is itself not converged (k = 160: dt = 1.25e-4),
 #: and the default dt = 8 / omega_max of the seed's swimmer to within 0.1%.
-ACC_EXTRA = {(128, 0.05, 0.15): (160, 92), (64, 0.05, 0.15): (46,)}   # 92, 46: the default dt
+ACC_EXTRA = {(128, 0.05, 0.15): (160, 92), (64, 0.05, 0.15): (160, 46)}   # 92, 46: the default dt
 #: The multiplier on every other station and node (``coupling_stride = (2, 2)``), the seed's
 #: thickness: its own reference at k = 160 (dt = 1.25e-4) on both grids.
-SUBSET_KS = {64: (160, 80, 46, 40, 20, 10, 4), 96: (80,), 128: (160, 92, 80, 40, 20, 10)}
-SUBSET_SCENES = [(n, 0.05, a) for n in (64, 128) for a in (0.15, 0.25)] + [(96, 0.05, 0.15)]
+SUBSET_KS = {64: (160, 80, 46, 40, 20, 10, 4), 96: (160, 80), 128: (160, 92, 80, 40, 20, 10),
+             192: (160,), 256: (160,)}
+SUBSET_SCENES = ([(n, 0.05, a) for n in (64, 128) for a in (0.15, 0.25)]
+                 + [(n, 0.05, 0.15) for n in (96, 192, 256)])
 
 
 def _run_t8(config, params, k: int):
@@ -217,7 +226,7 @@ def _stride(r) -> tuple:
     return tuple(r.get("coupling_stride", (1, 1)))
 
 
-def accuracy(stride=(1, 1), grids=(64, 96, 128)):
+def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256)):
     """The dt sweeps at every node's multiplier (``stride = (1, 1)``, :data:`ACC_SCENES`) or
     on a coarser subset (:data:`SUBSET_SCENES`), on the grids named (two processes can share
     the sweep by grid: each record is appended to the file as re-read just before)."""
@@ -359,12 +368,29 @@ def table():
         stab.append(f"| {r['scene']} | {r['dt_default']:.3g} | {cell(r['probes'][0])} "
                     f"| {cell(r['probes'][1])} | {' / '.join(f'{q:.2f}' for q in r['energy_ratios'])} "
                     f"| {'stable' if r['stable'] else '**UNSTABLE**'} |")
+    grid = {}                                  # the seed's swimmer at dt = 1.25e-4 over grids
+    for r in data["accuracy"]:
+        if (r["k"], r["thickness"], r["alpha0"], r["status"]) == (160, 0.05, 0.15, "ok"):
+            grid.setdefault(r["cells_per_length"], {})[_stride(r)] = r
+    cell = lambda r, q: f"{r[q]:.5f}" if r else "-"
+    study = ["| h_E | cells across h | U, every node | U, stride 2 x 2 | E, every node "
+             "| E, stride 2 x 2 | interface loss (every node / 2 x 2) | wall s (every node / 2 x 2) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for n in sorted(grid):
+        a, b = grid[n].get((1, 1)), grid[n].get((2, 2))
+        loss = " / ".join(f"{100 * r['interface_loss']:.1f}%" if r else "-" for r in (a, b))
+        wall = " / ".join(f"{r['wall_s']:.0f}" if r else "-" for r in (a, b))
+        study.append(f"| 1/{n} | {0.05 * n:.1f} | {cell(a, 'U')} | {cell(b, 'U')} | {cell(a, 'E')} "
+                     f"| {cell(b, 'E')} | {loss} | {wall} |")
     write_readme_section("coupled_step", (
         "## Coupled step (`benchmarks/coupled_step.py`)\n\n"
         f"Default swimmer, box 3 x 1.5, float32, one core, each solid update at its default dt; "
         f"measured {data.get('timing_measured', '?')} on {data.get('timing_device', '?')}.\n\n" + "\n".join(rows)
         + "\n\nWork-precision in dt (t = 8; U, E over t = 4-8; errors against the smallest dt "
         "of the same scene and grid):\n\n" + "\n".join(acc)
+        + "\n\nGrid study of the seed's swimmer (h = 0.05, alpha0 = 0.15, dt = 1.25e-4, t = 8; "
+        "U, E over t = 4-8) with every node and with the multiplier at stride 2 x 2:\n\n"
+        + "\n".join(study)
         + "\n\nOne factorisation of the implicit system for R steps (default dt, t = 8; U, E over "
         "t = 4-8, the work on the fluid over the run; errors against R = 1):\n\n" + "\n".join(lag)
         + "\n\nStability at the default dt and 2x it (h_E = 1/64, t = 0-4, one "
@@ -373,7 +399,7 @@ def table():
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["subset"]:             # subset [GRID ...]: the (2, 2) sweeps
-        accuracy((2, 2), tuple(int(g) for g in sys.argv[2:]) or (64, 96, 128))
+        accuracy((2, 2), tuple(int(g) for g in sys.argv[2:]) or (64, 96, 128, 192, 256))
     else:
         for part in sys.argv[1:] or ["timing", "accuracy", "stability", "table"]:
             globals()[part]()

@@ -207,8 +207,8 @@ class SwimState(eqx.Module):
     """State of the coupled step: `flow` (:class:`~fishjax.fluid.FlowState`), body node
     positions `x` and velocities `v` (Nn, 2, absolute frame), multiplier `lam` (Nc, 2,
     force per unit area at the coupling points: every node, Nc = Nn, unless
-    ``config.coupling_stride`` keeps fewer), the :class:`Accumulators` `acc`, and the obstacles' multiplier
-    `lam_obstacles` (No, 2; ``None`` without obstacles)."""
+    ``config.coupling_stride`` keeps fewer), the :class:`Accumulators` `acc`, and the
+    obstacles' multiplier `lam_obstacles` (No, 2; ``None`` without obstacles)."""
 
     flow: fluid.FlowState
     x: jax.Array

@@ -143,7 +143,8 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     force0 = internal_forces(mesh, state.x, material, None)
     if not neutral:                                  # lam = f_e - (rho_r - 1) dv/dt
         dvdt = 2 * np.pi * amp(mesh.X[:, 1]).real
-        force0 = force0 - (rho_r - 1) * dv[:, None] * jnp.asarray(np.stack([dvdt, 0 * dvdt], 1), dtype)
+        dvdt = jnp.asarray(np.stack([dvdt, 0 * dvdt], 1), dtype)
+        force0 = force0 - (rho_r - 1) * dv[:, None] * dvdt
     index, area = config.coupling_points()
     lam0 = (force0 / dv[:, None] if index is None else
             share_to_subset(mesh, config.coupling_stride, np.asarray(force0)) / area[:, None])
