@@ -7,6 +7,7 @@
     python benchmarks/fsi.py fsi2        # Turek & Hron's FSI2 test (resumable)
     python benchmarks/fsi.py slab-subset # the slab, the multiplier on every other row (resumable)
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
+    python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py table       # redraw the tables from the JSON
 
 **slab**: ``fishjax validate slab-shear`` (exact time-periodic solution) for the four
@@ -27,10 +28,11 @@ to the test's default final time) at :data:`FSI_CELLS` cells per diameter with P
 (the elastic default) and bilinear: the tip's u_y and u_x amplitudes and frequencies,
 drag mean and lift amplitude against the published values.
 
-**slab-subset**, **fsi3-subset**: the same with the body's multiplier on a coarser subset of
-its nodes (``coupling_stride``, docs/method.md 3.4): the slab's every other row across the
-layer (stride 2 x 1, implicit, Peskin-4, 32 and 64 cells), FSI3's bar at 2 x 2 (Peskin-4,
-15 and 20 cells). Their records carry ``coupling_stride``.
+**slab-subset**, **fsi3-subset**, **fsi2-subset**: the same with the body's multiplier on a
+coarser subset of its nodes (``coupling_stride``, docs/method.md 3.4): the slab's every
+other row across the layer (stride 2 x 1, implicit, Peskin-4, 32 and 64 cells), the FSI3
+and FSI2 bars at 2 x 2 (Peskin-4, 15 and 20 cells). Their records carry
+``coupling_stride``.
 
 **profile**: cases (1, 1, 10) and (1, 100, 100) at 64 cells, explicit update, both kernels:
 the largest error of the grid velocity over the third period at each height, against the
@@ -269,4 +271,5 @@ def _channel_table():
 if __name__ == "__main__":
     {"slab": slab, "cfd2": cfd2, "fsi3": lambda: _fsi("fsi3"), "fsi2": lambda: _fsi("fsi2"),
      "slab-subset": lambda: slab((2, 1)), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
+     "fsi2-subset": lambda: _fsi("fsi2", (2, 2)),
      "profile": profile, "table": table}[sys.argv[1] if len(sys.argv) > 1 else "table"]()
