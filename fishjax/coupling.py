@@ -334,7 +334,7 @@ class SwimStep(eqx.Module):
         # the transfer points: the body's coupling points, then the obstacles' (if any)
         index, area = config.coupling_points()
         points = state.x if index is None else state.x[index]
-        areas, lam_old = (dv if index is None else jnp.asarray(area, dv.dtype)), state.lam
+        areas, lam_old = jnp.asarray(area, dv.dtype), state.lam
         n_body = points.shape[0]
         v_body = lambda v: v if index is None else v[index]
         if obstacles is not None:

@@ -191,11 +191,7 @@ class Implicit(eqx.Module):
             rhs = rhs + (rho - 1) * (v + dt * inertia.froude * inertia.gravity)
         if free is not None:
             rhs = rhs * free
-        D, U = factorised.D, factorised.U
-        r = mass * rhs.reshape(mass.shape)
-        vb = blocktri.solve(D, U, r, factorised.levels)
-        av = blocktri.matvec(D, U, vb)
-        res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
+        vb, av, res = _solve(factorised, mass * rhs.reshape(mass.shape))
         v_new = vb.reshape(x.shape)
         if inertia is None:      # dt M^-1 K V = (A V - M V) / (dt M), from the residual's product
             lam_new = f_e - ((av - mass * vb) / (dt * mass)).reshape(x.shape)
@@ -215,25 +211,30 @@ class Implicit(eqx.Module):
         coupling points."""
         index, area = coupled
         pattern = _pattern(mesh)
-        at_nodes = lambda a: jnp.zeros_like(x).at[index].set(a)
-        m_c = at_nodes(area[:, None] * (us - dt * lam))
-        r = m_c + dt * internal_forces(mesh, x, material, stretch)
+        r = (jnp.zeros_like(x).at[index].set(area[:, None] * (us - dt * lam))
+             + dt * internal_forces(mesh, x, material, stretch))
         if inertia is not None:
             rho = inertia.rho_r
             r = r + (rho - 1) * dv[:, None] * (v + dt * inertia.froude * inertia.gravity)
         if free is not None:
             r = r * free
-        D, U = factorised.D, factorised.U
-        r = r.reshape(pattern.n, pattern.b)
-        vb = blocktri.solve(D, U, r, factorised.levels)
-        av = blocktri.matvec(D, U, vb)
-        res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
+        vb, _, res = _solve(factorised, r.reshape(pattern.n, pattern.b))
         v_new = vb.reshape(x.shape)
         lam_new = lam + (v_new[index] - us) / dt
         if free is not None:
             v_new = free * v_new
             lam_new = jnp.where(free[index] > 0, lam_new, lam - us / dt)
         return v_new, lam_new, x + dt * v_new, res
+
+
+def _solve(factorised: Factorised, r):
+    """``V = A^-1 r`` by the factorisation, with ``A V`` and the relative residual
+    ``|A V - r| / |r|`` (the rollout's health value)."""
+    D, U = factorised.D, factorised.U
+    vb = blocktri.solve(D, U, r, factorised.levels)
+    av = blocktri.matvec(D, U, vb)
+    res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
+    return vb, av, res
 
 
 def _coupled_mass(coupled, dv, inertia, free):
