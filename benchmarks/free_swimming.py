@@ -8,6 +8,10 @@
     python benchmarks/free_swimming.py bias                   # alpha0 = 0, beta = 0.1, 0.2 (S7)
     python benchmarks/free_swimming.py alpha --refit          # redo gait / turning from the files
     python benchmarks/free_swimming.py alpha --figures        # docs/img/ figures of all sweeps
+    python benchmarks/free_swimming.py thickness --t-end 10 --only 0.025 0.03 \
+        --set alpha0=0.15 box=[3,1.5] coupling_stride=[2,2] cells_per_length=192 dt=1.6667e-4
+                                  # the thickness calibration (docs/free_swimming.md)
+    python benchmarks/free_swimming.py thickness --calibration  # its table and figure
 
 Each run is a `fishjax swim` scene (Re = 500, G = 1e3, K0 = 1e4, T = 2, delta = 0.4,
 h = 0.05, h_E = 1/64, implicit solid update at its default dt; the records marked
@@ -171,6 +175,90 @@ def figures(recs, t_end: float):
         plt.close(fig)
 
 
+def calibration(recs):
+    """The thickness calibration (issue 14, docs/free_swimming.md) from the alpha = 0.15,
+    t = 10 runs of the thickness sweep: a Markdown table of U, E, C_ot, the measured half
+    peak-to-peak amplitudes at head / s = 0.25 / mid-body / 0.75 / tail, their errors
+    against the seed's envelope under both readings of its x
+    (:func:`fishjax.gait.seed_envelope`) and k in both frames; the Richardson limits over
+    1/128, 1/192, 1/256 (multiplier at stride 2 x 2, dt = 0.032 h_E, box 3 x 1.5); and
+    docs/img/calibration.png, the amplitude along the body of that family's runs beside
+    the two readings."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fishjax.analysis import last_snapshots
+    from fishjax.gait import seed_envelope, swimming_frame
+    from work_precision import richardson             # benchmarks/work_precision.py
+
+    runs = sorted((r for r in recs if r["sweep"] == "thickness" and r.get("alpha0") == 0.15
+                   and r["t_end"] == 10 and isinstance(r.get("gait"), dict)),
+                  key=lambda r: (r["thickness"], r["coupling_stride"], r["box"],
+                                 r["cells_per_length"], r["dt"]))
+    stations = ("0", "0.25", "0.5", "0.75", "1")
+    print("| h | stride | box | h_E | cells across h | dt | U | E | C_ot "
+          "| amplitude at s = 0 / 0.25 / 0.5 / 0.75 / 1 "
+          "| error head / mid / tail, x from the head | the same, x from the tail "
+          "| k (x from head / tail) | rel. rms of the fit | wall s |")
+    print("|" + "---|" * 15)
+    for r in runs:
+        amp = np.array([r["gait"]["amplitude"][q] for q in stations])
+        err = {end: 100 * (amp[[0, 2, 4]] / seed_envelope([0.0, 0.5, 1.0], end) - 1)
+               for end in ("head", "tail")}
+        n = r["cells_per_length"]
+        print(f"| {r['thickness']:g} | {' x '.join(map(str, r['coupling_stride']))} "
+              f"| {' x '.join(f'{b:g}' for b in r['box'])} | 1/{n} | {r['thickness'] * n:.1f} "
+              f"| {r['dt']:.3g} | {r['U']:.4f} | {r['E_mean']:.4f} | {r['C_ot']:.2f} | "
+              + " / ".join(f"{a:.3f}" for a in amp) + " | "
+              + " | ".join(" / ".join(f"{e:+.0f}%" for e in err[end]) for end in ("head", "tail"))
+              + f" | {r['gait']['k']:+.2f} / {r['gait']['from_tail']['k']:+.2f} "
+              f"| {r['gait']['rel_rms']:.2f} | {r['wall_s']:.0f} |")
+    # Richardson over the three finest grids at dt = 0.032 h_E, box 3 x 1.5
+    print("\n| h | stride | quantity | 1/128, 1/192, 1/256 | fitted order | limit "
+          "| error at 1/128 / 1/192 / 1/256 |")
+    print("|---|---|---|---|---|---|---|")
+    for h, stride in sorted({(r["thickness"], tuple(r["coupling_stride"])) for r in runs}):
+        fam = {r["cells_per_length"]: r for r in runs if r["thickness"] == h
+               and tuple(r["coupling_stride"]) == stride and r["box"] == [3, 1.5]
+               and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3}
+        if not all(n in fam for n in (128, 192, 256)):
+            continue
+        for key in ("U", "E_mean"):
+            v = [fam[n][key] for n in (128, 192, 256)]
+            limit, order = richardson([1 / 128, 1 / 192, 1 / 256], v)
+            print(f"| {h:g} | {stride[0]} x {stride[1]} | {key} | "
+                  + ", ".join(f"{x:.4f}" for x in v) + " | "
+                  + (f"{order:.2f} | {limit:.4f} | "
+                     + " / ".join(f"{100 * (x / limit - 1):+.1f}%" for x in v)
+                     if np.isfinite(order) else "no order in [0.2, 6] | - | -") + " |")
+    thick = sorted({r["thickness"] for r in runs})
+    cols = int(np.ceil(len(thick) / 2))
+    fig, axs = plt.subplots(2, cols, figsize=(3.4 * cols, 5.6), sharey=True, squeeze=False)
+    ss = np.linspace(0, 1, 101)
+    for ax, h in zip(axs.ravel(), thick):
+        for r in (r for r in runs if r["thickness"] == h and r["coupling_stride"] == [2, 2]
+                  and r["box"] == [3, 1.5] and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3):
+            _, config, snaps = last_snapshots(os.path.join(HERE, r["h5"]))
+            _, y = swimming_frame(config.mesh.midline(snaps["x"]))
+            ax.plot(np.linspace(0, 1, y.shape[1]), 0.5 * np.ptp(y, axis=0),
+                    label=f"h_E = 1/{r['cells_per_length']}")
+        ax.plot(ss, seed_envelope(ss, "head"), "k--", lw=1, label="seed, x from the head")
+        ax.plot(ss, seed_envelope(ss, "tail"), "k:", lw=1, label="seed, x from the tail")
+        ax.set(title=f"h = {h:g}", xlabel="s / L (from the head)")
+        ax.legend(fontsize=6)
+    for ax in axs.ravel()[len(thick):]:
+        ax.axis("off")
+    for ax in axs[:, 0]:
+        ax.set_ylabel("half peak-to-peak deflection / L")
+    fig.suptitle("alpha = 0.15, Re = 500, G = 1e3, T = 2: amplitude over the last period "
+                 "(t = 8-10), multiplier at stride 2 x 2", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(os.path.join(HERE, "..", "docs", "img", "calibration.png"), dpi=120)
+    plt.close(fig)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("sweep", choices=sorted(SWEEPS))
@@ -181,6 +269,8 @@ def main():
     ap.add_argument("--snapshot-every", type=float, default=0.1,
                     help="time between stored midline/vorticity snapshots (midline fit)")
     ap.add_argument("--figures", action="store_true", help="draw the report's figures and stop")
+    ap.add_argument("--calibration", action="store_true",
+                    help="print the thickness calibration table, draw its figure and stop")
     ap.add_argument("--refit", action="store_true",
                     help="recompute the gait fit and turning figures of the finished runs")
     args = ap.parse_args()
@@ -188,6 +278,9 @@ def main():
     recs = json.load(open(out)) if os.path.exists(out) else []
     if args.figures:
         figures(recs, args.t_end)
+        return
+    if args.calibration:
+        calibration(recs)
         return
     if args.refit:
         for r in recs:
@@ -212,6 +305,7 @@ def main():
                                      **kw), progress=False)
         rec = {**kw, **summary, **key, "t_sim": summary["t_end"], "wall_s": time.time() - t0, "h5": os.path.relpath(h5, HERE),
                **_shape_and_path(h5, args.t_end)}
+        recs = json.load(open(out)) if os.path.exists(out) else []   # another sweep may have written
         recs.append(rec)
         json.dump(recs, open(out, "w"), indent=1)
         print(json.dumps(rec), flush=True)

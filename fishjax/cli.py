@@ -194,8 +194,10 @@ def _optimize(args, extra) -> int:
             continue
         what = f"{SETTING_HELP.get(name) or FIELD_HELP[name]}; default: the preset's"
         if isinstance(value, list):
-            p.add_argument(f"--{name.replace('_', '-')}", type=float, nargs=2, dest=name,
-                           metavar=("X", "Y"), help=what)
+            integer = all(isinstance(v, int) for v in value)
+            p.add_argument(f"--{name.replace('_', '-')}", type=int if integer else float,
+                           nargs=2, dest=name, help=what,
+                           metavar=("ALONG", "WITHIN") if integer else ("X", "Y"))
         else:
             typ = str if isinstance(value, str) else int if isinstance(value, int) else float
             p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name, help=what)

@@ -7,7 +7,13 @@ The seed fits the midline of a quasi-steady swimmer by
 
 with x the distance from the head along the swimming direction and, as the seed's
 coefficients must be read, t in periods (omega = 1.0 for T = 2), y the lateral
-deflection about the mean swimming line. :func:`swimming_frame` builds (x, y) from
+deflection about the mean swimming line. The seed does not say which end is x = 0: read
+from the head, its k = 0.4 and omega = 1 make a wave that runs from the tail to the head
+(toward smaller x), which cannot drive the forward swimming and thrust wake it reports;
+read from the tail (x = 0 at the tail of a body facing +x), the same wave runs from head to
+tail. :func:`reverse_x` rewrites a fit in the other reading and :func:`seed_envelope`
+gives the seed's envelope at stations from the head under either; the two readings agree
+at mid-body (0.21 at s = 0.5) and swap head (0.07 or 0.28) and tail. :func:`swimming_frame` builds (x, y) from
 snapshots of the body; :func:`fit_travelling_wave` fits eq. 15 by a grid over (k, phi)
 with the envelope (a, b, c) solved by linear least squares at each grid point, then a
 Gauss-Newton polish of all six coefficients.
@@ -44,6 +50,31 @@ def travelling_wave(coef, x, t):
     """[S] eq. 15 at (x, t); ``coef`` = (a, b, c, k, omega, phi), t in periods."""
     a, b, c, k, w, phi = coef
     return (a * x**2 + b * x + c) * np.sin(2 * np.pi * (k * x + w * t) + phi)
+
+
+def reverse_x(coef):
+    """The same curve as eq. 15 with ``coef`` = (a, b, c, k, omega, phi), written in
+    x' = 1 - x (the other end of the body as origin): (a, 2 a + b -> -(2 a + b),
+    a + b + c, -k, omega, phi + 2 pi k), phi brought to [0, pi) by the sign of the envelope
+    as in :func:`fit_travelling_wave`. Returns a coefficient array."""
+    a, b, c, k, w, phi = map(float, coef)
+    out = np.array([a, -(2 * a + b), a + b + c, -k, w, phi + 2 * np.pi * k])
+    if out[5] % (2 * np.pi) >= np.pi:                  # same curve: -env, phi - pi
+        out[:3], out[5] = -out[:3], out[5] - np.pi
+    out[5] = out[5] % (2 * np.pi)
+    return out
+
+
+def seed_envelope(s, x_from: str = "head"):
+    """The seed's fitted amplitude ``|a x^2 + b x + c|`` (Fig. 3b: a = -1.27, b = 0.92,
+    c = 0.07) at stations ``s`` (fractions of the body length from the head), with the
+    seed's x read from the head (``x_from="head"``: x = s, the frame of
+    :func:`swimming_frame`) or from the tail (``"tail"``: x = 1 - s). Head / mid-body /
+    tail: 0.07 / 0.2125 / 0.28 read from the head, 0.28 / 0.2125 / 0.07 from the tail."""
+    if x_from not in ("head", "tail"):
+        raise ValueError(f"seed_envelope: x_from must be 'head' or 'tail', got {x_from!r}")
+    s = np.asarray(s, float)
+    return np.abs(envelope_curve(SEED_FIT, s if x_from == "head" else 1.0 - s))
 
 
 def _envelope_fit(x, t, y, k, w, phi):
@@ -125,8 +156,9 @@ def run_gait(path: str, periods: float = 1.0) -> dict:
 
     Returns the fit (see :func:`fit_travelling_wave`) plus ``samples`` (snapshots used), the
     measured ``tail_amplitude`` (half the peak-to-peak lateral excursion of the tail) and
-    ``amplitude``, the same at fractions of the body length from the head (compare with the
-    seed's envelope |a x^2 + b x + c|: 0.07, 0.22, 0.24, 0.21, 0.05, 0.28).
+    ``amplitude``, the same at fractions of the body length from the head (compare with
+    :func:`seed_envelope`: 0.07, 0.22, 0.24, 0.21, 0.05, 0.28 read from the head), and
+    ``from_tail``, the fit's coefficients in the seed's other reading (:func:`reverse_x`).
     """
     from .analysis import last_snapshots
 
@@ -143,6 +175,8 @@ def run_gait(path: str, periods: float = 1.0) -> dict:
     s = np.linspace(0, 1, y.shape[1])                 # the midline stations, head to tail
     amp = 0.5 * np.ptp(y, axis=0)
     fit["amplitude"] = {f"{q:g}": float(np.interp(q, s, amp)) for q in (0, 0.25, 0.36, 0.5, 0.75, 1)}
+    coef = [fit[name] for name in COEFFICIENTS]
+    fit["from_tail"] = dict(zip(COEFFICIENTS, map(float, reverse_x(coef))))
     return fit
 
 

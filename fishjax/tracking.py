@@ -43,13 +43,15 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {preset!r}")
     cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
                target="straight", target_speed=0.2, target_amplitude=2.0,
-               target_offset=(1.0, 0.0), kernel="peskin4",
-               solid_update="implicit", dtype="float32", dt=None, seed=0, batch=8, preset=preset)
+               target_offset=(1.0, 0.0), thickness=0.05, kernel="peskin4",
+               solid_update="implicit", coupling_stride=(1, 1), dtype="float32", dt=None,
+               seed=0, batch=8, preset=preset)
     cfg.update(PRESETS[preset])
     check_known("optimisation settings", overrides, cfg)
     cfg.update(overrides)
     cfg["box"] = list(cfg["box"])
     cfg["target_offset"] = list(cfg["target_offset"])
+    cfg["coupling_stride"] = list(cfg["coupling_stride"])
     check_tracking_setup(cfg)
     return cfg
 
@@ -112,7 +114,8 @@ def tracking_scene(cfg: dict):
     Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
     `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
     `target_amplitude`, `target_offset`,
-    `box`, `cells_per_length`, `kernel`, `solid_update`, `dtype`, `dt` (None:
+    `thickness` (0.05; the calibrated body of docs/free_swimming.md is 0.025), `box`,
+    `cells_per_length`, `kernel`, `solid_update`, `coupling_stride`, `dtype`, `dt` (None:
     :func:`fishjax.scene.default_dt`).
     """
     _, swimmer, params = _swim_setup(cfg)
@@ -128,7 +131,8 @@ def tracking_scene(cfg: dict):
 def _swim_setup(cfg: dict):
     """``(SwimSetup, SwimmerConfig, SwimParams)`` of a run configuration's swimmer."""
     setup = SwimSetup(re=cfg["re"], G=cfg["G"], K0=cfg["K0"], period=cfg["period"],
-                      delta=cfg["delta"], cells_per_length=cfg["cells_per_length"],
-                      box=tuple(cfg["box"]), kernel=cfg["kernel"], dtype=cfg["dtype"],
-                      solid_update=cfg["solid_update"], dt=cfg["dt"], alpha0=0.0)
+                      delta=cfg["delta"], thickness=cfg["thickness"],
+                      cells_per_length=cfg["cells_per_length"], box=tuple(cfg["box"]),
+                      kernel=cfg["kernel"], dtype=cfg["dtype"], solid_update=cfg["solid_update"],
+                      coupling_stride=tuple(cfg["coupling_stride"]), dt=cfg["dt"], alpha0=0.0)
     return (setup,) + build(setup)

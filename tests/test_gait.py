@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fishjax.gait import (COEFFICIENTS, SEED_FIT, envelope_curve, fit_travelling_wave,
-                          swimming_frame, travelling_wave)
+                          reverse_x, seed_envelope, swimming_frame, travelling_wave)
 
 
 def _samples(coef, noise=0.0, n_x=41, n_t=20, seed=0):
@@ -28,6 +28,25 @@ def test_fit_reports_the_canonical_branch_of_a_sign_flipped_wave():
     assert fit["phi"] == pytest.approx(phi, abs=1e-6)
     assert fit["a"] == pytest.approx(a, abs=1e-6)
     assert envelope_curve(fit, 1.0) == pytest.approx(a + b + c, abs=1e-6)
+
+
+def test_reverse_x_is_the_same_curve_from_the_other_end_and_flips_the_wave():
+    """eq. 15 in x' = 1 - x: the same y at every (x, t), k of the other sign (the wave's
+    direction in the body is unchanged, its sign in x flips), twice reversed the original;
+    the seed's envelope read from either end agrees at mid-body and swaps head and tail."""
+    coef = [SEED_FIT[k] for k in COEFFICIENTS]
+    x, t = np.meshgrid(np.linspace(0, 1, 41), np.arange(20) / 20)
+    rev = reverse_x(coef)
+    np.testing.assert_allclose(travelling_wave(rev, 1.0 - x, t), travelling_wave(coef, x, t),
+                               atol=1e-12)
+    assert rev[3] == pytest.approx(-0.4) and 0 <= rev[5] < np.pi
+    np.testing.assert_allclose(reverse_x(rev), coef, atol=1e-12)
+    head, mid, tail = seed_envelope([0.0, 0.5, 1.0], "head")
+    assert (head, mid, tail) == pytest.approx((0.07, 0.2125, 0.28), abs=1e-12)
+    np.testing.assert_allclose(seed_envelope([0.0, 0.5, 1.0], "tail"), [tail, mid, head],
+                               atol=1e-12)
+    with pytest.raises(ValueError, match="x_from"):
+        seed_envelope(0.5, "middle")
 
 
 def test_swimming_frame_removes_translation_and_rotation():

@@ -218,6 +218,10 @@ def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
     (["--workers", "1", "--scheduler", "tcp://host:8786"], "--workers and --scheduler choose two ways"),
     (["--workers", "0"], "workers must be an integer >= 1"),
     (["--batch", "0"], "batch must be >= 1; got 0"),
+    (["--thickness", "1.5"], "thickness must be in (0, 1); got 1.5"),
+    (["--coupling-stride", "0", "2"], "coupling_stride must be two integers >= 1"),
+    (["--coupling-stride", "2", "2", "--solid-update", "explicit"],
+     "coupling_stride must be 1 1 unless solid_update is implicit"),
 ])
 def test_optimize_refuses_what_it_cannot_run_before_starting(tmp_path, capsys, argv, message):
     (tmp_path / "TYPO.toml").write_text("popsize = 8\n")
@@ -228,3 +232,22 @@ def test_optimize_refuses_what_it_cannot_run_before_starting(tmp_path, capsys, a
     err = capsys.readouterr().err
     assert err.startswith("fishjax optimize: ") and message in err, err
     assert not out.exists() and time.time() - t0 < 15          # no worker started, nothing run
+
+
+def test_tracking_scene_carries_the_body_and_the_coupling_of_its_settings():
+    """thickness and coupling_stride reach the closed-loop swimmer (the calibrated body of
+    docs/free_swimming.md); the defaults are the h = 0.05 body coupled at every node."""
+    from fishjax.tracking import tracking_scene, tracking_setup
+
+    default, _ = tracking_scene(tracking_setup("quick"))
+    assert default.swimmer.mesh.geometry.thickness == 0.05
+    assert default.swimmer.coupling_points()[0] is None
+    cfg = tracking_setup("quick", thickness=0.025, cells_per_length=128, coupling_stride=[2, 2],
+                         dt=2.5e-4)
+    scene, dt = tracking_scene(cfg)
+    swimmer = scene.swimmer
+    assert swimmer.mesh.geometry.thickness == 0.025 and swimmer.coupling_stride == (2, 2)
+    index, area = swimmer.coupling_points()
+    assert len(index) < swimmer.mesh.n_nodes / 2
+    assert area.sum() == pytest.approx(0.025 * swimmer.mesh.geometry.length, rel=1e-9)
+    assert dt == pytest.approx(2.5e-4)

@@ -268,3 +268,26 @@ def test_cli_swim_bad_input_is_a_clear_error(tmp_path, capsys, argv, message):
 def test_cli_demo_bad_size_is_a_clear_error(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--n", "0"]) == 2
     assert "fishjax demo: n must be an even integer >= 16; got 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["seed_thin.toml", "seed_calibrated.toml"])
+def test_benchmark_configs_are_valid_scenes_the_preflight_accepts_without_advice(name):
+    """The named bodies of benchmarks/configs (docs/free_swimming.md) parse as `fishjax swim
+    --config` files, build, and pass the preflight with no warning (cells across h, dt)."""
+    import os
+    import tomllib
+    import warnings
+
+    from fishjax.params import check_known
+    from fishjax.scene import setup_from_dict
+
+    path = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "configs", name)
+    with open(path, "rb") as f:
+        values = tomllib.load(f)
+    check_known(name, values, {k: None for k in SwimSetup.__dataclass_fields__})
+    setup = setup_from_dict(values)
+    assert setup.thickness * setup.cells_per_length >= 3.2
+    config, params = build(setup)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        preflight(setup, config, params)
