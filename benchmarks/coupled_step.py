@@ -372,7 +372,7 @@ def table():
     for r in data["accuracy"]:
         if (r["k"], r["thickness"], r["alpha0"], r["status"]) == (160, 0.05, 0.15, "ok"):
             grid.setdefault(r["cells_per_length"], {})[_stride(r)] = r
-    cell = lambda r, q: f"{r[q]:.5f}" if r else "-"
+    value = lambda r, q: f"{r[q]:.5f}" if r else "-"
     study = ["| h_E | cells across h | U, every node | U, stride 2 x 2 | E, every node "
              "| E, stride 2 x 2 | interface loss (every node / 2 x 2) | wall s (every node / 2 x 2) |",
              "|---|---|---|---|---|---|---|---|"]
@@ -380,8 +380,8 @@ def table():
         a, b = grid[n].get((1, 1)), grid[n].get((2, 2))
         loss = " / ".join(f"{100 * r['interface_loss']:.1f}%" if r else "-" for r in (a, b))
         wall = " / ".join(f"{r['wall_s']:.0f}" if r else "-" for r in (a, b))
-        study.append(f"| 1/{n} | {0.05 * n:.1f} | {cell(a, 'U')} | {cell(b, 'U')} | {cell(a, 'E')} "
-                     f"| {cell(b, 'E')} | {loss} | {wall} |")
+        study.append(f"| 1/{n} | {0.05 * n:.1f} | {value(a, 'U')} | {value(b, 'U')} "
+                     f"| {value(a, 'E')} | {value(b, 'E')} | {loss} | {wall} |")
     write_readme_section("coupled_step", (
         "## Coupled step (`benchmarks/coupled_step.py`)\n\n"
         f"Default swimmer, box 3 x 1.5, float32, one core, each solid update at its default dt; "

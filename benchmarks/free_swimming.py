@@ -175,6 +175,13 @@ def figures(recs, t_end: float):
         plt.close(fig)
 
 
+def _grid_family(r, stride) -> bool:
+    """Whether a calibration run belongs to the grid study of a multiplier stride: box
+    3 x 1.5 and dt = 0.032 h_E."""
+    return (tuple(r["coupling_stride"]) == tuple(stride) and r["box"] == [3, 1.5]
+            and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3)
+
+
 def calibration(recs):
     """The thickness calibration (issue 14, docs/free_swimming.md) from the alpha = 0.15,
     t = 10 runs of the thickness sweep: a Markdown table of U, E, C_ot, the measured half
@@ -221,8 +228,7 @@ def calibration(recs):
     print("|---|---|---|---|---|---|---|")
     for h, stride in sorted({(r["thickness"], tuple(r["coupling_stride"])) for r in runs}):
         fam = {r["cells_per_length"]: r for r in runs if r["thickness"] == h
-               and tuple(r["coupling_stride"]) == stride and r["box"] == [3, 1.5]
-               and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3}
+               and _grid_family(r, stride)}
         if not all(n in fam for n in (128, 192, 256)):
             continue
         for key in ("U", "E_mean"):
@@ -238,8 +244,7 @@ def calibration(recs):
     fig, axs = plt.subplots(2, cols, figsize=(3.4 * cols, 5.6), sharey=True, squeeze=False)
     ss = np.linspace(0, 1, 101)
     for ax, h in zip(axs.ravel(), thick):
-        for r in (r for r in runs if r["thickness"] == h and r["coupling_stride"] == [2, 2]
-                  and r["box"] == [3, 1.5] and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3):
+        for r in (r for r in runs if r["thickness"] == h and _grid_family(r, (2, 2))):
             _, config, snaps = last_snapshots(os.path.join(HERE, r["h5"]))
             _, y = swimming_frame(config.mesh.midline(snaps["x"]))
             ax.plot(np.linspace(0, 1, y.shape[1]), 0.5 * np.ptp(y, axis=0),

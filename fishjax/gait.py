@@ -13,8 +13,9 @@ from the head, its k = 0.4 and omega = 1 make a wave that runs from the tail to 
 read from the tail (x = 0 at the tail of a body facing +x), the same wave runs from head to
 tail. :func:`reverse_x` rewrites a fit in the other reading and :func:`seed_envelope`
 gives the seed's envelope at stations from the head under either; the two readings agree
-at mid-body (0.21 at s = 0.5) and swap head (0.07 or 0.28) and tail. :func:`swimming_frame` builds (x, y) from
-snapshots of the body; :func:`fit_travelling_wave` fits eq. 15 by a grid over (k, phi)
+at mid-body (0.21 at s = 0.5) and swap head (0.07 or 0.28) and tail.
+
+:func:`swimming_frame` builds (x, y) from snapshots of the body; :func:`fit_travelling_wave` fits eq. 15 by a grid over (k, phi)
 with the envelope (a, b, c) solved by linear least squares at each grid point, then a
 Gauss-Newton polish of all six coefficients.
 """
@@ -55,14 +56,19 @@ def travelling_wave(coef, x, t):
 def reverse_x(coef):
     """The same curve as eq. 15 with ``coef`` = (a, b, c, k, omega, phi), written in
     x' = 1 - x (the other end of the body as origin): (a, 2 a + b -> -(2 a + b),
-    a + b + c, -k, omega, phi + 2 pi k), phi brought to [0, pi) by the sign of the envelope
-    as in :func:`fit_travelling_wave`. Returns a coefficient array."""
+    a + b + c, -k, omega, phi + 2 pi k), phi brought to [0, pi) by the envelope's sign as
+    in :func:`fit_travelling_wave`. Returns a coefficient array."""
     a, b, c, k, w, phi = map(float, coef)
-    out = np.array([a, -(2 * a + b), a + b + c, -k, w, phi + 2 * np.pi * k])
-    if out[5] % (2 * np.pi) >= np.pi:                  # same curve: -env, phi - pi
-        out[:3], out[5] = -out[:3], out[5] - np.pi
-    out[5] = out[5] % (2 * np.pi)
-    return out
+    return _canonical(np.array([a, -(2 * a + b), a + b + c, -k, w, phi + 2 * np.pi * k]))
+
+
+def _canonical(coef):
+    """The same curve with phi in [0, pi): ``(-env) sin(theta + pi) = env sin(theta)``."""
+    coef = np.array(coef, float)
+    if coef[5] % (2 * np.pi) >= np.pi:
+        coef[:3], coef[5] = -coef[:3], coef[5] - np.pi
+    coef[5] = coef[5] % (2 * np.pi)
+    return coef
 
 
 def seed_envelope(s, x_from: str = "head"):
@@ -107,9 +113,7 @@ def fit_travelling_wave(x, t, y, omega=1.0, k_range=(-2.0, 2.0), n_grid=161,
     coef = best[1]
     if polish:
         coef = _gauss_newton(coef, x.ravel(), t.ravel(), y.ravel())
-    if coef[5] % (2 * np.pi) >= np.pi:                 # same curve: -env, phi - pi
-        coef[:3], coef[5] = -coef[:3], coef[5] - np.pi
-    coef[5] = coef[5] % (2 * np.pi)
+    coef = _canonical(coef)
     r = y - travelling_wave(coef, x, t)
     out = dict(zip(COEFFICIENTS, map(float, coef)))
     out["rms"] = float(np.sqrt(np.mean(r**2)))

@@ -49,9 +49,8 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     cfg.update(PRESETS[preset])
     check_known("optimisation settings", overrides, cfg)
     cfg.update(overrides)
-    cfg["box"] = list(cfg["box"])
-    cfg["target_offset"] = list(cfg["target_offset"])
-    cfg["coupling_stride"] = list(cfg["coupling_stride"])
+    for pair in ("box", "target_offset", "coupling_stride"):     # as JSON stores them
+        cfg[pair] = list(cfg[pair])
     check_tracking_setup(cfg)
     return cfg
 
