@@ -175,11 +175,64 @@ def figures(recs, t_end: float):
         plt.close(fig)
 
 
-def _grid_family(r, stride) -> bool:
-    """Whether a calibration run belongs to the grid study of a multiplier stride: box
-    3 x 1.5 and dt = 0.032 h_E."""
+def _grid_family(r, stride, kernel="peskin4") -> bool:
+    """Whether a calibration run belongs to the grid study of a multiplier stride and
+    kernel: box 3 x 1.5 and dt = 0.032 h_E."""
     return (tuple(r["coupling_stride"]) == tuple(stride) and r["box"] == [3, 1.5]
+            and r.get("kernel", SwimSetup.kernel) == kernel
             and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3)
+
+
+#: The calibrated body's grids of docs/img/calibrated_alpha.png: (kernel, h_E, marker,
+#: label); the first is the production grid, drawn with its grid error.
+ALPHA_FIGURE_SERIES = (("peskin4", 128, "o-", "Peskin-4, 1/128 (production)"),
+                       ("peskin4", 192, "s", "Peskin-4, 1/192"),
+                       ("bilinear", 192, "D-", "bilinear, 1/192 (within 5% at alpha = 0.15)"))
+
+
+def _alpha_figure(recs):
+    """docs/img/calibrated_alpha.png: U, E, C_ot of the calibrated body (h = 0.025, stride
+    2 x 2, t = 10) against alpha on the grids of :data:`ALPHA_FIGURE_SERIES`, the
+    production grid's points with an error bar to its Richardson limit at alpha = 0.15
+    (the same relative error at every alpha: an estimate, measured at 0.15 only), the
+    seed's target speeds on the U panel."""
+    import matplotlib.pyplot as plt
+
+    from work_precision import richardson
+
+    body = [r for r in recs if r.get("thickness") == 0.025
+            and r["t_end"] == 10 and r.get("beta", 0.0) == 0.0
+            and r["sweep"] in ("alpha", "thickness")
+            and _grid_family(r, (2, 2), r.get("kernel", SwimSetup.kernel))]
+    fam = {r["cells_per_length"]: r for r in body if r.get("kernel", SwimSetup.kernel) == "peskin4"
+           and r["alpha0"] == 0.15}
+    keys = (("U", "U"), ("E_mean", "mean E"), ("C_ot", "C_ot"))
+    rel = {k: fam[128][k] / richardson([1 / 128, 1 / 192, 1 / 256],
+                                       [fam[n][k] for n in (128, 192, 256)])[0] - 1
+           for k, _ in keys}
+    fig, axs = plt.subplots(1, 3, figsize=(11, 3.3))
+    for kernel, n, style, label in ALPHA_FIGURE_SERIES:
+        at = {r["alpha0"]: r for r in body if r["cells_per_length"] == n
+              and r.get("kernel", SwimSetup.kernel) == kernel}
+        alphas = sorted(at)
+        for ax, (k, title) in zip(axs, keys):
+            v = np.array([at[a][k] for a in alphas])
+            if n == 128 and kernel == "peskin4":
+                limit = v / (1 + rel[k])
+                ax.errorbar(alphas, v, yerr=[np.maximum(v - limit, 0), np.maximum(limit - v, 0)],
+                            fmt=style, ms=4, capsize=2, label=f"{label}, bar to the limit")
+            else:
+                ax.plot(alphas, v, style, ms=4, label=label)
+            ax.set(xlabel="alpha", title=title)
+    for v in (0.1, 0.2, 0.3):
+        axs[0].axhline(v, color="0.6", lw=0.8, ls=":")
+    axs[0].text(0.03, 0.205, "the seed's target speeds", fontsize=7, color="0.4")
+    axs[0].legend(fontsize=6)
+    fig.suptitle("the calibrated body (h = 0.025, multiplier at stride 2 x 2), Re = 500, "
+                 "G = 1e3, T = 2, t = 10", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(os.path.join(HERE, "..", "docs", "img", "calibrated_alpha.png"), dpi=120)
+    plt.close(fig)
 
 
 def calibration(recs):
@@ -187,10 +240,11 @@ def calibration(recs):
     t = 10 runs of the thickness sweep: a Markdown table of U, E, C_ot, the measured half
     peak-to-peak amplitudes at head / s = 0.25 / mid-body / 0.75 / tail, their errors
     against the seed's envelope under both readings of its x
-    (:func:`fishjax.gait.seed_envelope`) and k in both frames; the Richardson limits over
-    1/128, 1/192, 1/256 (multiplier at stride 2 x 2, dt = 0.032 h_E, box 3 x 1.5); and
-    docs/img/calibration.png, the amplitude along the body of that family's runs beside
-    the two readings."""
+    (:func:`fishjax.gait.seed_envelope`) and k in both frames; the Richardson limits of U,
+    E, C_ot and the mid-body and tail amplitudes over 1/128, 1/192, 1/256 (dt = 0.032 h_E,
+    box 3 x 1.5, each multiplier stride); docs/img/calibration.png, the amplitude along
+    the body of that family's runs beside the two readings; and docs/img/calibrated_alpha.png
+    (:func:`_alpha_figure`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -202,10 +256,11 @@ def calibration(recs):
 
     runs = sorted((r for r in recs if r["sweep"] == "thickness" and r.get("alpha0") == 0.15
                    and r["t_end"] == 10 and isinstance(r.get("gait"), dict)),
-                  key=lambda r: (r["thickness"], r["coupling_stride"], r["box"],
+                  key=lambda r: (r["thickness"], r["coupling_stride"],
+                                 r.get("kernel", SwimSetup.kernel), r["box"],
                                  r["cells_per_length"], r["dt"]))
     stations = ("0", "0.25", "0.5", "0.75", "1")
-    print("| h | stride | box | h_E | cells across h | dt | U | E | C_ot "
+    print("| h | stride, kernel | box | h_E | cells across h | dt | U | E | C_ot "
           "| amplitude at s = 0 / 0.25 / 0.5 / 0.75 / 1 "
           "| error head / mid / tail, x from the head | the same, x from the tail "
           "| k (x from head / tail) | rel. rms of the fit | wall s |")
@@ -215,7 +270,8 @@ def calibration(recs):
         err = {end: 100 * (amp[[0, 2, 4]] / seed_envelope([0.0, 0.5, 1.0], end) - 1)
                for end in ("head", "tail")}
         n = r["cells_per_length"]
-        print(f"| {r['thickness']:g} | {' x '.join(map(str, r['coupling_stride']))} "
+        print(f"| {r['thickness']:g} | {' x '.join(map(str, r['coupling_stride']))}, "
+              f"{r.get('kernel', SwimSetup.kernel)} "
               f"| {' x '.join(f'{b:g}' for b in r['box'])} | 1/{n} | {r['thickness'] * n:.1f} "
               f"| {r['dt']:.3g} | {r['U']:.4f} | {r['E_mean']:.4f} | {r['C_ot']:.2f} | "
               + " / ".join(f"{a:.3f}" for a in amp) + " | "
@@ -223,28 +279,39 @@ def calibration(recs):
               + f" | {r['gait']['k']:+.2f} / {r['gait']['from_tail']['k']:+.2f} "
               f"| {r['gait']['rel_rms']:.2f} | {r['wall_s']:.0f} |")
     # Richardson over the three finest grids at dt = 0.032 h_E, box 3 x 1.5
-    print("\n| h | stride | quantity | 1/128, 1/192, 1/256 | fitted order | limit "
+    print("\n| h | stride, kernel | quantity | 1/128, 1/192, 1/256 | fitted order | limit "
           "| error at 1/128 / 1/192 / 1/256 |")
     print("|---|---|---|---|---|---|---|")
-    for h, stride in sorted({(r["thickness"], tuple(r["coupling_stride"])) for r in runs}):
+    for h, stride, kernel in sorted({(r["thickness"], tuple(r["coupling_stride"]),
+                                      r.get("kernel", SwimSetup.kernel)) for r in runs}):
         fam = {r["cells_per_length"]: r for r in runs if r["thickness"] == h
-               and _grid_family(r, stride)}
+               and _grid_family(r, stride, kernel)}
         if not all(n in fam for n in (128, 192, 256)):
             continue
-        for key in ("U", "E_mean"):
-            v = [fam[n][key] for n in (128, 192, 256)]
+        for key, value in (("U", lambda r: r["U"]), ("E", lambda r: r["E_mean"]),
+                           ("C_ot", lambda r: r["C_ot"]),
+                           ("mid-body amplitude", lambda r: r["gait"]["amplitude"]["0.5"]),
+                           ("tail amplitude", lambda r: r["gait"]["amplitude"]["1"])):
+            v = [value(fam[n]) for n in (128, 192, 256)]
             limit, order = richardson([1 / 128, 1 / 192, 1 / 256], v)
-            print(f"| {h:g} | {stride[0]} x {stride[1]} | {key} | "
+            print(f"| {h:g} | {stride[0]} x {stride[1]}, {kernel} | {key} | "
                   + ", ".join(f"{x:.4f}" for x in v) + " | "
                   + (f"{order:.2f} | {limit:.4f} | "
                      + " / ".join(f"{100 * (x / limit - 1):+.1f}%" for x in v)
                      if np.isfinite(order) else "no order in [0.2, 6] | - | -") + " |")
+    _alpha_figure(recs)
+    drawn = [r for r in runs if _grid_family(r, (2, 2))]
+    missing = [r["h5"] for r in drawn if not os.path.exists(os.path.join(HERE, r["h5"]))]
+    if missing:        # run files are not committed (.gitignore): keep the committed figure
+        print(f"\ndocs/img/calibration.png not redrawn: {len(missing)} run files missing, "
+              f"e.g. {missing[0]}")
+        return
     thick = sorted({r["thickness"] for r in runs})
     cols = int(np.ceil(len(thick) / 2))
     fig, axs = plt.subplots(2, cols, figsize=(3.4 * cols, 5.6), sharey=True, squeeze=False)
     ss = np.linspace(0, 1, 101)
     for ax, h in zip(axs.ravel(), thick):
-        for r in (r for r in runs if r["thickness"] == h and _grid_family(r, (2, 2))):
+        for r in (r for r in drawn if r["thickness"] == h):
             _, config, snaps = last_snapshots(os.path.join(HERE, r["h5"]))
             _, y = swimming_frame(config.mesh.midline(snaps["x"]))
             ax.plot(np.linspace(0, 1, y.shape[1]), 0.5 * np.ptp(y, axis=0),
@@ -302,7 +369,8 @@ def main():
                                      "solid_update": update, **fixed}))
         if any(all(r.get(k) == v for k, v in key.items()) for r in recs):
             continue
-        tag = "".join(f"_{k}" + "x".join(f"{x:g}" for x in np.atleast_1d(v))
+        tag = "".join(f"_{k}" + (v if isinstance(v, str) else
+                                 "x".join(f"{x:g}" for x in np.atleast_1d(v)))
                       for k, v in sorted(fixed.items()))
         h5 = os.path.join(HERE, "results", "swim", f"{args.sweep}_{value:+.3f}{tag}_{update}.h5")
         t0 = time.time()

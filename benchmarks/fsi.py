@@ -30,8 +30,8 @@ drag mean and lift amplitude against the published values.
 
 **slab-subset**, **fsi3-subset**, **fsi2-subset**: the same with the body's multiplier on a
 coarser subset of its nodes (``coupling_stride``, docs/method.md 3.4): the slab's every
-other row across the layer (stride 2 x 1, implicit, Peskin-4, 32 and 64 cells), the FSI3
-and FSI2 bars at 2 x 2 (Peskin-4, 15 and 20 cells). Their records carry
+other row across the layer (stride 2 x 1, implicit, 32 and 64 cells), the FSI3 and FSI2
+bars at 2 x 2 (15 and 20 cells), each with both kernels. Their records carry
 ``coupling_stride``.
 
 **profile**: cases (1, 1, 10) and (1, 100, 100) at 64 cells, explicit update, both kernels:
@@ -83,8 +83,8 @@ def _stride(r) -> tuple:
 
 
 def slab(stride=(1, 1)):
-    """The slab's sweep; with a `stride` other than (1, 1) the implicit update and Peskin-4
-    only, the multiplier on that subset (stations run across the layer)."""
+    """The slab's sweep; with a `stride` other than (1, 1) the implicit update only, the
+    multiplier on that subset (stations run across the layer)."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     import jax
 
@@ -97,7 +97,7 @@ def slab(stride=(1, 1)):
     full = stride == (1, 1)
     for name in SLAB_PARAMETERS:
         for update in ("implicit", "explicit") if full else ("implicit",):
-            for kernel in ("peskin4", "bilinear") if full else ("peskin4",):
+            for kernel in ("peskin4", "bilinear"):
                 for cells in SLAB_CELLS:
                     key = (f"slab-shear/{name}", kernel, update, 1 / cells, stride)
                     if key in done or (update == "implicit" and cells > IMPLICIT_MAX_CELLS):
@@ -154,14 +154,14 @@ def cfd2():
 
 
 def _fsi(test: str, stride=(1, 1)):
-    """The sweep of one FSI test; with a `stride` other than (1, 1), Peskin-4 at 15 and 20
-    cells with the bar's multiplier on that subset."""
+    """The sweep of one FSI test; with a `stride` other than (1, 1), 15 and 20 cells with
+    the bar's multiplier on that subset."""
     from fishjax.validation.channel_cases import FSI_TESTS, turek_hron_fsi
 
     spec = FSI_TESTS[test]
     full = stride == (1, 1)
     _channel(f"turek-hron-{test}", FSI_CELLS[test] if full else (15, 20),
-             ("peskin4", "bilinear") if full else ("peskin4",),
+             ("peskin4", "bilinear"),
              lambda c, k: turek_hron_fsi(test, c, k, coupling_stride=stride),
              {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, "peskin4", stride)
 

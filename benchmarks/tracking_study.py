@@ -8,9 +8,10 @@ reduced scale, resumable.
 
 Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
 Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
-amplitude and start distance) scaled by ``SPEED_SCALE`` = 1/5 to fishjax's slower
-swimmer, and one straight
-scene at the seed's unscaled v = 0.2 (``seed-speed``). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
+amplitude and start distance) scaled by ``SPEED_SCALE`` = 1/5 to the default h = 0.05
+swimmer, one straight scene at the seed's unscaled v = 0.2 (``seed-speed``), and the
+calibrated h = 0.025 body on the unscaled v = 0.1 (``calibrated-v0.1``: h_E = 1/128,
+t = 40, about 45 minutes a generation of 8 on one core). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
 gains, the population evaluated by one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
 interrupted resumes from its last complete generation. The report (``docs/tracking_study.md``
@@ -24,6 +25,7 @@ import argparse
 import json
 import os
 import time
+import tomllib
 
 import numpy as np
 
@@ -47,6 +49,10 @@ SCENES = {f"{path}-v{v}": {"target": path, "target_speed": round(SPEED_SCALE * v
           for path in ("straight", "sinusoidal") for v in (0.1, 0.2, 0.3)}
 SCENES.update({f"re{re:.0f}": {**SCENES["straight-v0.2"], "re": re} for re in (250.0, 1000.0)})
 SCENES["seed-speed"] = {"target_speed": 0.2}     # straight, v = 0.2 unscaled
+#: The calibrated body (h = 0.025, docs/free_swimming.md) on the seed's v = 0.1 straight
+#: target, unscaled: its production grid, alpha_max = 0.2 (its speed peaks there), t = 40.
+with open(os.path.join(HERE, "configs", "seed_calibrated_tracking.toml"), "rb") as _f:
+    SCENES["calibrated-v0.1"] = tomllib.load(_f)
 
 
 def run_scene(name: str, preset: str, overrides: dict) -> str:
@@ -62,15 +68,24 @@ def run_scene(name: str, preset: str, overrides: dict) -> str:
     return out
 
 
+def _below(interval, bound: float):
+    """Whether a 95% interval lies below `bound`: True (below), False (above), None (it
+    straddles the bound: the run cannot tell at that confidence)."""
+    lo, hi = interval
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return None
+    return True if hi < bound else False if lo > bound else None
+
+
 def claims(summaries: dict) -> dict:
     """S10-S13 on the scenes' non-dominated sets (the seed's claims, docs/validation.md)."""
     out = {}
     rho = {k: s["pearson"] for k, s in summaries.items()}
-    out["S10 rho(e, E) < -0.9 in every dataset"] = {
-        k: (r["error_energy"], bool(r["error_energy"] < -0.9)) for k, r in rho.items()}
-    out["S10 on every evaluated genome: rho(e, E) < -0.9"] = {
-        k: (s["pearson_all"]["error_energy"], bool(s["pearson_all"]["error_energy"] < -0.9))
-        for k, s in summaries.items()}
+    for label, which in (("S10 rho(e, E) < -0.9 in every dataset", "pearson"),
+                         ("S10 on every evaluated genome: rho(e, E) < -0.9", "pearson_all")):
+        out[label] = {k: (s[which]["error_energy"], bool(s[which]["error_energy"] < -0.9),
+                          _below(s[which + "_ci"]["error_energy"], -0.9))
+                      for k, s in summaries.items()}
     out["S11 rho(e, C_ot) ~ -rho(C_ot, E): signs opposite, magnitudes within 0.2"] = {
         k: ((r["error_cot"], r["cot_energy"]),
             bool(np.sign(r["error_cot"]) == -np.sign(r["cot_energy"])
@@ -135,23 +150,30 @@ def table(preset: str):
     cfg = summaries[names[0]]["config"] if names else {}
     scale = {k: cfg.get(k) for k in ("pop_size", "n_gen", "t_end", "t_forward", "t_heading", "box",
                                      "cells_per_length", "alpha_max", "delta", "dt")}
-    rows = ["| scene | target | v | Re | evaluated | infeasible | non-dominated | trivial | "
-            "rho(e,C_ot) | rho(e,E) | rho(C_ot,E) | same, all evaluated | e range | "
-            "median C_ot | E range | wall s |", "|---" * 16 + "|"]
+    rows = ["| scene | target | v | Re | body h, h_E, t, alpha_max | evaluated | infeasible "
+            "| non-dominated | trivial | rho(e,C_ot) | rho(e,E) [95%] | rho(C_ot,E) | "
+            "same, all evaluated | e range | median C_ot | E range | wall s |",
+            "|---" * 17 + "|"]
     for k, s in summaries.items():
         p, pa, F, c = s["pearson"], s["pearson_all"], s["F"], s["config"]
+        ci = s["pearson_ci"]["error_energy"]
         rows.append(f"| {k} | {c['target']} | {c['target_speed']:g} | {c['re']:g} | "
+                    f"{c['thickness']:g}, 1/{c['cells_per_length']}, {c['t_end']:g}, "
+                    f"{c['alpha_max']:g} | "
                     f"{s['evaluated']} | {s['infeasible']} | {s['non_dominated']} | "
-                    f"{s['trivial']} | {_fmt(p['error_cot'])} | {_fmt(p['error_energy'])} | "
+                    f"{s['trivial']} | {_fmt(p['error_cot'])} | {_fmt(p['error_energy'])} "
+                    f"[{_fmt(ci[0])}, {_fmt(ci[1])}] | "
                     f"{_fmt(p['cot_energy'])} | {_fmt(pa['error_cot'])}, "
                     f"{_fmt(pa['error_energy'])}, {_fmt(pa['cot_energy'])} | "
                     f"{F[:, 0].min():.3g}-{F[:, 0].max():.3g} | {np.median(F[:, 1]):.3g} | "
                     f"{F[:, 2].min():.3g}-{F[:, 2].max():.3g} | {wall[k]:.0f} |")
     verdicts = ["| claim | scene | value | holds |", "|---|---|---|---|"]
+    confident = {True: "yes", False: "no", None: "undecided"}
     for claim, res in checks.items():
-        for scene, (value, ok) in res.items():
+        for scene, (value, ok, *at95) in res.items():
             verdicts.append(f"| {claim} | {scene} | {json.dumps(value, default=_fmt)} | "
-                            f"{'yes' if ok else '**no**'} |")
+                            f"{'yes' if ok else '**no**'}"
+                            + (f" (at 95%: {confident[at95[0]]})" if at95 else "") + " |")
     json.dump({"preset": preset, "scale": scale, "speed_scale": SPEED_SCALE, "claims": checks,
                "wall_s": wall,
                "scenes": {k: {kk: vv for kk, vv in s.items() if kk not in ("X", "F", "trivial_mask", "config")}
@@ -161,8 +183,12 @@ def table(preset: str):
         f"Preset `{preset}`: " + ", ".join(f"{k} = {v}" for k, v in scale.items()) +
         f"; the target's speed, the sinusoid's amplitude (2 -> {2 * SPEED_SCALE:g}) and its "
         f"start distance (1 -> {SPEED_SCALE:g}) scaled by {SPEED_SCALE:g} except in "
-        "`seed-speed`. Correlations over each scene's non-trivial "
-        "non-dominated set of all logged generations. Generated by "
+        "`seed-speed` and `calibrated-v0.1`; the scenes' own body, grid, t and alpha_max "
+        "in their row. Correlations over each scene's non-trivial "
+        "non-dominated set of all logged generations, with Fisher's 95% interval "
+        "(`fishjax.report.correlation_interval`); \"at 95%\" says whether that interval "
+        "lies on the claim's side of its bound (yes), on the other (no) or across it "
+        "(undecided). Generated by "
         "`python benchmarks/tracking_study.py --table`.", "", *rows, "", *verdicts])
     write_readme_section("tracking", body, os.path.join(HERE, "..", "docs", "tracking_study.md"))
     print(body)

@@ -50,8 +50,10 @@ def still_error(cfg: dict) -> float | None:
 
 def summarize(path) -> dict:
     """The non-dominated set, the trivial-solution cut and the Pearson correlations: over
-    the non-trivial non-dominated set ([S] Fig. 8, ``pearson``) and over every feasible
-    evaluated genome (``pearson_all``, steadier on small runs).
+    the non-trivial non-dominated set ([S] Fig. 8, ``pearson``, of ``pearson_n`` genomes)
+    and over every feasible evaluated genome (``pearson_all``, steadier on small runs),
+    each with its 95% interval (``pearson_ci``, ``pearson_all_ci``:
+    :func:`correlation_interval`).
 
     Trivial (non-swimmers, [S] 4.2.3): an error above half the front's largest, as the
     seed cuts, *and* not below :func:`still_error`; the second condition keeps the
@@ -70,14 +72,31 @@ def summarize(path) -> dict:
     def pearson(a, b):
         return float(np.corrcoef(a, b)[0, 1]) if len(a) >= 3 and np.std(a) > 0 and np.std(b) > 0 else float("nan")
 
-    def correlations(G):
-        return {"error_cot": pearson(G[:, 0], G[:, 1]), "error_energy": pearson(G[:, 0], G[:, 2]),
-                "cot_energy": pearson(G[:, 1], G[:, 2])}
-
+    pairs = {"error_cot": (0, 1), "error_energy": (0, 2), "cot_energy": (1, 2)}
+    correlations = lambda G: {k: pearson(G[:, i], G[:, j]) for k, (i, j) in pairs.items()}
+    rho, rho_all = correlations(sel), correlations(F)
     return {"config": cfg, "evaluated": int(len(flags)), "infeasible": int((~ok).sum()),
             "non_dominated": int(nd.sum()), "trivial": int(trivial.sum()), "still_error": e_still,
-            "pearson": correlations(sel), "pearson_all": correlations(F),
+            "pearson": rho, "pearson_all": rho_all, "pearson_n": int(len(sel)),
+            "pearson_ci": {k: correlation_interval(r, len(sel)) for k, r in rho.items()},
+            "pearson_all_ci": {k: correlation_interval(r, len(F)) for k, r in rho_all.items()},
             "X": Xn, "F": Fn, "trivial_mask": trivial}
+
+
+#: The standard normal quantile of a two-sided 95% interval.
+Z95 = 1.959964
+
+
+def correlation_interval(r: float, n: int) -> list[float]:
+    """The 95% confidence interval ``[lo, hi]`` of a Pearson correlation `r` of `n` pairs
+    by Fisher's transformation, ``tanh(atanh(r) -+ 1.96 / sqrt(n - 3))`` (bivariate normal
+    samples; NaN for n < 4 or r undefined, ``[r, r]`` for |r| = 1)."""
+    if n < 4 or not np.isfinite(r):
+        return [float("nan"), float("nan")]
+    if abs(r) >= 1.0:
+        return [float(r), float(r)]
+    z, half = np.arctanh(r), Z95 / np.sqrt(n - 3)
+    return [float(np.tanh(z - half)), float(np.tanh(z + half))]
 
 
 def _points(ax) -> int:

@@ -187,9 +187,32 @@ def test_report_figures_and_correlations(tmp_path, capsys):
     np.testing.assert_allclose(s["drawn"]["correlations"],
                                [s["pearson"][k] for k in keys] + [s["pearson_all"][k] for k in keys])
     assert all(-1 <= v <= 1 for v in s["pearson"].values())
+    for k in keys:          # each correlation inside its own interval, of the front's size
+        lo, hi = s["pearson_ci"][k]
+        assert lo <= s["pearson"][k] <= hi and s["pearson_n"] >= 3
     F = np.array([[1, 2, 3], [2, 1, 3], [2, 2, 4], [1, 2, 3.5]])
     assert list(non_dominated(F)) == [True, True, False, False]
     assert main(["report", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_correlation_interval_covers_the_true_correlation_at_its_level():
+    """Fisher's 95% interval: r = 0 of 28 pairs gives +-tanh(1.96 / 5); over 4000 seeded
+    samples of 20 bivariate normal pairs with rho = 0.6 it covers rho 95% of the time
+    (within three binomial standard errors); undefined for n < 4."""
+    from fishjax.report import correlation_interval
+
+    half = np.tanh(1.959964 / 5)
+    np.testing.assert_allclose(correlation_interval(0.0, 28), [-half, half], rtol=1e-12)
+    rng = np.random.default_rng(0)
+    rho, n, trials = 0.6, 20, 4000
+    cov = [[1, rho], [rho, 1]]
+    hits = 0
+    for _ in range(trials):
+        a, b = rng.multivariate_normal([0, 0], cov, n).T
+        lo, hi = correlation_interval(np.corrcoef(a, b)[0, 1], n)
+        hits += lo <= rho <= hi
+    assert abs(hits / trials - 0.95) < 3 * np.sqrt(0.95 * 0.05 / trials), hits / trials
+    assert np.isnan(correlation_interval(0.5, 3)).all()
 
 
 def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
@@ -251,3 +274,23 @@ def test_tracking_scene_carries_the_body_and_the_coupling_of_its_settings():
     assert len(index) < swimmer.mesh.n_nodes / 2
     assert area.sum() == pytest.approx(0.025 * swimmer.mesh.geometry.length, rel=1e-9)
     assert dt == pytest.approx(2.5e-4)
+
+
+def test_calibrated_tracking_config_is_a_valid_run_of_the_calibrated_body():
+    """benchmarks/configs/seed_calibrated_tracking.toml (`fishjax optimize --config`, the
+    tracking study's calibrated-v0.1 scene) names only optimisation settings, passes the
+    checks and describes the calibrated body of seed_calibrated.toml on the unscaled
+    v = 0.1 target."""
+    import tomllib
+
+    from fishjax.tracking import tracking_setup
+
+    folder = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "configs")
+    with open(os.path.join(folder, "seed_calibrated_tracking.toml"), "rb") as f:
+        values = tomllib.load(f)
+    with open(os.path.join(folder, "seed_calibrated.toml"), "rb") as f:
+        body = tomllib.load(f)
+    cfg = tracking_setup("study", **values)
+    for key in ("thickness", "cells_per_length", "coupling_stride", "dt", "re", "G", "K0"):
+        assert cfg[key] == body[key], key
+    assert cfg["target_speed"] == 0.1 and cfg["target_offset"] == [1.0, 0.0]

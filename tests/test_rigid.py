@@ -72,3 +72,48 @@ def test_towed_cylinder_impulse_and_no_slip():
     assert float(jnp.max(jnp.abs(slip))) < 0.05 * speed
     # the drag opposes the motion once the flow is established
     assert float(jnp.mean(forces[150:, 0])) < 0
+
+
+def _effective(**kw):
+    from fishjax.validation import run_case
+
+    return run_case("effective-thickness", **kw)
+
+
+def test_layer_on_grid_nodes_has_exactly_its_thickness_with_the_bilinear_kernel():
+    """Points on grid nodes one cell apart hold the fluid at rest on exactly those nodes
+    with the bilinear kernel, so the gap is the discrete Poiseuille flow between the faces:
+    the effective thickness is the layer's to the steady state's tolerance, on two grids.
+    A layer whose faces fall between nodes (3 cells thick, centred on a node) is seen
+    thicker."""
+    for n in (64, 128):
+        m = _effective(thickness=4 / n, cells_per_length=n, kernel="bilinear",
+                       coupling_stride=(1, 1), spacing=1.0)["metrics"]
+        assert abs(m["excess_cells"]) < 1e-4 and m["curvature_error"] < 1e-6, m
+        assert m["slip"] < 1e-9 and m["status"] == "ok"
+    m = _effective(thickness=3 / 64, cells_per_length=64, kernel="bilinear",
+                   coupling_stride=(1, 1), spacing=1.0)["metrics"]
+    assert 0.3 < m["excess_cells"] < 0.45, m
+
+
+def test_swimmer_layout_is_seen_thicker_by_peskin4_and_converges_at_first_order():
+    """The calibrated body's layout (h = 0.025, nodes 0.8 cells apart, the multiplier at
+    stride 2 x 2; docs/validation.md "Effective thickness"): Peskin-4 widens it by 0.55-0.7
+    cells a face at h_E = 1/128 and 1/256, so h_eff - h halves with h_E (first order) and
+    the production grid 1/128 sees a body about 40% thicker than the solid's."""
+    res = {n: _effective(thickness=0.025, cells_per_length=n)["metrics"] for n in (128, 256)}
+    for m in res.values():
+        assert 0.5 < m["excess_cells"] < 0.75 and m["curvature_error"] < 1e-6, m
+    assert 1.3 < res[128]["ratio"] < 1.5 and res[256]["ratio"] < 1.25
+    order = np.log2((res[128]["h_eff"] - 0.025) / (res[256]["h_eff"] - 0.025))
+    assert 0.8 < order < 1.4, order
+
+
+def test_effective_thickness_input_is_checked():
+    from fishjax.validation import run_case
+
+    for kw, name in (({"thickness": 0.3}, "thickness"), ({"kernel": "gauss"}, "kernel"),
+                     ({"cells_per_length": 30}, "cells_per_length"), ({"offset": 0.7}, "offset"),
+                     ({"spacing": 3.0}, "spacing")):
+        with pytest.raises(ValueError, match=name):
+            run_case("effective-thickness", **kw)

@@ -270,7 +270,8 @@ def test_cli_demo_bad_size_is_a_clear_error(tmp_path, capsys):
     assert "fishjax demo: n must be an even integer >= 16; got 0" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name", ["seed_thin.toml", "seed_calibrated.toml"])
+@pytest.mark.parametrize("name", ["seed_thin.toml", "seed_calibrated.toml",
+                                  "seed_calibrated_converged.toml"])
 def test_benchmark_configs_are_valid_scenes_the_preflight_accepts_without_advice(name):
     """The named bodies of benchmarks/configs (docs/free_swimming.md) parse as `fishjax swim
     --config` files, build, and pass the preflight with no warning (cells across h, dt)."""

@@ -19,5 +19,6 @@ from . import solid_cases as _solid_cases  # noqa: F401
 from . import coupled_cases as _coupled_cases  # noqa: F401
 from . import fsi_cases as _fsi_cases  # noqa: F401
 from . import channel_cases as _channel_cases  # noqa: F401
+from . import interface_cases as _interface_cases  # noqa: F401
 
 __all__ = ["CASES", "case", "run_case"]

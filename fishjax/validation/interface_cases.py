@@ -1,0 +1,171 @@
+"""The hydrodynamic thickness of a body's coupling points (docs/validation.md, "Effective
+thickness of a held layer").
+
+The multiplier holds the fluid at rest at the body's points, but the kernel spreads that
+hold over its support, so the fluid sees a body wider than its points. This case measures
+how much wider, for the swimmer's own layout: a layer of thickness `h` built as the
+swimmer's body is (nodes 0.8 grid cells apart along it, the swimmer's number of elements
+across it, the multiplier on the same ``coupling_stride`` subset), held at rest across the
+x period of a box ``period x 1/2`` and driven by a uniform body force ``f`` along x. In the
+gap the steady flow depends on y alone, so advection and pressure vanish and the discrete
+steady state solves ``u'' = -f Re`` exactly (central differences are exact on a
+parabola): away from the kernel's reach the profile is the plane Poiseuille flow
+
+    u(y) = (f Re / 2) (y - a) (b - y)
+
+between two effective walls ``a < b``. The layer's effective thickness is ``h_eff = 1/2 -
+(b - a)`` and its excess per face ``(h_eff - h) / 2``. The steady state of direct forcing
+does not depend on the time scheme or on the points' area weights, only on where the
+points are and on the kernel; the run starts from the Poiseuille flow of the nominal walls
+(``y = +-h/2``) and converges at the rate of the gap's slowest viscous mode.
+"""
+
+from __future__ import annotations
+
+import time
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import fluid
+from ..diagnostics import flow_check
+from ..grid import Grid, _require
+from ..kernels import KERNELS, kernel_from_name
+from ..mesh import coupling_subset
+from ..rigid import PointCloud, RigidConfig, RigidParams, init_rigid_state, make_rigid_step
+from ..runner import Status, describe, jit_rollout, rollout
+from ..strip import make_strip_mesh
+from .registry import case, result
+
+#: Height of the box (the gap is this less the layer).
+GAP_HEIGHT = 0.5
+#: Grid cells on each side of the layer left out of the parabola's fit (the kernel's
+#: reach plus a margin: Peskin-4 reaches 2 cells past a point).
+FIT_MARGIN_CELLS = 4
+#: The steady state is taken as reached when h_eff moves by less than this many cells
+#: over a chunk of :data:`CHUNK_TIME` (the gap's viscous mode decays at about 35 / n per
+#: time unit at n cells per length; the multiplier's slowest modes more slowly).
+DRIFT_CELLS, CHUNK_TIME = 1e-5, 8.0
+
+
+def stride(text: str) -> tuple[int, int]:
+    """``"2,2"`` -> ``(2, 2)`` (the command line's form of a stride)."""
+    return tuple(int(k) for k in text.split(","))
+
+
+def layer_points(thickness: float, cells_per_length: int, period_cells: int = 16,
+                 coupling_stride=(1, 1), centre: float = 0.0, spacing: float = 0.8) -> PointCloud:
+    """The coupling points of a layer of `thickness` laid out as the swimmer's body at
+    ``h_E = 1 / cells_per_length`` (:func:`fishjax.scene.build`: nodes `spacing` = 0.8
+    cells apart along it, ``max(3, round(h / (spacing h_E)))`` elements across), x-periodic
+    over `period_cells` grid cells, its mid-plane at ``y = centre``; `coupling_stride`
+    ``(along, across)`` as the swimmer's, the points' weights the swimmer's areas (they
+    set the direct forcing's gain, not its steady state). `thickness` 0: one row of points
+    (a plate of zero thickness)."""
+    h_e = 1.0 / cells_per_length
+    period = period_cells * h_e
+    n_x = int(round(period_cells / spacing))
+    along, across = coupling_stride
+    if thickness == 0.0:                   # each point weighted with a cell's thickness
+        x = np.arange(0, n_x, along) * period / n_x
+        return PointCloud(np.stack([x, np.full_like(x, centre)], 1),
+                          np.full(len(x), along * period / n_x * h_e))
+    n_y = max(3, int(round(thickness / (spacing * h_e))))
+    mesh = make_strip_mesh(period, centre - thickness / 2, centre + thickness / 2, n_x, n_y)
+    index, area = coupling_subset(mesh, (across, along))    # a strip's stations run across
+    return PointCloud(mesh.X[index], area)
+
+
+@case("effective-thickness", "The hydrodynamic thickness of the swimmer's coupling points: "
+      "a held layer of thickness h in a Poiseuille gap, its effective walls from the steady "
+      "parabola",
+      {"thickness": (float, "layer thickness h (L; 0: one row of points)"),
+       "cells_per_length": (int, "grid cells per length, 1/h_E"),
+       "kernel": (str, f"one of {', '.join(KERNELS)}"),
+       "coupling_stride": (stride, "ALONG,ACROSS: the multiplier on every ALONG-th station "
+                                  "and ACROSS-th node of a station, as the swimmer's"),
+       "offset": (float, "the layer's mid-plane above a grid node, in cells"),
+       "spacing": (float, "node spacing in cells (0.8: the swimmer's)"),
+       "t_max": (float, "longest run if the steady state is not reached")})
+def effective_thickness(thickness: float = 0.025, cells_per_length: int = 128,
+                        kernel: str = "peskin4", coupling_stride=(2, 2), offset: float = 0.0,
+                        spacing: float = 0.8, t_max: float = 2000.0, period_cells: int = 16):
+    """Metrics: ``h_eff``, ``excess_cells`` (``(h_eff - h) / 2 / h_E``, per face),
+    ``ratio`` ``h_eff / h``, ``curvature_error`` (a free quadratic's curvature against
+    ``-f Re``: the fit region is Poiseuille flow), ``drift`` (change of h_eff in cells over
+    the last :data:`CHUNK_TIME`: the run stops once it is below :data:`DRIFT_CELLS`, or at
+    `t_max`), ``t`` (the run's length), ``slip`` (the largest x-mean fluid speed on the
+    layer's rows over the gap's peak). dt is a quarter cell (CFL 1/4 at
+    the gap's peak speed 1), Re such that ``dt / (Re h_E^2) = 1/5``. Bands: ``h_eff``
+    within 10% of ``h`` (a body the fluid sees as the solid's), the curvature within 1e-6
+    and the drift below :data:`DRIFT_CELLS`."""
+    _require(0 <= thickness < GAP_HEIGHT / 2, "thickness", f"in [0, {GAP_HEIGHT / 2})",
+             thickness)
+    _require(isinstance(cells_per_length, int) and cells_per_length >= 32
+             and cells_per_length % 4 == 0, "cells_per_length",
+             "an integer >= 32, a multiple of 4", cells_per_length)
+    _require(kernel in KERNELS, "kernel", f"one of {tuple(KERNELS)}", kernel)
+    _require(len(coupling_stride) == 2 and all(int(k) >= 1 for k in coupling_stride),
+             "coupling_stride", "two integers >= 1", coupling_stride)
+    _require(abs(offset) <= 0.5, "offset", "in [-0.5, 0.5] (cells)", offset)
+    _require(0.25 <= spacing <= 2, "spacing", "in [0.25, 2] (cells)", spacing)
+    _require(period_cells % (4 * coupling_stride[0]) == 0, "period_cells",
+             f"a multiple of 4 x the stride {coupling_stride[0]}", period_cells)
+    n = cells_per_length
+    h_e = 1.0 / n
+    grid = Grid(period_cells, int(n * GAP_HEIGHT), period_cells * h_e, GAP_HEIGHT)
+    centre = GAP_HEIGHT / 2 + offset * h_e
+    body = layer_points(thickness, n, period_cells, tuple(coupling_stride), centre, spacing)
+    config = RigidConfig(flow=fluid.FlowConfig(grid, body_force=True),
+                         body=body, kernel=kernel_from_name(kernel))
+    dt, re = 0.25 * h_e, 1.25 * n
+    width = GAP_HEIGHT - thickness                       # the nominal gap
+    f = 8.0 / (re * width**2)                            # peak speed 1 between nominal walls
+    _, y = grid.nodes()
+    gap_y = np.mod(y[0] - centre - thickness / 2, GAP_HEIGHT)     # from the top face up
+    poiseuille = np.where(gap_y < width, 0.5 * f * re * gap_y * (width - gap_y), 0.0)
+    u0 = np.zeros((2,) + grid.shape)
+    u0[0] = poiseuille[None, :]
+    force = np.zeros((2,) + grid.shape)
+    force[0] = f
+    params = RigidParams(re=jnp.asarray(re), dt=jnp.asarray(dt), velocity=jnp.zeros(2),
+                         force=jnp.asarray(force))
+    state = init_rigid_state(config, params, u0=u0)
+    margin = FIT_MARGIN_CELLS * h_e
+    fit = (gap_y > margin) & (gap_y < width - margin)
+
+    def thickness_of(u):
+        """``GAP_HEIGHT - (b - a)`` of the known-curvature parabola fitted to u."""
+        c1, c0 = np.polyfit(gap_y[fit], u[fit] + 0.5 * f * re * gap_y[fit] ** 2, 1)
+        return GAP_HEIGHT - np.sqrt(c1**2 + 2 * f * re * c0) / (0.5 * f * re)
+
+    every = int(np.ceil(CHUNK_TIME / dt))
+    obs = lambda s, p: jnp.mean(s.flow.u[0], axis=0)                 # (ny,) x-mean profile
+    check = flow_check(grid)
+    chunk = jit_rollout(lambda s, st: rollout(make_rigid_step(config), s, params, 1, every, obs,
+                                              lambda s, p: check(s.flow, p.flow_params()), st))
+    t0 = time.perf_counter()
+    status, h_eff, drift, t = Status.healthy(), thickness, np.inf, 0.0
+    while t < t_max and not drift < DRIFT_CELLS and not status.failed:
+        state, status, profile = chunk(state, status)
+        t += every * dt
+        profile = np.asarray(profile[-1])
+        h_new = thickness_of(profile)
+        drift, h_eff = abs(h_new - h_eff) / h_e, h_new
+    wall = time.perf_counter() - t0
+    curvature = 2 * np.polyfit(gap_y[fit], profile[fit], 2)[0]
+    inside = gap_y >= GAP_HEIGHT - thickness - 1e-12
+    metrics = {"h_eff": h_eff, "ratio": h_eff / thickness if thickness else None,
+               "excess_cells": (h_eff - thickness) / 2 / h_e,
+               "curvature_error": abs(curvature / (-f * re) - 1), "drift": drift,
+               "t": t, "slip": float(np.abs(profile[inside]).max()) if inside.any() else None,
+               "status": describe(status, dt), "wall_s": wall}
+    bands = {"curvature_error": [0.0, 1e-6], "drift": [0.0, DRIFT_CELLS]}
+    if thickness:
+        bands["ratio"] = [0.9, 1.1]
+    return result("effective-thickness", metrics, bands,
+                  {"thickness": thickness, "cells_per_length": n, "kernel": kernel,
+                   "coupling_stride": list(coupling_stride), "offset": offset, "spacing": spacing,
+                   "t_max": t_max,
+                   "dt": dt, "re": re, "force": f, "grid": [grid.nx, grid.ny],
+                   "points": len(body.weights)})
