@@ -31,7 +31,7 @@ import numpy as np
 
 from fishjax.evaluation import make_population_evaluator
 from fishjax.optimize import optimize
-from fishjax.tracking import tracking_setup
+from fishjax.tracking import run_setup, tracking_setup
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -142,6 +142,7 @@ def table(preset: str):
     for name in names:
         path = os.path.join(folder, f"{preset}_{name}.h5")
         summaries[name] = summarize(path)
+        summaries[name]["config"] = run_setup(path)     # a setting an older file lacks: its default
         with h5py.File(path, "r") as f:
             wall[name] = float(np.sum(f["seconds"][: int(f.attrs["complete"])]))
         make_report(path, out_dir=os.path.join(folder, f"{preset}_{name}_report"),

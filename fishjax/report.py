@@ -187,7 +187,7 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     fig.savefig(files["kp_vs_error"], dpi=110)
     plt.close(fig)
     if trajectories:
-        files["trajectories"] = _trajectories(s, out_dir)
+        files["trajectories"] = _trajectories(s, out_dir, path)
     summary = {k: v for k, v in s.items() if k not in ("X", "F", "trivial_mask")}
     summary["files"] = files
     summary["drawn"] = drawn
@@ -203,16 +203,18 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
     return summary
 
 
-def _trajectories(s, out_dir):
-    """Re-simulate the two controllers of [S] Fig. 5 and plot their CoM paths."""
+def _trajectories(s, out_dir, path):
+    """Re-simulate the two controllers of [S] Fig. 5 and plot their CoM paths (the run's
+    configuration by :func:`fishjax.tracking.run_setup`: settings a file older than them
+    lacks take their defaults)."""
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 
-    from .tracking import tracking_scene
+    from .tracking import run_setup, tracking_scene
     from .population import make_tracking_rollout
     from .runner import jit_rollout
 
-    cfg, F, X, triv = s["config"], s["F"], s["X"], s["trivial_mask"]
+    cfg, F, X, triv = run_setup(path), s["F"], s["X"], s["trivial_mask"]
     best = int(np.argmin(F[:, 0]))
     moderate = np.where(~triv)[0]
     calm = int(moderate[np.argmin(F[moderate, 2])]) if len(moderate) else best

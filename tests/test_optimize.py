@@ -294,3 +294,19 @@ def test_calibrated_tracking_config_is_a_valid_run_of_the_calibrated_body():
     for key in ("thickness", "cells_per_length", "coupling_stride", "dt", "re", "G", "K0"):
         assert cfg[key] == body[key], key
     assert cfg["target_speed"] == 0.1 and cfg["target_offset"] == [1.0, 0.0]
+
+
+def test_run_setup_gives_a_file_older_than_a_setting_its_default(tmp_path):
+    """A run file written before `thickness` and `coupling_stride` were settings (the
+    reduced study's) comes back from `run_setup` with their defaults and its own stored
+    values, as the report's re-simulation and the study's table need."""
+    from fishjax.tracking import run_setup, tracking_setup
+
+    cfg = tracking_setup("quick", target_speed=0.04, t_end=2.0)
+    old = {k: v for k, v in cfg.items() if k not in ("thickness", "coupling_stride")}
+    out = str(tmp_path / "old.h5")
+    optimize(surrogate, out, pop_size=4, n_gen=1, seed=0, progress=False, config=old)
+    back = run_setup(out)
+    assert back["thickness"] == 0.05 and back["coupling_stride"] == [1, 1]
+    assert back["target_speed"] == 0.04 and back["t_end"] == 2.0
+    assert run_setup(out, thickness=0.025)["thickness"] == 0.025

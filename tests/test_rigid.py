@@ -109,6 +109,21 @@ def test_swimmer_layout_is_seen_thicker_by_peskin4_and_converges_at_first_order(
     assert 0.8 < order < 1.4, order
 
 
+def test_bilinear_kernel_at_stride_two_holds_the_fluid_near_the_faces():
+    """The same layout with the bilinear kernel (the setting within 5% on the swimmer,
+    docs/free_swimming.md): at 1/128 the fluid sees the layer within 0.3 cells a face of
+    its faces wherever it sits in its cells, exactly its own thickness on a node, and
+    thinner than Peskin-4's at every placement."""
+    for offset in (0.0, 0.25, 0.5):
+        m = _effective(thickness=0.025, cells_per_length=128, kernel="bilinear",
+                       offset=offset)["metrics"]
+        assert -1e-3 < m["excess_cells"] < 0.3 and m["curvature_error"] < 1e-6, (offset, m)
+        if offset == 0.0:
+            assert abs(m["excess_cells"]) < 1e-3
+        assert m["excess_cells"] < _effective(thickness=0.025, cells_per_length=128,
+                                              offset=offset)["metrics"]["excess_cells"] - 0.3
+
+
 def test_effective_thickness_input_is_checked():
     from fishjax.validation import run_case
 
