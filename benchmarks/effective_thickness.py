@@ -17,6 +17,7 @@ curvature_error, drift, wall_s}``), float64, one process; a killed sweep resumes
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import sys
@@ -44,26 +45,21 @@ def sweep(records: list[dict]) -> None:
     from fishjax.validation import run_case
 
     done = {key(r) for r in records}
-    for h in THICKNESSES:
-        for kernel in KERNELS:
-            for stride in STRIDES:
-                for n in CELLS:
-                    for off in OFFSETS:
-                        k = (h, n, kernel, stride, off)
-                        if k in done:
-                            continue
-                        res = run_case("effective-thickness", thickness=h, cells_per_length=n,
-                                       kernel=kernel, coupling_stride=stride, offset=off)
-                        m = res["metrics"]
-                        records.append({"thickness": h, "cells_per_length": n, "kernel": kernel,
-                                        "coupling_stride": list(stride), "offset": off,
-                                        **{q: m[q] for q in ("h_eff", "excess_cells",
-                                                             "curvature_error", "drift",
-                                                             "wall_s")}})
-                        print(f"h {h} 1/{n} {kernel} {stride} +{off}: h_eff {m['h_eff']:.5f} "
-                              f"({m['excess_cells']:+.3f} cells a face), "
-                              f"curvature {m['curvature_error']:.1e}", flush=True)
-                        json.dump(records, open(OUT, "w"), indent=1)
+    for h, kernel, stride, n, off in itertools.product(THICKNESSES, KERNELS, STRIDES, CELLS,
+                                                       OFFSETS):
+        if (h, n, kernel, stride, off) in done:
+            continue
+        res = run_case("effective-thickness", thickness=h, cells_per_length=n, kernel=kernel,
+                       coupling_stride=stride, offset=off)
+        m = res["metrics"]
+        records.append({"thickness": h, "cells_per_length": n, "kernel": kernel,
+                        "coupling_stride": list(stride), "offset": off,
+                        **{q: m[q] for q in ("h_eff", "excess_cells", "curvature_error",
+                                             "drift", "wall_s")}})
+        print(f"h {h} 1/{n} {kernel} {stride} +{off}: h_eff {m['h_eff']:.5f} "
+              f"({m['excess_cells']:+.3f} cells a face), "
+              f"curvature {m['curvature_error']:.1e}", flush=True)
+        json.dump(records, open(OUT, "w"), indent=1)
 
 
 #: A run whose fitted curvature is further than this from ``-f Re`` stopped at ``t_max``
