@@ -48,7 +48,7 @@ def cases():
         state = fluid.init_flow_state(config, random_solenoidal(grid, dtype="float32"), p)
         step = fluid.make_flow_step(config)
         yield f"flow explicit {nx}x{ny}", nx * ny, n, _scan(step, p, n), state, lambda s: s.u
-    config, params = fj.scene.build(fj.SwimSetup())
+    config, params = fj.scene.build(fj.SwimSetup(**fj.scene.H005))
     step = fj.make_swim_step(config)
     state = fj.init_swim_state(config, params, dtype="float32")
     grid = config.flow.grid

@@ -8,7 +8,7 @@
     python benchmarks/coupled_step.py subset [GRID ...]  # the accuracy sweep at coupling_stride (2, 2)
     python benchmarks/coupled_step.py table       # redraw the tables from the JSON
 
-**timing**: the default swimmer (box 3 x 1.5, float32, one process pinned to one core) at
+**timing**: the h = 0.05 swimmer (fishjax.scene.H005, box 3 x 1.5, float32, one process pinned to one core) at
 h_E = 1/64 and 1/128; each solid update's step and the flow step alone on the same grid,
 jitted rollouts of 200 steps (``fishjax.rollout``, so the implicit update's factorisation
 serves ``refresh`` steps as in any rollout), compiled first, then timed in 7 interleaved
@@ -82,7 +82,7 @@ def timing():
     from fishjax import fluid
     from fishjax.coupling import init_swim_state, make_swim_step
     from fishjax.runner import jit_rollout, rollout
-    from fishjax.scene import SwimSetup, build
+    from fishjax.scene import H005, SwimSetup, build
 
     def compiled(step, state, params, n=200):
         run = jit_rollout(lambda s: rollout(step, s, params, 1, n)[0])
@@ -94,9 +94,9 @@ def timing():
         rows = []
         for impl, refresh, stride in (("implicit-cg", None, (1, 1)), ("implicit", 1, (1, 1)),
                                       ("implicit", None, (1, 1)), ("implicit", None, (2, 2))):
-            config, params = build(SwimSetup(box=(3.0, 1.5), cells_per_length=n,
-                                             solid_update=impl, tangent_refresh=refresh,
-                                             coupling_stride=stride))
+            config, params = build(SwimSetup(**{**H005, "box": (3.0, 1.5), "cells_per_length": n,
+                                                "solid_update": impl, "tangent_refresh": refresh,
+                                                "coupling_stride": stride}))
             state = init_swim_state(config, params, dtype="float32")
             rows.append((impl, config.solid_update.refresh, config, params,
                          compiled(make_swim_step(config), state, params)))
@@ -139,10 +139,10 @@ def parts():
     from fishjax import coupling, fluid
     from fishjax.coupling import init_swim_state, make_swim_step
     from fishjax.runner import jit_rollout, rollout
-    from fishjax.scene import SwimSetup, build
+    from fishjax.scene import H005, SwimSetup, build
     from fishjax.solid_update import Implicit
 
-    config, params = build(SwimSetup(box=(3.0, 1.5), cells_per_length=64))
+    config, params = build(SwimSetup(**{**H005, "box": (3.0, 1.5)}))
     state = init_swim_state(config, params, dtype="float32")
     state = jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, 440)[0])(state)
 
@@ -232,7 +232,7 @@ def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256)):
     the sweep by grid: each record is appended to the file as re-read just before)."""
     import numpy as np
     from fishjax.runner import describe
-    from fishjax.scene import SwimSetup, build
+    from fishjax.scene import H005, SwimSetup, build
     from fishjax.analysis import swim_metrics
 
     stride = tuple(stride)
@@ -248,8 +248,8 @@ def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256)):
             if (n, h, a, k, stride) in done:
                 continue
             dt = 0.02 / k
-            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, thickness=h, alpha0=a, dt=dt,
-                              coupling_stride=stride)
+            setup = SwimSetup(**{**H005, "box": (3.0, 1.5), "cells_per_length": n, "thickness": h,
+                                 "alpha0": a, "dt": dt, "coupling_stride": stride})
             config, params = build(setup)
             status, obs, wall, U, E = _run_t8(config, params, k)
             m = swim_metrics(obs, setup.period)
@@ -271,7 +271,7 @@ REFRESH_SCENES = {(64, 0.15): (1, 6, 12, 24, 48), (64, 0.25): (1, 6, 12, 24, 48)
 
 def refresh():
     from fishjax.runner import describe
-    from fishjax.scene import SwimSetup, build
+    from fishjax.scene import H005, SwimSetup, build
     from fishjax.solid_update import Implicit
 
     data = _load()
@@ -282,7 +282,8 @@ def refresh():
             if (n, a, r) in done:
                 continue
             k = {64: 46, 128: 92}[n]                    # the default dt to within 0.1%
-            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, alpha0=a, dt=0.02 / k)
+            setup = SwimSetup(**{**H005, "box": (3.0, 1.5), "cells_per_length": n, "alpha0": a,
+                                 "dt": 0.02 / k})
             config, params = build(setup)
             config = dataclasses.replace(config, solid_update=Implicit(refresh=r))
             status, obs, wall, U, E = _run_t8(config, params, k)
@@ -298,13 +299,13 @@ def stability():
     import jax.numpy as jnp
     from fishjax.material import Material
     from fishjax.solid import max_frequency
-    from fishjax.scene import SwimSetup, build
+    from fishjax.scene import H005, SwimSetup, build
     sys.path.insert(0, HERE)
     from stability import ENERGY_TOLERANCE, _scenes, probe
 
     data = _load()
     done = {r["scene"] for r in data["stability"]}
-    base = SwimSetup(box=(3.0, 1.5), cells_per_length=64)
+    base = SwimSetup(**{**H005, "box": (3.0, 1.5)})
     for name, kw in _scenes():
         if name in done:
             continue

@@ -36,7 +36,7 @@ import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fishjax.gait import run_gait, turning  # noqa: E402
-from fishjax.scene import MIN_CELLS_ACROSS, SwimSetup
+from fishjax.scene import H005, MIN_CELLS_ACROSS, SwimSetup
 from fishjax.analysis import wake_metrics  # noqa: E402
 from fishjax.swim import run_swim  # noqa: E402
 
@@ -60,13 +60,14 @@ def _fields(sweep, value, fixed):
     """SwimSetup fields of one run; the thickness sweep keeps alpha / h (the active
     curvature, 0.83 alpha / h) of the seed's point unless alpha0 is set, and at least
     MIN_CELLS_ACROSS cells across h (the h = 0.03 run of the report predates this rule and
-    used 106 cells per length, 3.18 across)."""
+    used 106 cells per length, 3.18 across). Fields neither sets are the h = 0.05 body's
+    (fishjax.scene.H005: every record here predates the calibrated default)."""
     name, _, base = SWEEPS[sweep]
     kw = {**base, name: value, **fixed}
     if sweep == "thickness":
         kw.setdefault("alpha0", 3.0 * value)
         kw.setdefault("cells_per_length", int(np.ceil(MIN_CELLS_ACROSS / value / 2)) * 2)
-    return kw
+    return {**H005, **kw}
 
 
 def _shape_and_path(h5: str, t_end: float) -> dict:

@@ -227,11 +227,11 @@ def refine_study(only=None):
     from fishjax.gradients import refine
     from fishjax.gradients import jacobian_evaluator
     from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, optimize
-    from fishjax.tracking import tracking_setup
+    from fishjax.tracking import H005_RUN, tracking_setup
     from fishjax.optimize import load_run, non_dominated
 
     lo, hi = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
-    cfg = tracking_setup("quick", **REFINE_SETTING, n_gen=NSGA_GENS)
+    cfg = tracking_setup("quick", **{**H005_RUN, **REFINE_SETTING}, n_gen=NSGA_GENS)
     os.makedirs(os.path.join(RUNS, "..", "gradients"), exist_ok=True)
     path = os.path.join(RUNS, "..", "gradients", "nsga_quick.h5")
     evaluate = _forward(cfg)

@@ -48,12 +48,12 @@ from fishjax.coupling import init_swim_state, make_swim_step, observe, swim_chec
 from fishjax.material import Material
 from fishjax.runner import describe, rollout
 from fishjax.solid import max_frequency
-from fishjax.scene import SwimSetup, build, elastic_dt_omega
+from fishjax.scene import H005, SwimSetup, build, elastic_dt_omega
 
 from fluid_step import write_readme_section  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-BASE = SwimSetup(box=(3.0, 1.5), cells_per_length=64, solid_update="explicit")
+BASE = SwimSetup(**{**H005, "box": (3.0, 1.5), "solid_update": "explicit"})
 IMPLICIT_CS, IMPLICIT_T = (8.0, 32.0), 4.0
 MAP_G, MAP_K0 = (1e2, 1e3, 1e4), (1e3, 1e4, 1e5)
 EXTREMES = {"alpha = 0.4": {"alpha0": 0.4}, "Re = 50": {"re": 50.0}, "Re = 5000": {"re": 5000.0}}

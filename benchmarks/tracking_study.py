@@ -5,11 +5,13 @@ reduced scale, resumable.
     python benchmarks/tracking_study.py --preset paper        # the seed's scale (a GPU)
     python benchmarks/tracking_study.py --only straight-v0.1 re250
     python benchmarks/tracking_study.py --table               # only redo the report
+    python benchmarks/tracking_study.py --regrid calibrated-v0.1  # its front at the converged setting
 
 Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
 Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
-amplitude and start distance) scaled by ``SPEED_SCALE`` = 1/5 to the default h = 0.05
-swimmer, one straight scene at the seed's unscaled v = 0.2 (``seed-speed``), and the
+amplitude and start distance) scaled by ``SPEED_SCALE`` = 1/5 to the h = 0.05 swimmer at
+h_E = 1/64 (``fishjax.scene.H005``, fishjax's default body until the calibrated one
+replaced it), one straight scene at the seed's unscaled v = 0.2 (``seed-speed``), and the
 calibrated h = 0.025 body on the unscaled v = 0.1 (``calibrated-v0.1``: h_E = 1/128,
 t = 40, about 45 minutes a generation of 8 on one core). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
 gains, the population evaluated by one batched rollout) whose HDF5 log goes to
@@ -31,7 +33,7 @@ import numpy as np
 
 from fishjax.evaluation import make_population_evaluator
 from fishjax.optimize import optimize
-from fishjax.tracking import run_setup, tracking_setup
+from fishjax.tracking import H005_RUN, run_setup, tracking_setup
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -43,12 +45,13 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 #: the top speed (one the swimmer catches, one it barely can, one out of its reach), and
 #: the 0.2 L start gap is one the swimmer can close within the run.
 SPEED_SCALE = 0.2
-SCENES = {f"{path}-v{v}": {"target": path, "target_speed": round(SPEED_SCALE * v, 6),
+SCENES = {f"{path}-v{v}": {**H005_RUN, "target": path,
+                           "target_speed": round(SPEED_SCALE * v, 6),
                            "target_amplitude": SPEED_SCALE * 2.0,
                            "target_offset": [SPEED_SCALE * 1.0, 0.0]}
           for path in ("straight", "sinusoidal") for v in (0.1, 0.2, 0.3)}
 SCENES.update({f"re{re:.0f}": {**SCENES["straight-v0.2"], "re": re} for re in (250.0, 1000.0)})
-SCENES["seed-speed"] = {"target_speed": 0.2}     # straight, v = 0.2 unscaled
+SCENES["seed-speed"] = {**H005_RUN, "target_speed": 0.2}     # straight, v = 0.2 unscaled
 #: The calibrated body (h = 0.025, docs/free_swimming.md) on the seed's v = 0.1 straight
 #: target, unscaled: its production grid, alpha_max = 0.2 (its speed peaks there), t = 40.
 with open(os.path.join(HERE, "configs", "seed_calibrated_tracking.toml"), "rb") as _f:
@@ -56,8 +59,17 @@ with open(os.path.join(HERE, "configs", "seed_calibrated_tracking.toml"), "rb") 
 
 
 def run_scene(name: str, preset: str, overrides: dict) -> str:
+    """Run (or resume) one scene's optimisation; a scene whose log holds its n_gen
+    generations is skipped as it is (files older than a setting cannot be resumed)."""
+    import h5py
+
     cfg = tracking_setup(preset, **{**SCENES[name], **overrides})
     out = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
+    if os.path.exists(out):
+        with h5py.File(out, "r") as f:
+            if int(f.attrs["complete"]) >= cfg["n_gen"]:
+                print(f"{name}: complete ({out})", flush=True)
+                return out
     os.makedirs(os.path.dirname(out), exist_ok=True)
     evaluate = make_population_evaluator(cfg)
     t0 = time.time()
@@ -142,7 +154,7 @@ def table(preset: str):
     for name in names:
         path = os.path.join(folder, f"{preset}_{name}.h5")
         summaries[name] = summarize(path)
-        summaries[name]["config"] = run_setup(path)     # a setting an older file lacks: its default
+        summaries[name]["config"] = run_setup(path)     # a setting an older file lacks: its value then
         with h5py.File(path, "r") as f:
             wall[name] = float(np.sum(f["seconds"][: int(f.attrs["complete"])]))
         make_report(path, out_dir=os.path.join(folder, f"{preset}_{name}_report"),
@@ -195,11 +207,50 @@ def table(preset: str):
     print(body)
 
 
+#: The discretisation `--regrid` re-evaluates a front at: the presets' converged setting
+#: (bilinear, stride 2 x 2, h_E = 1/192, default dt; free swimming within 5%).
+REGRID = {"kernel": "bilinear", "coupling_stride": [2, 2], "cells_per_length": 192, "dt": None}
+
+
+def regrid(name: str, preset: str, count: int) -> dict:
+    """Re-evaluate `count` members of a scene's non-dominated set (the lowest e, C_ot and
+    E first, then by e) at :data:`REGRID`, one vmapped batch in this process: how far the
+    study's objectives sit from those of the converged setting. Appends to
+    ``results/tracking_regrid.json``."""
+    from fishjax.evaluation import local_evaluator
+    from fishjax.optimize import load_run, non_dominated
+
+    path = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
+    _, X, F, flags = load_run(path)
+    X, F = X[flags == 0], F[flags == 0]
+    nd = np.where(non_dominated(F))[0]
+    picks = list(dict.fromkeys([int(nd[np.argmin(F[nd, i])]) for i in range(3)]
+                               + [int(k) for k in nd[np.argsort(F[nd, 0])]]))[:count]
+    cfg = run_setup(path, **REGRID, batch=len(picks))
+    evaluate = local_evaluator(cfg)
+    t0 = time.time()
+    F_new, flags_new, when = evaluate.run_batch(X[picks])
+    rec = {"scene": name, "file": os.path.relpath(path, HERE), "setting": REGRID,
+           "dt": evaluate.dt, "wall_s": time.time() - t0, "genomes": X[picks].tolist(),
+           "F_study": F[picks].tolist(), "F_regrid": F_new.tolist(),
+           "flags": flags_new.tolist(),
+           "failed_at": [None if np.isnan(w) else float(w) for w in when],
+           "change": (F_new / F[picks] - 1).tolist()}
+    out = os.path.join(HERE, "results", "tracking_regrid.json")
+    recs = json.load(open(out)) if os.path.exists(out) else []
+    json.dump(recs + [rec], open(out, "w"), indent=1)
+    print(json.dumps(rec), flush=True)
+    return rec
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="study")
     ap.add_argument("--only", nargs="*", choices=sorted(SCENES))
     ap.add_argument("--table", action="store_true")
+    ap.add_argument("--regrid", metavar="SCENE", choices=sorted(SCENES),
+                    help="re-evaluate that scene's front at the converged setting (REGRID)")
+    ap.add_argument("--count", type=int, default=4, help="front members --regrid evaluates")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
                     help="optimisation settings for every scene, e.g. pop_size=8 n_gen=3")
     args = ap.parse_args()
@@ -207,6 +258,9 @@ def main():
     for item in args.set:
         k, _, v = item.partition("=")
         overrides[k] = json.loads(v)
+    if args.regrid:
+        regrid(args.regrid, args.preset, args.count)
+        return
     if not args.table:
         for name in args.only or SCENES:
             run_scene(name, args.preset, overrides)

@@ -35,7 +35,7 @@ jax.config.update("jax_enable_x64", True)
 
 from fishjax.material import Material  # noqa: E402
 from fishjax.solid import max_frequency  # noqa: E402
-from fishjax.scene import SwimSetup, build, cg_iterations_for
+from fishjax.scene import H005, SwimSetup, build, cg_iterations_for
 from fishjax.swim import run_swim  # noqa: E402
 
 from fluid_step import write_readme_section  # noqa: E402
@@ -63,8 +63,8 @@ def measure(path: str) -> dict:
 
 
 def run(update: str, n: int, c: float, dtype: str) -> dict:
-    setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, t_end=T_END, snapshot_every=0.5,
-                      dtype=dtype, solid_update=update)
+    setup = SwimSetup(**{**H005, "box": (3.0, 1.5), "cells_per_length": n, "t_end": T_END,
+                         "snapshot_every": 0.5, "dtype": dtype, "solid_update": update})
     omega = max_frequency(build(setup)[0].mesh, Material(G=setup.G, K0=setup.K0))
     setup = dataclasses.replace(setup, dt=c / omega,
                                 out=os.path.join(HERE, "results", "swim", f"wp_{update}_{n}_{c:g}_{dtype}.h5"))

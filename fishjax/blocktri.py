@@ -15,7 +15,7 @@ tolerance), differentiable, vmappable, and with no sequential sweep along the bo
 would serialise on an accelerator. The blocks are inverted by Gauss-Jordan elimination
 without pivoting, which is stable for the symmetric positive definite systems of the
 implicit solid update (their Schur complements stay positive definite). Measured on the
-default swimmer (81 blocks of 10 x 10, one core): the 40 block inverses of a level take
+h = 0.05 swimmer at h_E = 1/64 (81 blocks of 10 x 10, one core): the 40 block inverses of a level take
 15 us by this elimination against 134 us with LAPACK's batched solves, and a whole solve
 0.13 ms against 0.35 ms for a sequential block Thomas sweep by ``lax.scan``.
 """

@@ -10,7 +10,9 @@ core on this machine (what :func:`make_population_evaluator` starts on a CPU hos
 cluster given its scheduler's address. Because every engine runs the same batches, the
 objectives are the same bits on every engine and any number of workers (same backend and
 dtype). ``done(n)``, when given, is called as each batch finishes with its number of genomes
-(the progress bar of :func:`fishjax.optimize.optimize`).
+(the progress bar of :func:`fishjax.optimize.optimize`). After each call,
+``evaluate.last_failed_at`` (N,) says when each genome's rollout failed: the time at the end
+of the control interval in which its health check first failed (NaN where it did not).
 """
 
 from __future__ import annotations
@@ -53,7 +55,8 @@ def local_evaluator(cfg: dict):
     """``evaluate(X (N, 6), done=None) -> (F (N, 3), flags (N,))`` in this process, one
     batch after another (:func:`batches`), each batch sharded over every device
     (:func:`population_sharding`; a batch is padded to a multiple of the device count),
-    compiled once per scene. ``evaluate.run_batch(B)`` evaluates one batch as it is."""
+    compiled once per scene. ``evaluate.run_batch(B) -> (F, flags, failed_at)`` evaluates
+    one batch as it is."""
     import jax
     import jax.numpy as jnp
 
@@ -71,7 +74,9 @@ def local_evaluator(cfg: dict):
         pad = (-n) % shard.mesh.size
         Bp = np.concatenate([B, np.repeat(B[-1:], pad, 0)]) if pad else np.asarray(B)
         F, _, status = batched(jax.device_put(jnp.asarray(Bp, dtype), shard), *scalars)
-        return np.asarray(F, float)[:n], np.asarray(status.code, np.int32)[:n]
+        code = np.asarray(status.code, np.int32)[:n]
+        when = np.where(code != 0, np.asarray(status.step, float)[:n] * dt, np.nan)
+        return np.asarray(F, float)[:n], code, when
 
     def evaluate(X, done=None):
         check_genomes(X)
@@ -80,9 +85,11 @@ def local_evaluator(cfg: dict):
             out.append(run_batch(B))
             if done is not None:
                 done(len(B))
-        return np.concatenate([F for F, _ in out]), np.concatenate([f for _, f in out])
+        F, flags, evaluate.last_failed_at = (np.concatenate(a) for a in zip(*out))
+        return F, flags
 
     evaluate.run_batch = run_batch
+    evaluate.last_failed_at = np.zeros(0)
     evaluate.dt = dt
     evaluate.scene = scene
     evaluate.workers = 1
@@ -139,8 +146,8 @@ _ON_WORKER: dict = {}
 
 
 def _batch_on_worker(cfg_json: str, B):
-    """One batch on a Dask worker: ``(F, flags, worker address, seconds inside the
-    evaluator)``."""
+    """One batch on a Dask worker: ``(F, flags, failed_at, worker address, seconds inside
+    the evaluator)``."""
     import time
 
     from distributed import get_worker
@@ -154,8 +161,8 @@ def _batch_on_worker(cfg_json: str, B):
             jax.config.update("jax_enable_x64", True)
         evaluate = _ON_WORKER[cfg_json] = local_evaluator(cfg)
     t0 = time.perf_counter()
-    F, flags = evaluate.run_batch(B)
-    return F, flags, get_worker().address, time.perf_counter() - t0
+    F, flags, when = evaluate.run_batch(B)
+    return F, flags, when, get_worker().address, time.perf_counter() - t0
 
 
 def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = None):
@@ -209,20 +216,22 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
                     done(len(parts[k]))
         except TimeoutError:
             pass
-        F, flags, where, busy = [], [], [], {}
+        F, flags, failed_at, where, busy = [], [], [], [], {}
         for future, B, r in zip(futures, parts, results):
             if r is None or isinstance(r, Exception):
                 future.cancel()
                 why = (f"{type(r).__name__}: {r}" if r is not None
                        else f"not done within the timeout of {timeout} s")
                 r = (np.full((len(B), 3), PENALTY), np.full(len(B), WORKER, np.int32),
-                     f"failed ({why})", 0.0)
-            f, fl, w, seconds = r
+                     np.full(len(B), np.nan), f"failed ({why})", 0.0)
+            f, fl, when, w, seconds = r
             F.append(np.asarray(f, float))
             flags.append(np.asarray(fl, np.int32))
+            failed_at.append(np.asarray(when, float))
             where += [w] * len(B)
             busy[w] = busy.get(w, 0.0) + seconds
         evaluate.last_workers = where
+        evaluate.last_failed_at = np.concatenate(failed_at)
         evaluate.last_compute_s = max(busy.values())
         return np.concatenate(F), np.concatenate(flags)
 
@@ -230,6 +239,7 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
     evaluate.scene = scene
     evaluate.workers = len(client.scheduler_info()["workers"])
     evaluate.last_workers = []
+    evaluate.last_failed_at = np.zeros(0)
     evaluate.close = lambda: None
     return evaluate
 

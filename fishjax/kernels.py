@@ -25,7 +25,7 @@ Implementation: each point reads (or writes) one ``(2, W, W)`` window of the fie
 single gather (scatter-add) of windows rather than of ``2 W^2`` separate elements. The
 windows start at the point's wrapped base cell on a field extended by ``W - 1`` periodic
 cells on the high side of each axis; spreading folds that extension back. Measured on
-the default swimmer (h_E = 1/64, one core), stencil + interpolation + spreading took
+the h = 0.05 swimmer (h_E = 1/64, one core), stencil + interpolation + spreading took
 0.08 ms against 0.19 ms with element-wise gathers and scatters.
 """
 

@@ -52,6 +52,31 @@ def reference_directions(pop_size: int):
     return get_reference_directions("das-dennis", 3, n_partitions=p)
 
 
+def seeded_tournament(pop, P, random_state=None, **kwargs):
+    """U-NSGA-III's binary tournament (pymoo's ``comp_by_rank_and_ref_line_dist``) with
+    every tie drawn from the algorithm's seeded generator: pymoo 0.6.2 breaks a tie
+    between two equally infeasible genomes (two failed rollouts) with a fresh unseeded
+    one (pymoo issue 794, fixed after 0.6.2), so a run with failures did not replay on
+    resume. Pairs with an infeasible
+    member: the smaller constraint violation wins, a tie by a draw; the rest go to pymoo's
+    rule, which then draws what it drew before (a run with no such tie replays as it did).
+    `P` (n, 2) index pairs -> winners (n, 1)."""
+    from pymoo.algorithms.moo.unsga3 import comp_by_rank_and_ref_line_dist
+
+    cv = pop.get("CV")[:, 0]
+    infeasible = (cv[P[:, 0]] > 0) | (cv[P[:, 1]] > 0)
+    S = np.empty(len(P), int)
+    a, b = P[infeasible, 0], P[infeasible, 1]
+    win = np.where(cv[a] < cv[b], a, b)
+    tie = cv[a] == cv[b]
+    win[tie] = np.where(random_state.random(tie.sum()) < 0.5, a[tie], b[tie])
+    S[infeasible] = win
+    if (~infeasible).any():
+        S[~infeasible] = comp_by_rank_and_ref_line_dist(pop, P[~infeasible],
+                                                        random_state=random_state, **kwargs)[:, 0]
+    return S[:, None]
+
+
 #: The run file's datasets: name -> (dimension labels, units, meaning[, column names]).
 RUN_DATASETS = {
     "X": (("generation", "genome", "gain"), "see columns (PID gains of the two loops)",
@@ -65,6 +90,9 @@ RUN_DATASETS = {
     "worker": (("generation", "genome"), "1",
                "the Dask worker that evaluated the genome, or why none did (fishjax.evaluation."
                "dask_evaluator; absent for the other evaluators)"),
+    "failed_at": (("generation", "genome"), "L/U_c",
+                  "when the genome's rollout failed: the end of the control interval in which "
+                  "its check first saw the failure of `flags` (NaN: healthy, or not evaluated)"),
     "J": (("generation", "genome", "objective", "gain"), "objective's units per gain unit",
           "Jacobian dF_i/dk_j of the objectives (rows as F's columns) w.r.t. the gains "
           "(columns as X's); zero where flagged"),
@@ -74,7 +102,8 @@ RUN_DATASETS = {
 class RunLog:
     """The HDF5 run file: attrs ``config_json`` and ``complete`` (generations logged);
     datasets ``X`` (gen, pop, 6), ``F`` (gen, pop, 3), ``flags`` (gen, pop), ``seconds``
-    (gen,), each one generation per chunk and labelled (:data:`RUN_DATASETS`: dimension
+    (gen,), and from the evaluators that give them ``failed_at`` and ``worker`` (gen, pop),
+    each one generation per chunk and labelled (:data:`RUN_DATASETS`: dimension
     names, ``units``, ``description``, ``columns``).
 
     `group`: keep the log in this group of the file instead of its root (a refinement in a
@@ -138,21 +167,25 @@ class RunLog:
             n = int(node.attrs["complete"])
             return [tuple(node[name][k] for name in self.names) for k in range(n)]
 
-    def append(self, X, F, flags, seconds, J=None, workers=None):
+    def append(self, X, F, flags, seconds, J=None, workers=None, failed_at=None):
         """Log one generation; `workers`: the worker of each genome (a ``worker`` dataset
-        of strings, created on first use)."""
+        of strings), `failed_at`: when each genome's rollout failed (``failed_at``, NaN
+        where it did not); each created on first use, its earlier generations blank."""
         with h5py.File(self.path, "a") as f:
             node = f[self.group]
             n = int(node.attrs["complete"])
             values = {"X": X, "F": F, "flags": flags, "seconds": seconds, "J": J,
-                      "worker": workers}
+                      "worker": workers, "failed_at": failed_at}
             names = self.names + ("seconds",)
-            if workers is not None:
-                if "worker" not in node:
-                    d = node.create_dataset("worker", shape=(n, self.pop), maxshape=(None, self.pop),
-                                            dtype=h5py.string_dtype(), chunks=(1, self.pop))
-                    label(d, *RUN_DATASETS["worker"])
-                names += ("worker",)
+            for name, dtype, fill in (("worker", h5py.string_dtype(), None),
+                                      ("failed_at", "f8", np.nan)):
+                if values[name] is None:
+                    continue
+                if name not in node:
+                    d = node.create_dataset(name, shape=(n, self.pop), maxshape=(None, self.pop),
+                                            dtype=dtype, chunks=(1, self.pop), fillvalue=fill)
+                    label(d, *RUN_DATASETS[name])
+                names += (name,)
             for name in names:
                 d = node[name]
                 d.resize(n + 1, axis=0)
@@ -173,13 +206,16 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
       (pop_size,) (0 = healthy). Always called with exactly ``pop_size`` rows. An evaluator
       with a ``done`` parameter (every one of :mod:`fishjax.evaluation`) is called as
       ``evaluate(X, done=callback)`` and reports each finished batch's genomes, so that the
-      progress bar counts genomes as the workers finish them.
+      progress bar counts genomes as the workers finish them. An evaluator's
+      ``last_failed_at`` (when each genome's rollout failed) and ``last_workers``, where it
+      has them, are logged beside the flags.
     - `out`: the HDF5 run file (created, or resumed when it exists).
     - `config`: everything else that defines the run (scene, preset), stored and checked.
     """
     from pymoo.algorithms.moo.unsga3 import UNSGA3
     from pymoo.core.evaluator import Evaluator
     from pymoo.core.problem import Problem
+    from pymoo.operators.selection.tournament import TournamentSelection
     from pymoo.problems.static import StaticProblem
     from tqdm import tqdm
 
@@ -192,7 +228,8 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
     done = log.generations()
     problem = Problem(n_var=6, n_obj=3, n_ieq_constr=1, xl=lower, xu=upper)
     with contextlib.redirect_stdout(sys.stderr):     # pymoo prints its notices; stdout is the result's
-        algo = UNSGA3(reference_directions(pop_size), pop_size=pop_size, n_offsprings=pop_size)
+        algo = UNSGA3(reference_directions(pop_size), pop_size=pop_size, n_offsprings=pop_size,
+                      selection=TournamentSelection(func_comp=seeded_tournament))
         algo.setup(problem, termination=("n_gen", n_gen), seed=seed)
 
     def tell(pop, F, flags):
@@ -220,7 +257,8 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
         t0 = time.time()
         F, flags = evaluate(Xp, done=bar.update) if streams else evaluate(Xp)
         F, flags = np.asarray(F, float), np.asarray(flags, np.int32)
-        log.append(Xp, F, flags, time.time() - t0, workers=getattr(evaluate, "last_workers", None))
+        log.append(Xp, F, flags, time.time() - t0, workers=getattr(evaluate, "last_workers", None),
+                   failed_at=getattr(evaluate, "last_failed_at", None))
         tell(pop, F[:n], flags)
         gen += 1
         bar.update(gen * pop_size - bar.n)      # exact at each generation's end
@@ -249,3 +287,17 @@ def load_run(path):
         cfg = json.loads(f.attrs["config_json"])
         X, F, flags = f["X"][:n], f["F"][:n], f["flags"][:n]
     return cfg, X.reshape(-1, 6), F.reshape(-1, 3), flags.reshape(-1)
+
+
+def load_failures(path) -> list[dict]:
+    """Every flagged genome of a run file's complete generations, in order:
+    ``{"generation", "genome", "reason", "t"}``, `t` the time its rollout failed
+    (``failed_at``; ``None`` where the file predates that dataset or no rollout ran)."""
+    with h5py.File(path, "r") as f:
+        n = int(f.attrs["complete"])
+        flags = f["flags"][:n]
+        when = f["failed_at"][:n] if "failed_at" in f else np.full(flags.shape, np.nan)
+    return [{"generation": int(g), "genome": int(k),
+             "reason": REASONS.get(int(flags[g, k]), str(flags[g, k])),
+             "t": None if np.isnan(when[g, k]) else float(when[g, k])}
+            for g, k in zip(*np.nonzero(flags))]

@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from .optimize import OBJECTIVE_LABELS, load_run, non_dominated
+from .optimize import OBJECTIVE_LABELS, load_failures, load_run, non_dominated
 
 
 def still_error(cfg: dict) -> float | None:
@@ -53,7 +53,8 @@ def summarize(path) -> dict:
     the non-trivial non-dominated set ([S] Fig. 8, ``pearson``, of ``pearson_n`` genomes)
     and over every feasible evaluated genome (``pearson_all``, steadier on small runs),
     each with its 95% interval (``pearson_ci``, ``pearson_all_ci``:
-    :func:`correlation_interval`).
+    :func:`correlation_interval`); ``failures``, every flagged genome with why and when
+    (:func:`fishjax.optimize.load_failures`).
 
     Trivial (non-swimmers, [S] 4.2.3): an error above half the front's largest, as the
     seed cuts, *and* not below :func:`still_error`; the second condition keeps the
@@ -80,7 +81,7 @@ def summarize(path) -> dict:
             "pearson": rho, "pearson_all": rho_all, "pearson_n": int(len(sel)),
             "pearson_ci": {k: correlation_interval(r, len(sel)) for k, r in rho.items()},
             "pearson_all_ci": {k: correlation_interval(r, len(F)) for k, r in rho_all.items()},
-            "X": Xn, "F": Fn, "trivial_mask": trivial}
+            "failures": load_failures(path), "X": Xn, "F": Fn, "trivial_mask": trivial}
 
 
 #: The standard normal quantile of a two-sided 95% interval.
@@ -206,7 +207,7 @@ def make_report(path, out_dir=None, trajectories=False) -> dict:
 def _trajectories(s, out_dir, path):
     """Re-simulate the two controllers of [S] Fig. 5 and plot their CoM paths (the run's
     configuration by :func:`fishjax.tracking.run_setup`: settings a file older than them
-    lacks take their defaults)."""
+    lacks take the values runs had before they existed)."""
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
 

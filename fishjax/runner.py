@@ -64,7 +64,7 @@ def first_failure(codes):
 #: Compiler options of :func:`jit_rollout` on a CPU backend. Region-based copy insertion
 #: lets XLA drop the copies of loop-carried arrays (the AB2 history) that its default
 #: analysis adds to every scan step: measured pinned to one core, the flow step 1.01-1.11x
-#: faster at 128^2-512x256 and the default swimmer (exact implicit solve) 1.02x, bitwise
+#: faster at 128^2-512x256 and the h = 0.05 swimmer (exact implicit solve) 1.02x, bitwise
 #: the same results (benchmarks/compiler_options.py).
 CPU_COMPILER_OPTIONS = {"xla_cpu_copy_insertion_use_region_analysis": True}
 

@@ -29,26 +29,33 @@ from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
 
 @dataclasses.dataclass
 class SwimSetup:
-    """Every parameter of a swimming run (defaults: the seed's Fig. 3 swimmer, [S]/[R]).
+    """Every parameter of a swimming run (defaults: the seed's Fig. 3 swimmer with the
+    calibrated thickness, at the setting within 5% of its grid-converged U and E, [S]/[R]).
 
     Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
     (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2 with the envelope shift of
     [S] eq. 8, see :meth:`alphas`),
     `period` T (2 [S]), `first_face` that contracts (``"left"`` [S], or ``"right"``: the
-    mirror start), `delta` (0.4 [S]), `thickness` h (0.05 [R]; the seed's midline
-    implies about 0.03, docs/free_swimming.md; use 108 cells per length with it).
-    Numerics: `cells_per_length` (1/h_E, 64 [R]: passes the quasi-static bending check,
-    docs/validation.md), `box` (lx, ly) in body lengths, `kernel`, `solid_update`
+    mirror start), `delta` (0.4 [S]), `thickness` h (0.025 [R]: the seed does not state
+    it; calibrated against its midline envelope and speeds, docs/free_swimming.md).
+    Numerics: `cells_per_length` (1/h_E, 192 [R]: with the bilinear kernel and the
+    multiplier at stride 2 x 2, U -1 to -4%, E +2 to +3% from the grid-converged values,
+    docs/free_swimming.md; the cheapest setting that passes the quasi-static bending check
+    is 128, U -9%, E +8%), `box` (lx, ly) in body lengths, `kernel` (``"bilinear"`` [R]:
+    the fluid sees the body within 0.3 cells of its faces, Peskin-4 0.6 cells beyond them,
+    docs/validation.md), `solid_update`
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
     `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `tangent_refresh`
     (steps one factorisation of the implicit system serves, ``None``: :func:`refresh_for`
     the time step; :class:`~fishjax.solid_update.Implicit`), `coupling_stride` (the
-    multiplier on every (stations, nodes)-th node, ``(1, 1)``: every node [R];
+    multiplier on every (stations, nodes)-th node, ``(2, 2)`` [R]; ``(1, 1)``: every node;
     :class:`~fishjax.coupling.SwimmerConfig`), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
     Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
     nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
     rollout chunk, the resolution of the time series), `out` (HDF5 path).
+
+    ``SwimSetup(**H005)`` is the h = 0.05 swimmer every study before the calibration ran.
     """
 
     re: float = 500.0
@@ -59,14 +66,14 @@ class SwimSetup:
     period: float = 2.0
     first_face: str = "left"
     delta: float = 0.4
-    thickness: float = 0.05
-    cells_per_length: int = 64
+    thickness: float = 0.025
+    cells_per_length: int = 192
     box: tuple = (4.0, 2.0)
-    kernel: str = "peskin4"
+    kernel: str = "bilinear"
     solid_update: str = "implicit"
     cg_iterations: int | None = None
     tangent_refresh: int | None = None
-    coupling_stride: tuple = (1, 1)
+    coupling_stride: tuple = (2, 2)
     dt: float | None = None
     dtype: str = "float32"
     fringe_width: float = 0.1
@@ -100,7 +107,8 @@ class SwimSetup:
                  and all(isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in st),
                  "coupling_stride", "two integers >= 1 (stations, nodes within a station)", st)
         _require(tuple(st) == (1, 1) or self.solid_update == "implicit", "coupling_stride",
-                 "1 1 unless solid_update is implicit", st)
+                 f"1 1 unless solid_update is implicit (the default 2 2 is the implicit "
+                 f"update's; solid_update = {self.solid_update!r} needs coupling_stride 1 1)", st)
 
     def alphas(self) -> tuple[float, float]:
         """(alpha_L, alpha_R) from alpha0 and beta by the seed's split with its envelope
@@ -112,13 +120,27 @@ class SwimSetup:
         return float(a_l), float(a_r)
 
 
+#: The h = 0.05 swimmer at h_E = 1/64 with the Peskin-4 kernel at every node: fishjax's
+#: default until the calibrated body replaced it (2026-12-20), and the body of every
+#: study and result file written before then unless it says otherwise
+#: (``SwimSetup(**H005)``, ``tracking_setup(preset, **H005)``, or ``--config
+#: benchmarks/configs/h005.toml``). Its top speed (about 0.05) is a quarter of the
+#: calibrated body's, and its U at 1/64 is not grid-converged (docs/free_swimming.md).
+H005 = dict(thickness=0.05, cells_per_length=64, kernel="peskin4", coupling_stride=(1, 1))
+
+
+#: Fields added after run files were written, with the value every run had before the
+#: field existed, where that is not today's default (the multiplier sat on every node).
+BEFORE_FIELD = {"coupling_stride": (1, 1)}
+
+
 def setup_from_dict(cfg: dict) -> SwimSetup:
     """The :class:`SwimSetup` of a stored configuration (a run file's JSON: its pairs come
-    back as lists, fields it lacks take their defaults, keys that are not fields are
-    dropped)."""
+    back as lists, fields it predates take their values of then (:data:`BEFORE_FIELD`),
+    other fields it lacks their defaults, keys that are not fields are dropped)."""
     names = {f.name for f in dataclasses.fields(SwimSetup)}
     cfg = {k: (tuple(v) if k in ("box", "coupling_stride") else v)
-           for k, v in cfg.items() if k in names}
+           for k, v in {**BEFORE_FIELD, **cfg}.items() if k in names}
     return SwimSetup(**cfg)
 
 

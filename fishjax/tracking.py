@@ -16,24 +16,34 @@ from .controller import ControllerConfig
 from .grid import _require
 from .params import check_known, check_number
 from .population import TrackingScene
-from .scene import SwimSetup, build, preflight
+from .scene import H005, SwimSetup, build, preflight
 from .target import TARGETS, target_from_config
 
 
 PRESETS = {
-    # end to end on 2 CPU cores in minutes: a smoke-scale optimisation at the coarsest
-    # resolution that passes the quasi-static bending check (h_E = 1/64), short runs with
-    # the start-up gates scaled down, a small box
+    # end to end on 2 CPU cores in minutes: a smoke-scale optimisation at the coarsest grid
+    # on which the calibrated body passes the quasi-static bending check (h_E = 1/128: its
+    # free-swimming U 9% low and E 8% high against the grid-converged values), short runs
+    # with the start-up gates scaled down, a small box
     "quick": dict(pop_size=8, n_gen=3, t_end=3.0, t_forward=1.0, t_heading=2.0,
-                  box=(3.0, 1.5), cells_per_length=64),
-    # the reduced study this CPU runs in about 10 minutes a scene
-    # (benchmarks/tracking_study.py): the seed's gates at 2 and 4, five periods of control
+                  box=(3.0, 1.5), cells_per_length=128, batch=4),
+    # the reduced study (benchmarks/tracking_study.py) at the converged setting
+    # (h_E = 1/192: U and E within 5%): the seed's gates at 2 and 4, five periods of control
     "study": dict(pop_size=8, n_gen=3, t_end=12.0, t_forward=2.0, t_heading=4.0,
-                  box=(3.0, 1.5), cells_per_length=64),
+                  box=(3.0, 1.5), cells_per_length=192, batch=4),
+    # (quick and study: their 8 genomes in two batches, one per core of a 2-core machine)
     # the seed's scale [S]: population 64, 50 generations, t = 80, gates at 2 and 4
     "paper": dict(pop_size=64, n_gen=50, t_end=80.0, t_forward=2.0, t_heading=4.0,
-                  box=(6.0, 6.0), cells_per_length=64),
+                  box=(6.0, 6.0), cells_per_length=192),
 }
+#: The run settings of the optimisations before the calibrated body became the default:
+#: the h = 0.05 body at h_E = 1/64 (:data:`fishjax.scene.H005`) with alpha_max 0.25 and
+#: the target at v = 0.2 (``tracking_setup(preset, **H005_RUN)``).
+H005_RUN = {**H005, "alpha_max": 0.25, "target_speed": 0.2}
+#: The values settings added after a run file was written had before they existed, so
+#: that :func:`run_setup` gives an older file the run it made (the reduced study's files
+#: predate `thickness` and `coupling_stride`: they ran the h = 0.05 body at every node).
+BEFORE_SETTING = {"thickness": 0.05, "coupling_stride": [1, 1]}
 
 
 def tracking_setup(preset: str = "quick", **overrides) -> dict:
@@ -41,10 +51,10 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     :func:`tracking_scene`)."""
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {preset!r}")
-    cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.25, dt_c=0.01,
-               target="straight", target_speed=0.2, target_amplitude=2.0,
-               target_offset=(1.0, 0.0), thickness=0.05, kernel="peskin4",
-               solid_update="implicit", coupling_stride=(1, 1), dtype="float32", dt=None,
+    cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.2, dt_c=0.01,
+               target="straight", target_speed=0.1, target_amplitude=2.0,
+               target_offset=(1.0, 0.0), thickness=0.025, kernel="bilinear",
+               solid_update="implicit", coupling_stride=(2, 2), dtype="float32", dt=None,
                seed=0, batch=8, preset=preset)
     cfg.update(PRESETS[preset])
     check_known("optimisation settings", overrides, cfg)
@@ -57,12 +67,15 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
 
 def run_setup(path: str, **overrides) -> dict:
     """The run configuration stored in a run file (its preset's settings as the run used
-    them, dt included), with overrides; ``ValueError`` for a file that is not a run file."""
+    them, dt included; a setting the file predates takes its value of then,
+    :data:`BEFORE_SETTING`), with overrides; ``ValueError`` for a file that is not a run
+    file."""
     try:
         with h5py.File(path, "r") as f:
             stored = json.loads(f.attrs["config_json"])
     except (OSError, KeyError) as e:
         raise ValueError(f"{path} is not a readable fishjax run file ({e})") from None
+    stored = {**BEFORE_SETTING, **stored}
     keys = set(tracking_setup(stored.get("preset", "quick"))) - {"preset"}
     return tracking_setup(stored.get("preset", "quick"),
                           **{**{k: stored[k] for k in keys if k in stored}, **overrides})
@@ -113,9 +126,12 @@ def tracking_scene(cfg: dict):
     Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
     `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
     `target_amplitude`, `target_offset`,
-    `thickness` (0.05; the calibrated body of docs/free_swimming.md is 0.025), `box`,
-    `cells_per_length`, `kernel`, `solid_update`, `coupling_stride`, `dtype`, `dt` (None:
-    :func:`fishjax.scene.default_dt`).
+    `thickness` (0.025, the calibrated body of docs/free_swimming.md; ``**H005`` of
+    :mod:`fishjax.scene` is the earlier h = 0.05 body), `box`, `cells_per_length`, `kernel`,
+    `solid_update`, `coupling_stride`, `dtype`, `dt` (None: :func:`fishjax.scene.default_dt`).
+    The defaults are the calibrated body's: bilinear kernel, multiplier at stride 2 x 2,
+    `alpha_max` 0.2 (its open-loop speed peaks there, 0.19), `target_speed` 0.1 (the
+    seed's slowest target; 0.2 and 0.3 are above the body's top speed).
     """
     _, swimmer, params = _swim_setup(cfg)
     steps = max(1, int(math.ceil(cfg["dt_c"] / float(params.dt))))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fishjax.cli import main
-from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, optimize
+from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, load_failures, optimize
 
 LO, HI = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
 
@@ -44,6 +44,38 @@ def test_same_seed_same_front(tmp_path):
         first = f["F"][0]
     ok = a[2] == 0
     assert np.mean(np.linalg.norm(a[1][ok], axis=1)) < np.mean(np.linalg.norm(first[first[:, 0] < 1e5], axis=1))
+
+
+def test_the_run_file_keeps_when_each_failed_genome_failed(tmp_path):
+    """An evaluator's `last_failed_at` (here members whose first gain is above 0.35 fail,
+    at a time set by that gain) lands in the run file's labelled `failed_at` beside the
+    flags, NaN where the genome was healthy, for every generation, resumed ones included.
+    A run with failures replays on resume and repeats from its seed (pymoo 0.6.2's own
+    tournament broke ties between failed genomes with an unseeded generator:
+    fishjax.optimize.seeded_tournament)."""
+    def timed(X):
+        F, _ = surrogate(X)
+        flags = (np.asarray(X)[:, 0] > 0.35).astype(np.int32)
+        timed.last_failed_at = np.where(flags != 0, 10.0 * np.asarray(X)[:, 0], np.nan)
+        return np.where(flags[:, None] == 1, 1e6, F), flags
+
+    out = str(tmp_path / "run.h5")
+    optimize(timed, out, pop_size=16, n_gen=2, seed=3, progress=False)
+    optimize(timed, out, pop_size=16, n_gen=3, seed=3, progress=False)
+    again = str(tmp_path / "again.h5")
+    optimize(timed, again, pop_size=16, n_gen=3, seed=3, progress=False)
+    with h5py.File(out) as f, h5py.File(again) as g:
+        np.testing.assert_array_equal(f["X"][...], g["X"][...])
+    with h5py.File(out) as f:
+        X, flags, when = f["X"][...], f["flags"][...], f["failed_at"]
+        assert when.shape == (3, 16) and when.attrs["units"] == "L/U_c"
+        when = when[...]
+    assert flags.sum() > 0
+    np.testing.assert_array_equal(when[flags != 0], 10.0 * X[..., 0][flags != 0])
+    assert np.isnan(when[flags == 0]).all()
+    listed = load_failures(out)                    # what `fishjax report` prints of them
+    assert len(listed) == flags.sum() and listed[0]["reason"] == "non-finite value"
+    assert all(d["t"] == 10.0 * X[d["generation"], d["genome"], 0] for d in listed)
 
 
 SCRIPT = textwrap.dedent("""
@@ -123,9 +155,12 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
     import json
 
     out = str(tmp_path / "run.h5")
+    # the h = 0.05 body's run (H005_RUN), which 16 cells per length resolve better than the
+    # default h = 0.025 body's
     args = ["optimize", "--preset", "quick", "--out", out, "--pop-size", "4", "--n-gen", "2",
             "--t-end", "0.06", "--cells-per-length", "16", "--box", "2", "1", "--dtype",
-            "float64", "--no-progress"]
+            "float64", "--thickness", "0.05", "--kernel", "peskin4", "--coupling-stride", "1",
+            "1", "--alpha-max", "0.25", "--target-speed", "0.2", "--no-progress"]
     assert main(args) == 0
     stdout = capsys.readouterr().out.strip().splitlines()
     assert len(stdout) == 1                          # only the result: notices go to stderr
@@ -258,22 +293,30 @@ def test_optimize_refuses_what_it_cannot_run_before_starting(tmp_path, capsys, a
 
 
 def test_tracking_scene_carries_the_body_and_the_coupling_of_its_settings():
-    """thickness and coupling_stride reach the closed-loop swimmer (the calibrated body of
-    docs/free_swimming.md); the defaults are the h = 0.05 body coupled at every node."""
-    from fishjax.tracking import tracking_scene, tracking_setup
+    """thickness, kernel and coupling_stride reach the closed-loop swimmer: by default the
+    calibrated body of docs/free_swimming.md (h = 0.025, bilinear, stride 2 x 2; the quick
+    preset at h_E = 1/128, the study and paper presets at 1/192), with H005_RUN the
+    h = 0.05 body coupled at every node by Peskin-4 at 1/64."""
+    from fishjax.kernels import Bilinear, Peskin4
+    from fishjax.tracking import H005_RUN, PRESETS, tracking_scene, tracking_setup
 
-    default, _ = tracking_scene(tracking_setup("quick"))
-    assert default.swimmer.mesh.geometry.thickness == 0.05
-    assert default.swimmer.coupling_points()[0] is None
-    cfg = tracking_setup("quick", thickness=0.025, cells_per_length=128, coupling_stride=[2, 2],
-                         dt=2.5e-4)
-    scene, dt = tracking_scene(cfg)
+    assert {p: PRESETS[p]["cells_per_length"] for p in PRESETS} == {
+        "quick": 128, "study": 192, "paper": 192}
+    # the 8 genomes of quick and study in two batches: one per worker on a 2-core machine
+    assert [tracking_setup(p)["batch"] for p in ("quick", "study", "paper")] == [4, 4, 8]
+    scene, dt = tracking_scene(tracking_setup("quick", dt=2.5e-4))
     swimmer = scene.swimmer
     assert swimmer.mesh.geometry.thickness == 0.025 and swimmer.coupling_stride == (2, 2)
+    assert isinstance(swimmer.kernel, Bilinear) and swimmer.flow.grid.nx == 384
+    assert scene.controller.alpha_max == 0.2 and scene.target.speed == 0.1
     index, area = swimmer.coupling_points()
     assert len(index) < swimmer.mesh.n_nodes / 2
     assert area.sum() == pytest.approx(0.025 * swimmer.mesh.geometry.length, rel=1e-9)
     assert dt == pytest.approx(2.5e-4)
+    old, _ = tracking_scene(tracking_setup("quick", **H005_RUN))
+    assert old.swimmer.mesh.geometry.thickness == 0.05 and isinstance(old.swimmer.kernel, Peskin4)
+    assert old.swimmer.coupling_points()[0] is None and old.swimmer.flow.grid.nx == 192
+    assert old.controller.alpha_max == 0.25 and old.target.speed == 0.2
 
 
 def test_calibrated_tracking_config_is_a_valid_run_of_the_calibrated_body():
@@ -291,22 +334,24 @@ def test_calibrated_tracking_config_is_a_valid_run_of_the_calibrated_body():
     with open(os.path.join(folder, "seed_calibrated.toml"), "rb") as f:
         body = tomllib.load(f)
     cfg = tracking_setup("study", **values)
-    for key in ("thickness", "cells_per_length", "coupling_stride", "dt", "re", "G", "K0"):
+    for key in ("thickness", "cells_per_length", "coupling_stride", "kernel", "dt", "re", "G",
+                "K0"):
         assert cfg[key] == body[key], key
     assert cfg["target_speed"] == 0.1 and cfg["target_offset"] == [1.0, 0.0]
 
 
-def test_run_setup_gives_a_file_older_than_a_setting_its_default(tmp_path):
+def test_run_setup_gives_a_file_older_than_a_setting_the_run_it_made(tmp_path):
     """A run file written before `thickness` and `coupling_stride` were settings (the
-    reduced study's) comes back from `run_setup` with their defaults and its own stored
-    values, as the report's re-simulation and the study's table need."""
-    from fishjax.tracking import run_setup, tracking_setup
+    reduced study's, of the h = 0.05 body at every node) comes back from `run_setup` as
+    the run it made, not with today's defaults (the calibrated body at stride 2 x 2), as
+    the report's re-simulation and the study's table need."""
+    from fishjax.tracking import H005_RUN, run_setup, tracking_setup
 
-    cfg = tracking_setup("quick", target_speed=0.04, t_end=2.0)
+    cfg = tracking_setup("quick", **{**H005_RUN, "target_speed": 0.04}, t_end=2.0)
     old = {k: v for k, v in cfg.items() if k not in ("thickness", "coupling_stride")}
     out = str(tmp_path / "old.h5")
-    optimize(surrogate, out, pop_size=4, n_gen=1, seed=0, progress=False, config=old)
-    back = run_setup(out)
-    assert back["thickness"] == 0.05 and back["coupling_stride"] == [1, 1]
-    assert back["target_speed"] == 0.04 and back["t_end"] == 2.0
+    optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=1, seed=0, progress=False,
+             config=old)
+    assert run_setup(out) == cfg
+    assert tracking_setup("quick")["thickness"] == 0.025
     assert run_setup(out, thickness=0.025)["thickness"] == 0.025

@@ -44,6 +44,11 @@ def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
     assert len(traces) == 1                                   # one compile per scene
     assert obj.shape == (3, 3) and diag["alpha_l"].shape == (3, scene.n_control)
     assert [int(c) for c in st.code[:2]] == [OK, OK] and int(st.code[2]) != OK
+    # when: the step count at the end of the control interval whose check failed
+    fail_step = int(st.step[2])
+    assert [int(s) for s in st.step[:2]] == [-1, -1]
+    assert 0 < fail_step <= scene.n_control * scene.steps_per_control
+    assert fail_step % scene.steps_per_control == 0
     assert np.all(np.asarray(obj[2]) == PENALTY) and np.all(np.isfinite(np.asarray(obj[:2])))
     # the healthy members are unaffected by their diverging neighbour and by their order
     single = jax.jit(run)(genomes[0], jnp.asarray(500.0), jnp.asarray(DT), jnp.asarray(1e3),
@@ -71,7 +76,7 @@ ev = make_population_evaluator(cfg, workers=workers)
 X = np.array([[0.1, 0, 0, 0.1, 0, 0], [0.3, 0.01, 0.5, 0.05, 0, 0.2], [0.2, 0, 1, 0, 0, 0.5]])
 F, flags = ev(X)
 print(json.dumps({"devices": jax.device_count(), "workers": ev.workers, "F": F.tolist(),
-                  "flags": flags.tolist()}), flush=True)
+                  "flags": flags.tolist(), "failed_at": ev.last_failed_at.tolist()}), flush=True)
 if len(sys.argv) > 3:                  # hang with the workers alive, to be killed
     import time
     time.sleep(600)
@@ -101,6 +106,8 @@ def test_population_sharded_over_two_devices_or_two_workers_matches_one(tmp_path
     assert two_workers["F"] == one["F"]
     np.testing.assert_allclose(two_devices["F"], one["F"], rtol=1e-9)
     assert two_devices["flags"] == two_workers["flags"] == [0, 0, 0]
+    for run in (one, two_devices, two_workers):          # healthy: no failure time, each engine
+        assert len(run["failed_at"]) == 3 and np.isnan(run["failed_at"]).all()
 
 
 def _descendants(pid: int) -> list[int]:

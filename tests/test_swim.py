@@ -1,5 +1,6 @@
 """`fishjax swim`: HDF5 output, plots, restart, preflight and bad input."""
 
+import dataclasses
 import json
 
 import h5py
@@ -12,6 +13,8 @@ from fishjax.swim import run_swim
 from fishjax.analysis import swim_metrics
 
 TINY = dict(cells_per_length=16, box=(2.0, 1.0), snapshot_every=0.05, chunk=0.01)
+#: The same with the multiplier on every node, as the explicit and CG solid updates need.
+TINY_EVERY_NODE = {**TINY, "coupling_stride": (1, 1)}
 
 
 @pytest.mark.slow
@@ -54,7 +57,7 @@ def test_restart_continues_exactly(tmp_path):
 
 
 def test_preflight_rejects_an_unstable_dt():
-    setup = SwimSetup(dt=1e-3, solid_update="explicit", **TINY)    # the elastic limit
+    setup = SwimSetup(dt=1e-3, solid_update="explicit", **TINY_EVERY_NODE)   # the elastic limit
     config, params = build(setup)
     with pytest.raises(ValueError, match=r"^dt = 0.001 is above the estimated stable limit"):
         preflight(setup, config, params)
@@ -74,7 +77,7 @@ def test_implicit_default_dt_and_its_preflight_warnings():
     from fishjax.scene import IMPLICIT_DT_OMEGA, IMPLICIT_REFRESH_TIME, default_dt, refresh_for
 
     for name, update in (("implicit", Implicit), ("implicit-cg", ImplicitCG)):
-        setup = SwimSetup(**TINY, solid_update=name)
+        setup = SwimSetup(**TINY_EVERY_NODE, solid_update=name)
         config, params = build(setup)
         omega = max_frequency(config.mesh, Material(G=1e3, K0=1e4))
         assert isinstance(config.solid_update, update)
@@ -89,7 +92,7 @@ def test_implicit_default_dt_and_its_preflight_warnings():
                           (dict(dt=1e-5, solid_update="implicit-cg"), "no longer damps"),
                           (dict(cg_iterations=3, solid_update="implicit-cg"), "cg_iterations = 3 is below"),
                           (dict(tangent_refresh=400), "tangent_refresh = 400 steps")):
-        setup = SwimSetup(**TINY, **kwargs)
+        setup = SwimSetup(**TINY_EVERY_NODE, **kwargs)
         with pytest.warns(UserWarning, match=match):
             preflight(setup, *build(setup))
 
@@ -271,7 +274,7 @@ def test_cli_demo_bad_size_is_a_clear_error(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("name", ["seed_thin.toml", "seed_calibrated.toml",
-                                  "seed_calibrated_converged.toml"])
+                                  "seed_calibrated_converged.toml", "h005.toml"])
 def test_benchmark_configs_are_valid_scenes_the_preflight_accepts_without_advice(name):
     """The named bodies of benchmarks/configs (docs/free_swimming.md) parse as `fishjax swim
     --config` files, build, and pass the preflight with no warning (cells across h, dt)."""
@@ -292,3 +295,38 @@ def test_benchmark_configs_are_valid_scenes_the_preflight_accepts_without_advice
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         preflight(setup, config, params)
+
+
+def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
+    """SwimSetup's defaults are the body and discretisation of
+    benchmarks/configs/seed_calibrated_converged.toml (h = 0.025, bilinear, stride 2 x 2,
+    h_E = 1/192; its dt is the default's within 15%), which the preflight accepts without
+    advice; benchmarks/configs/h005.toml is fishjax.scene.H005, a valid setting of both
+    `fishjax swim` and `fishjax optimize`; a run file written before coupling_stride
+    existed comes back coupled at every node, as it ran."""
+    import os
+    import tomllib
+    import warnings
+
+    from fishjax.scene import H005, setup_from_dict
+    from fishjax.tracking import tracking_setup
+
+    folder = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "configs")
+    with open(os.path.join(folder, "seed_calibrated_converged.toml"), "rb") as f:
+        converged = tomllib.load(f)
+    default = SwimSetup()
+    for key in ("thickness", "cells_per_length", "kernel", "coupling_stride", "re", "G", "K0",
+                "alpha0", "period", "delta"):
+        want = converged[key]
+        assert getattr(default, key) == (tuple(want) if isinstance(want, list) else want), key
+    config, params = build(default)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        preflight(default, config, params)
+    assert float(params.dt) == pytest.approx(converged["dt"], rel=0.15)
+    with open(os.path.join(folder, "h005.toml"), "rb") as f:
+        h005 = tomllib.load(f)
+    assert setup_from_dict(h005) == SwimSetup(**H005)
+    assert tracking_setup("study", **h005)["thickness"] == 0.05
+    old = {k: v for k, v in dataclasses.asdict(SwimSetup(**H005)).items() if k != "coupling_stride"}
+    assert setup_from_dict(old) == SwimSetup(**H005)
