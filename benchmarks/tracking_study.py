@@ -6,6 +6,8 @@ reduced scale, resumable.
     python benchmarks/tracking_study.py --only straight-v0.1 re250
     python benchmarks/tracking_study.py --table               # only redo the report
     python benchmarks/tracking_study.py --regrid calibrated-v0.1  # its front at the converged setting
+    python benchmarks/tracking_study.py --replay calibrated-v0.1 0  # generation 0 again, as it ran
+    python benchmarks/tracking_study.py --replay calibrated-v0.1 0 --alone 7 --around 31.46
 
 Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
 Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
@@ -243,6 +245,57 @@ def regrid(name: str, preset: str, count: int) -> dict:
     return rec
 
 
+def replay(name: str, preset: str, generation: int, alone: int | None = None,
+           around: float = 0.0) -> dict:
+    """Re-evaluate one logged generation of a scene as it ran (its stored settings, its
+    batches) in this process: whether its objectives and flags come back bit for bit, and
+    when each flagged genome fails (the log may predate ``failed_at``). With `alone`, only
+    that genome, unbatched, with what the health check watches at every control interval
+    (``make_tracking_rollout(health=True)``): its extremes over the run and within 1.5 of
+    time `around`. Appends to ``results/tracking_replay.json``."""
+    import h5py
+    import jax.numpy as jnp
+
+    from fishjax.evaluation import batches, local_evaluator
+    from fishjax.population import make_tracking_rollout
+    from fishjax.runner import jit_rollout
+    from fishjax.tracking import tracking_scene
+
+    path = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
+    cfg = run_setup(path)
+    with h5py.File(path, "r") as f:
+        X, F0, flags0 = f["X"][generation], f["F"][generation], f["flags"][generation]
+    rec = {"scene": name, "file": os.path.relpath(path, HERE), "generation": generation,
+           "flags_logged": flags0.tolist()}
+    t0 = time.time()
+    if alone is None:
+        evaluate = local_evaluator(cfg)
+        F, flags, when = (np.concatenate(a)
+                          for a in zip(*map(evaluate.run_batch, batches(X, cfg["batch"]))))
+        rec.update(batch=cfg["batch"], dt=evaluate.dt, flags=flags.tolist(),
+                   failed_at=[None if np.isnan(w) else float(w) for w in when],
+                   same_bits=bool(np.array_equal(F, F0)), F=F.tolist())
+    else:
+        scene, dt = tracking_scene(cfg)
+        dtype = jnp.dtype(cfg["dtype"])
+        args = [jnp.asarray(v, dtype) for v in (X[alone], cfg["re"], dt, cfg["G"], cfg["K0"])]
+        F, seen, status = jit_rollout(make_tracking_rollout(scene, health=True))(*args)
+        seen = {k: np.asarray(v, float) for k, v in seen.items()
+                if k in ("j_min", "cfl", "solve_residual")}
+        t = (np.arange(scene.n_control) + 1) * cfg["dt_c"]
+        near = np.abs(t - around) <= 1.5
+        rec.update(alone=alone, dt=dt, flags=[int(status.code)], F=np.asarray(F).tolist(),
+                   run={k: [float(v.min()), float(v.max())] for k, v in seen.items()},
+                   around=around,
+                   near={k: [float(v[near].min()), float(v[near].max())] for k, v in seen.items()})
+    rec["wall_s"] = time.time() - t0
+    out = os.path.join(HERE, "results", "tracking_replay.json")
+    recs = json.load(open(out)) if os.path.exists(out) else []
+    json.dump(recs + [rec], open(out, "w"), indent=1)
+    print(json.dumps(rec), flush=True)
+    return rec
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="study")
@@ -251,6 +304,12 @@ def main():
     ap.add_argument("--regrid", metavar="SCENE", choices=sorted(SCENES),
                     help="re-evaluate that scene's front at the converged setting (REGRID)")
     ap.add_argument("--count", type=int, default=4, help="front members --regrid evaluates")
+    ap.add_argument("--replay", nargs=2, metavar=("SCENE", "GENERATION"),
+                    help="re-evaluate a logged generation as it ran: same bits? when do its "
+                         "flagged genomes fail?")
+    ap.add_argument("--alone", type=int, help="--replay only this genome, unbatched, watched")
+    ap.add_argument("--around", type=float, default=0.0,
+                    help="--alone: also the extremes within 1.5 of this time")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
                     help="optimisation settings for every scene, e.g. pop_size=8 n_gen=3")
     args = ap.parse_args()
@@ -260,6 +319,9 @@ def main():
         overrides[k] = json.loads(v)
     if args.regrid:
         regrid(args.regrid, args.preset, args.count)
+        return
+    if args.replay:
+        replay(args.replay[0], args.preset, int(args.replay[1]), args.alone, args.around)
         return
     if not args.table:
         for name in args.only or SCENES:

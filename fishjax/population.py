@@ -25,7 +25,8 @@ import jax.numpy as jnp
 
 from .controller import ControllerConfig, Gains, control_update, init_controller
 from .target import Sinusoidal, Straight
-from .coupling import SwimmerConfig, SwimParams, init_swim_state, make_swim_step, swim_check
+from .coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step, observe,
+                       swim_check)
 from .grid import _require
 from .material import Material
 from .runner import Status, rollout
@@ -64,7 +65,8 @@ class TrackingScene(eqx.Module):
         return max(1, int(round(self.t_end / self.controller.dt_c)))
 
 
-def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None):
+def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
+                          health: bool = False):
     """``run(genome (6,), re, dt, G, K0) -> (objectives (3,), diagnostics, status)``.
 
     Pure and vmappable over every argument; ``dt`` must equal
@@ -74,6 +76,11 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None):
     evaluation or on forward mode; :func:`scan_checkpointed`): ``None``, every step's
     residuals; ``1``, the state at each control interval; ``K > 1``, the state every K
     intervals, and those of one segment while it is differentiated.
+
+    `health`: also record, at the end of every control interval, what the health check
+    looks at (diagnostics ``j_min``, the smallest element Jacobian; ``cfl``; and
+    ``solve_residual``, the largest relative residual of the solid solve so far; each
+    (n_control,)); absent from the compiled rollout when False.
     """
     if checkpoint is not None:
         _require(isinstance(checkpoint, int) and checkpoint >= 1, "checkpoint",
@@ -82,6 +89,7 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None):
     mesh = cfg.mesh
     step = make_swim_step(cfg)
     check = swim_check(cfg)
+    watch = observe(cfg) if health else None
     w = ctrl.window
 
     def run(genome, re, dt, G, K0):
@@ -109,12 +117,14 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None):
             filled = jnp.minimum(k + 1, w)
             avg = jnp.sum(ubuf, 0) / filled
             d = d + jnp.linalg.norm(avg) * ctrl.dt_c
-            return (s, cs, st, ubuf, d), (com, xt, al, ar)
+            seen = {} if watch is None else {k: v for k, v in watch(s, p).items()
+                                             if k in ("j_min", "cfl", "solve_residual")}
+            return (s, cs, st, ubuf, d), (com, xt, al, ar, seen)
 
         zero = jnp.zeros((), state.x.dtype)
         carry0 = (state, init_controller(ctrl, state.x.dtype), Status.healthy(),
                   jnp.zeros((w, 2), state.x.dtype), zero)
-        (s, cs, st, _, d), (com, xt, al, ar) = scan_checkpointed(
+        (s, cs, st, _, d), (com, xt, al, ar, seen) = scan_checkpointed(
             interval, carry0, scene.n_control, checkpoint)
         t_end = scene.n_control * ctrl.dt_c
         obj = jnp.stack([(cs.abs_e1 + cs.abs_e2) / t_end,
@@ -122,7 +132,7 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None):
                          s.acc.strain / t_end])
         obj = jnp.where(st.failed | ~jnp.all(jnp.isfinite(obj)), PENALTY, obj)
         diag = {"com": com, "target": xt, "alpha_l": al, "alpha_r": ar, "path_length": d,
-                "work": s.acc.work_fluid, "work_body": s.acc.work}
+                "work": s.acc.work_fluid, "work_body": s.acc.work, **seen}
         return obj, diag, st
 
     return run

@@ -54,6 +54,13 @@ def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
     single = jax.jit(run)(genomes[0], jnp.asarray(500.0), jnp.asarray(DT), jnp.asarray(1e3),
                           jnp.asarray(1e4))[0]
     np.testing.assert_allclose(obj[0], single, rtol=1e-10)
+    # watching the health check's quantities changes nothing and sees a healthy body
+    watched, seen, _ = jax.jit(make_tracking_rollout(scene, health=True))(
+        genomes[0], jnp.asarray(500.0), jnp.asarray(DT), jnp.asarray(1e3), jnp.asarray(1e4))
+    np.testing.assert_array_equal(watched, single)
+    assert seen["j_min"].shape == seen["cfl"].shape == (scene.n_control,)
+    assert 0.5 < float(seen["j_min"].min()) <= 1.0 + 1e-6 and 0 < float(seen["cfl"].max()) < 0.5
+    assert 0 <= float(seen["solve_residual"][-1]) < 1e-3
     np.testing.assert_allclose(obj2[1], obj[0], rtol=1e-10)
     # objectives: a positive tracking error about the 1 L start offset, positive energy
     assert 0.8 < float(obj[0, 0]) < 1.6 and float(obj[0, 2]) > 0
