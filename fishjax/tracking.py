@@ -16,7 +16,7 @@ from .controller import ControllerConfig
 from .grid import _require
 from .params import check_known, check_number
 from .population import TrackingScene
-from .scene import H005, SwimSetup, build, preflight
+from .scene import BEFORE_FIELD, H005, SwimSetup, build, preflight
 from .target import TARGETS, target_from_config
 
 
@@ -43,7 +43,7 @@ H005_RUN = {**H005, "alpha_max": 0.25, "target_speed": 0.2}
 #: The values settings added after a run file was written had before they existed, so
 #: that :func:`run_setup` gives an older file the run it made (the reduced study's files
 #: predate `thickness` and `coupling_stride`: they ran the h = 0.05 body at every node).
-BEFORE_SETTING = {"thickness": 0.05, "coupling_stride": [1, 1]}
+BEFORE_SETTING = {**BEFORE_FIELD, "thickness": 0.05}
 
 
 def tracking_setup(preset: str = "quick", **overrides) -> dict:
