@@ -20,7 +20,7 @@ converged setting (``converged-v0.1``: bilinear at 1/192, about 2 hours a genera
 cores). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
 gains, the population evaluated by one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
-interrupted resumes from its last complete generation. The report (``docs/tracking_study.md``
+interrupted resumes where it stopped (the log keeps each finished batch). The report (``docs/tracking_study.md``
 table, ``benchmarks/results/tracking_study.json``) checks the seed's claims S10-S13 of
 docs/validation.md (the seed's claims) on each scene's non-dominated set, with the scale stated.
 """
@@ -60,10 +60,11 @@ SCENES["seed-speed"] = {**H005_RUN, "target_speed": 0.2}     # straight, v = 0.2
 #: target, unscaled: its production grid, alpha_max = 0.2 (its speed peaks there), t = 40.
 with open(os.path.join(HERE, "configs", "seed_calibrated_tracking.toml"), "rb") as _f:
     SCENES["calibrated-v0.1"] = tomllib.load(_f)
-#: The same scene at the presets' converged setting (the ``study`` preset's body and grid:
-#: bilinear, stride 2 x 2, h_E = 1/192, default dt, batches of 4), t = 40: about 2 hours
-#: a generation of 8 on two otherwise idle cores (docs/tracking_study.md).
-SCENES["converged-v0.1"] = {"t_end": 40.0}
+#: The same scene at the converged setting (the ``study`` preset's body and grid:
+#: bilinear, stride 2 x 2, h_E = 1/192, default dt), t = 40: about 2 hours a generation of
+#: 8 on two otherwise idle cores (docs/tracking_study.md), so each genome is its own batch:
+#: the log keeps every finished batch, and a stop loses at most the genomes in flight.
+SCENES["converged-v0.1"] = {"t_end": 40.0, "batch": 1}
 
 
 def run_scene(name: str, preset: str, overrides: dict) -> str:

@@ -9,8 +9,9 @@ batch sharded over the devices: :func:`population_sharding`) or the workers of a
 core on this machine (what :func:`make_population_evaluator` starts on a CPU host), or any
 cluster given its scheduler's address. Because every engine runs the same batches, the
 objectives are the same bits on every engine and any number of workers (same backend and
-dtype). ``done(n)``, when given, is called as each batch finishes with its number of genomes
-(the progress bar of :func:`fishjax.optimize.optimize`). After each call,
+dtype). ``done(batch)``, when given, is called with a :class:`Batch` as each batch finishes
+(:func:`fishjax.optimize.optimize` logs it at once, so that an interrupted generation keeps
+its finished batches, and counts it on its progress bar). After each call,
 ``evaluate.last_failed_at`` (N,) says when each genome's rollout failed: the time at the end
 of the control interval in which its health check first failed (NaN where it did not).
 """
@@ -20,11 +21,25 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from typing import NamedTuple
 
 import numpy as np
 
 from .controller import check_gains
 from .tracking import tracking_scene
+
+
+class Batch(NamedTuple):
+    """One finished batch, as an evaluator reports it to ``done``: ``rows`` (n,) the indices
+    of its genomes in the evaluated ``X``, ``F`` (n, 3), ``flags`` (n,), ``failed_at`` (n,)
+    (when each rollout failed, NaN where it did not) and ``worker``, the Dask worker that ran
+    it (None in this process)."""
+
+    rows: np.ndarray
+    F: np.ndarray
+    flags: np.ndarray
+    failed_at: np.ndarray
+    worker: str | None = None
 
 
 def check_genomes(X) -> None:
@@ -80,11 +95,12 @@ def local_evaluator(cfg: dict):
 
     def evaluate(X, done=None):
         check_genomes(X)
-        out = []
+        out, start = [], 0
         for B in batches(X, cfg["batch"]):
             out.append(run_batch(B))
             if done is not None:
-                done(len(B))
+                done(Batch(np.arange(start, start + len(B)), *out[-1]))
+            start += len(B)
         F, flags, evaluate.last_failed_at = (np.concatenate(a) for a in zip(*out))
         return F, flags
 
@@ -177,7 +193,8 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
     reassignment); one that raises is retried ``retries`` times; a batch that still fails,
     or is not done ``timeout`` seconds after the call began, is flagged
     (:data:`fishjax.runner.WORKER`, objectives :data:`~fishjax.population.PENALTY`) and the
-    other batches keep their results. ``evaluate.last_workers`` names the worker that
+    other batches keep their results. ``done`` hears of the batches a worker finished, in
+    the order they finish; a flagged batch is not reported (it is in the returned flags). ``evaluate.last_workers`` names the worker that
     evaluated each genome of the last call (or why none did); the run log keeps it
     (:class:`fishjax.optimize.RunLog`); ``evaluate.last_compute_s`` is the longest time a
     worker spent inside its evaluator, summed over its batches (the rest of the call's
@@ -199,6 +216,7 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
         if not workers:
             raise RuntimeError("the Dask cluster has no workers")
         parts = batches(X, cfg["batch"])
+        starts = np.cumsum([0] + [len(B) for B in parts])
         owner = [k * len(workers) // len(parts) for k in range(len(parts))]   # contiguous runs
         futures = [client.submit(_batch_on_worker, key, B, workers=[workers[w]],
                                  allow_other_workers=True, retries=retries, pure=False)
@@ -212,8 +230,9 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
                     results[k] = future.result()
                 except Exception as e:  # noqa: BLE001 - a lost batch is flagged, never fatal
                     results[k] = e
+                    continue
                 if done is not None:
-                    done(len(parts[k]))
+                    done(Batch(np.arange(starts[k], starts[k + 1]), *results[k][:4]))
         except TimeoutError:
             pass
         F, flags, failed_at, where, busy = [], [], [], [], {}

@@ -9,10 +9,13 @@ once. A member with a non-zero flag (a diverged simulation) is infeasible (``G =
 Resume: pymoo's algorithm object cannot be pickled here, so a rerun of the same command
 re-creates the algorithm from the same seed and *replays* the logged generations (ask,
 check that the asked genomes equal the logged ones, tell the logged objectives) without
-simulating them, then goes on. A generation is logged only after its evaluation is
-complete, so a run killed at any moment loses at most the generation in progress and
-repeats none that finished. A log whose configuration or genomes do not match raises
-``ValueError`` and is never overwritten.
+simulating them, then goes on. A generation counts once its evaluation is complete; until
+then each batch an evaluator reports finished (:class:`fishjax.evaluation.Batch`) is kept
+in the file's ``partial`` group, and the resumed run evaluates only the batches that are
+not there. A run killed at any moment so loses at most the batches in flight and repeats
+none that finished, and its objectives are those of an uninterrupted run, bit for bit
+(the remaining batches are cut as they were). A log whose configuration or genomes do not
+match raises ``ValueError`` and is never overwritten.
 """
 
 from __future__ import annotations
@@ -104,7 +107,9 @@ class RunLog:
     datasets ``X`` (gen, pop, 6), ``F`` (gen, pop, 3), ``flags`` (gen, pop), ``seconds``
     (gen,), and from the evaluators that give them ``failed_at`` and ``worker`` (gen, pop),
     each one generation per chunk and labelled (:data:`RUN_DATASETS`: dimension
-    names, ``units``, ``description``, ``columns``).
+    names, ``units``, ``description``, ``columns``). A generation being evaluated keeps its
+    finished batches in the subgroup ``partial`` (:meth:`save_batch`, :meth:`partial`),
+    removed once the generation is logged.
 
     `group`: keep the log in this group of the file instead of its root (a refinement in a
     run file, :func:`fishjax.gradients.refine`), created when missing; `jacobian`: log
@@ -167,6 +172,59 @@ class RunLog:
             n = int(node.attrs["complete"])
             return [tuple(node[name][k] for name in self.names) for k in range(n)]
 
+    def partial(self, X):
+        """The finished batches of the generation being evaluated, ``X`` (pop, 6) its
+        genomes: a dict of ``finished`` (pop,) bool and, where finished, ``F``, ``flags``,
+        ``failed_at``, ``worker`` (None for a batch of this process), with ``seconds`` spent
+        on them; nothing finished when no interrupted evaluation of this generation is
+        kept. Refuses (``ValueError``) a kept one whose genomes are not `X`."""
+        out = {"finished": np.zeros(self.pop, bool), "F": np.full((self.pop, 3), np.nan),
+               "flags": np.zeros(self.pop, np.int32), "failed_at": np.full(self.pop, np.nan),
+               "worker": [None] * self.pop, "seconds": 0.0}
+        with h5py.File(self.path, "r") as f:
+            node = f[self.group]
+            part = node.get("partial")
+            if part is None or int(part.attrs["generation"]) != int(node.attrs["complete"]):
+                return out
+            if not np.array_equal(part["X"][...], X):
+                raise ValueError(f"{self.path}: the interrupted generation "
+                                 f"{int(node.attrs['complete'])} does not replay (pymoo version "
+                                 f"or settings changed); the file was left untouched")
+            out.update(finished=part["finished"][...], F=part["F"][...],
+                       flags=part["flags"][...], failed_at=part["failed_at"][...],
+                       worker=[w.decode() or None for w in part["worker"][...]],
+                       seconds=float(part.attrs["seconds"]))
+        return out
+
+    def save_batch(self, X, rows, F, flags, failed_at, worker, seconds):
+        """Keep one finished batch (genomes ``X[rows]``) of the generation being evaluated,
+        `seconds` its evaluation's wall time so far."""
+        with h5py.File(self.path, "a") as f:
+            node = f[self.group]
+            gen = int(node.attrs["complete"])
+            part = node.get("partial")
+            if part is not None and int(part.attrs["generation"]) != gen:
+                del node["partial"]             # left by a generation logged since
+                part = None
+            if part is None:
+                part = node.create_group("partial")
+                part["X"] = X
+                part.create_dataset("F", data=np.full((self.pop, 3), np.nan))
+                part.create_dataset("flags", data=np.zeros(self.pop, np.int32))
+                part.create_dataset("failed_at", data=np.full(self.pop, np.nan))
+                part.create_dataset("worker", shape=(self.pop,), dtype=h5py.string_dtype())
+                part.create_dataset("finished", data=np.zeros(self.pop, bool))
+                part.attrs["generation"] = gen
+            rows = np.asarray(rows)
+            part["F"][rows] = F
+            part["flags"][rows] = flags
+            part["failed_at"][rows] = failed_at
+            part["worker"][rows] = [worker or ""] * len(rows)
+            f.flush()
+            part["finished"][rows] = True       # last: a batch counts once fully written
+            part.attrs["seconds"] = seconds
+            f.flush()
+
     def append(self, X, F, flags, seconds, J=None, workers=None, failed_at=None):
         """Log one generation; `workers`: the worker of each genome (a ``worker`` dataset
         of strings), `failed_at`: when each genome's rollout failed (``failed_at``, NaN
@@ -193,6 +251,8 @@ class RunLog:
             f.flush()
             node.attrs["complete"] = n + 1      # last: a generation counts once fully written
             f.flush()
+            if "partial" in node:
+                del node["partial"]
 
 
 def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int = 0,
@@ -205,8 +265,10 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
     - `evaluate(X)`: genomes (pop_size, 6) -> objectives (pop_size, 3) and int flags
       (pop_size,) (0 = healthy). Always called with exactly ``pop_size`` rows. An evaluator
       with a ``done`` parameter (every one of :mod:`fishjax.evaluation`) is called as
-      ``evaluate(X, done=callback)`` and reports each finished batch's genomes, so that the
-      progress bar counts genomes as the workers finish them. An evaluator's
+      ``evaluate(X, done=callback)`` and reports each finished batch
+      (:class:`fishjax.evaluation.Batch`): the batch is logged at once (a resumed run
+      evaluates only the rest of its generation, as ``evaluate(X[rows])``) and counted on
+      the progress bar. An evaluator's
       ``last_failed_at`` (when each genome's rollout failed) and ``last_workers``, where it
       has them, are logged beside the flags.
     - `out`: the HDF5 run file (created, or resumed when it exists).
@@ -254,11 +316,30 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
         X = pop.get("X")
         n = X.shape[0]
         Xp = np.concatenate([X, np.repeat(X[-1:], pop_size - n, 0)]) if n < pop_size else X
-        t0 = time.time()
-        F, flags = evaluate(Xp, done=bar.update) if streams else evaluate(Xp)
-        F, flags = np.asarray(F, float), np.asarray(flags, np.int32)
-        log.append(Xp, F, flags, time.time() - t0, workers=getattr(evaluate, "last_workers", None),
-                   failed_at=getattr(evaluate, "last_failed_at", None))
+        kept = log.partial(Xp)
+        todo = np.flatnonzero(~kept["finished"])
+        bar.update(pop_size - len(todo))
+        t0 = time.time() - kept["seconds"]
+
+        def report(batch):
+            rows = todo[batch.rows]
+            log.save_batch(Xp, rows, batch.F, batch.flags, batch.failed_at, batch.worker,
+                           time.time() - t0)
+            bar.update(len(rows))
+
+        F, flags, when, workers = kept["F"], kept["flags"], kept["failed_at"], kept["worker"]
+        timed = len(todo) < pop_size        # the kept batches came with their failure times
+        if len(todo):
+            F[todo], flags[todo] = (evaluate(Xp[todo], done=report) if streams
+                                    else evaluate(Xp[todo]))
+            if getattr(evaluate, "last_failed_at", None) is not None:
+                when[todo], timed = evaluate.last_failed_at, True
+            for k, w in zip(todo, getattr(evaluate, "last_workers", None) or ()):
+                workers[k] = w
+        named = any(w is not None for w in workers)     # "": evaluated in this process
+        log.append(Xp, F, flags, time.time() - t0,
+                   workers=[w or "" for w in workers] if named else None,
+                   failed_at=when if timed else None)
         tell(pop, F[:n], flags)
         gen += 1
         bar.update(gen * pop_size - bar.n)      # exact at each generation's end

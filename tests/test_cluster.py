@@ -48,7 +48,11 @@ def test_batches_per_worker_give_the_local_objectives_and_survive_a_killed_worke
     reported = []
     F, flags = ev(X, done=reported.append)
     np.testing.assert_array_equal(F, local_evaluator(cfg)(X)[0])
-    assert list(flags) == [0, 0, 0, 0] and reported == [2, 2]
+    assert list(flags) == [0, 0, 0, 0] and len(reported) == 2
+    for batch in reported:                                   # each batch as it finished
+        np.testing.assert_array_equal(batch.F, F[batch.rows])
+        assert batch.worker == ev.last_workers[batch.rows[0]] and len(batch.rows) == 2
+    assert sorted(np.concatenate([b.rows for b in reported])) == [0, 1, 2, 3]
     assert len(set(ev.last_workers[:2])) == 1 and len(set(ev.last_workers)) == 2
 
     cfg2 = tracking_setup("quick", **{**CFG, "t_end": 0.06})   # a new program to compile

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from fishjax.cli import main
+from fishjax.evaluation import Batch, batches
 from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, load_failures, optimize
 
 LO, HI = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
@@ -76,6 +77,57 @@ def test_the_run_file_keeps_when_each_failed_genome_failed(tmp_path):
     listed = load_failures(out)                    # what `fishjax report` prints of them
     assert len(listed) == flags.sum() and listed[0]["reason"] == "non-finite value"
     assert all(d["t"] == 10.0 * X[d["generation"], d["genome"], 0] for d in listed)
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_an_interrupted_generation_keeps_its_finished_batches(tmp_path):
+    """An evaluator that reports its batches (of 3 genomes; 14 a generation, so the last
+    batch holds 2; members whose first gain is above 0.35 fail) is stopped after the second batch of generation 2: the file keeps the
+    two generations and those two batches, the resumed run evaluates only the other 8
+    genomes (cut into the same batches), and the log is the uninterrupted run's, bit for
+    bit, failure times included."""
+    calls = []
+
+    def streaming(X, done=None):
+        X = np.asarray(X)
+        calls.append(X)
+        F, _ = surrogate(X)
+        flags = (X[:, 0] > 0.35).astype(np.int32)             # as in the test above
+        F, when = np.where(flags[:, None] != 0, 1e6, F), np.where(flags != 0, 10.0 * X[:, 0], np.nan)
+        start = 0
+        for B in batches(X, 3):
+            rows = np.arange(start, start + len(B))
+            done(Batch(rows, F[rows], flags[rows], when[rows]))
+            start += len(B)
+            if len(calls) == 3 and streaming.stop_after == start:     # in generation 2
+                raise Interrupt
+        streaming.last_failed_at = when
+        return F, flags
+
+    out, ref = str(tmp_path / "run.h5"), str(tmp_path / "ref.h5")
+    streaming.stop_after = None
+    optimize(streaming, ref, pop_size=14, n_gen=4, seed=2, progress=False)
+    calls.clear()
+    streaming.stop_after = 6
+    with pytest.raises(Interrupt):
+        optimize(streaming, out, pop_size=14, n_gen=4, seed=2, progress=False)
+    with h5py.File(out) as f:
+        assert f.attrs["complete"] == 2 and f["partial"].attrs["generation"] == 2
+        np.testing.assert_array_equal(f["partial/finished"][...], np.arange(14) < 6)
+    interrupted = calls[-1]
+    streaming.stop_after = None
+    calls.clear()
+    optimize(streaming, out, pop_size=14, n_gen=4, seed=2, progress=False)
+    assert [len(X) for X in calls] == [8, 14]             # the rest of generation 2, then 3
+    np.testing.assert_array_equal(calls[0], interrupted[6:])
+    with h5py.File(out) as a, h5py.File(ref) as b:
+        assert a.attrs["complete"] == b.attrs["complete"] == 4 and "partial" not in a
+        for name in ("X", "F", "flags", "failed_at"):
+            np.testing.assert_array_equal(a[name][...], b[name][...])
+        assert np.isfinite(a["failed_at"][...]).any()
 
 
 SCRIPT = textwrap.dedent("""
