@@ -4,6 +4,7 @@
     python benchmarks/fsi.py profile     # where the slab's error sits: docs/img/slab_error.png
     python benchmarks/fsi.py cfd2        # Turek & Hron's rigid CFD2 test (resumable)
     python benchmarks/fsi.py cfd3        # Turek & Hron's rigid CFD3 test (resumable)
+    python benchmarks/fsi.py cfd3-threshold  # CFD3's channel: where its wake starts to shed
     python benchmarks/fsi.py fringe      # the channel's loads against the inflow fringe's rate
     python benchmarks/fsi.py fsi3        # Turek & Hron's FSI3 test (resumable)
     python benchmarks/fsi.py fsi2        # Turek & Hron's FSI2 test (resumable)
@@ -29,6 +30,13 @@ drag and lift against Turek & Hron's 136.7 and 10.53 N/m.
 **cfd3**: ``fishjax validate turek-hron-cfd3`` (Re = 200, the flow that drives FSI3's bar)
 at :data:`CFD3_CELLS` cells per diameter, both kernels, t = 20 s: drag mean, lift mean,
 amplitude and frequency over the last 2 s against the published periodic shedding.
+
+**cfd3-threshold**: ``turek-hron-cfd3`` at the grids, kernels, Reynolds numbers ``re_d``
+(the viscosity changed, the inflow kept) and face retractions of :data:`THRESHOLD_RUNS`,
+t = 20 s: whether and how strongly fishjax's wake behind cylinder and bar sheds, where
+the benchmark's sheds at Re = 200. Stored under ``cfd3_threshold`` in the JSON, the lift
+amplitude's ``drift`` (its change from the window before) telling a growing oscillation
+from a decaying one.
 
 **fringe**: the rigid channel at 20 cells per diameter, bilinear kernel, against the inflow
 fringe's rate (:data:`FRINGE_RATES`): the cylinder alone at Re = 100 (Schafer & Turek's
@@ -74,6 +82,12 @@ CFD3_CELLS = (20, 30)
 #: :data:`~fishjax.validation.channel_cases.CFD3_REFERENCE`'s drag or lift.
 CFD3_METRICS = {"drag_mean": ("drag", 0), "lift_mean": ("lift", 0), "lift_amplitude": ("lift", 1),
                 "lift_frequency": ("lift", 2)}
+#: The ``cfd3-threshold`` runs: (cells per D, kernel, re_d, retraction in cells).
+THRESHOLD_RUNS = ([(20, "bilinear", re, 0.0) for re in (200.0, 210.0, 220.0, 230.0, 240.0, 250.0,
+                                                         300.0)]
+                  + [(30, "bilinear", re, 0.0) for re in (210.0, 220.0)]
+                  + [(20, "peskin4", re, 0.0) for re in (220.0, 250.0)]
+                  + [(cells, "bilinear", 200.0, 1.0 / 3.0) for cells in (20, 30)])
 #: Inflow fringe rates (1/s) of the ``fringe`` sweep.
 FRINGE_RATES = (200.0, 1000.0, 5000.0, 25000.0)
 #: Schafer & Turek (1996), unsteady test 2D-2 (Re = 100): the published ranges of the peak
@@ -200,6 +214,27 @@ def cfd3():
              {m: CFD3_REFERENCE[q][i] for m, (q, i) in CFD3_METRICS.items()}, "bilinear")
 
 
+def cfd3_threshold():
+    """The ``cfd3-threshold`` runs (module docstring); resumes where a killed run stopped."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    from fishjax.validation.channel_cases import turek_hron_cfd3
+
+    records = _load().get("cfd3_threshold", [])
+    done = {(r["cells_per_diameter"], r["kernel"], r["re_d"], r["retraction"]) for r in records}
+    for cells, kernel, re_d, retraction in THRESHOLD_RUNS:
+        if (cells, kernel, re_d, retraction) in done:
+            continue
+        r = turek_hron_cfd3(cells, kernel, re_d=re_d, retraction=retraction)
+        m = r["metrics"]
+        records.append({"cells_per_diameter": cells, "kernel": kernel, "re_d": re_d,
+                        "retraction": retraction, "t_end": r["parameters"]["t_end"],
+                        "dt": r["parameters"]["dt"], "status": m["status"], "wall_s": m["wall_s"],
+                        **{k: m[k] for k in ("lift_amplitude", "lift_frequency", "lift_mean",
+                                             "drag_mean", "drift")}})
+        _save("cfd3_threshold", records)
+        print(json.dumps(records[-1]), flush=True)
+
+
 def fringe():
     """The ``fringe`` sweep (module docstring); resumes where a killed run stopped."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
@@ -317,6 +352,29 @@ def table():
     write_readme_section("fsi-slab", "\n".join(r for r in rows if r))
     write_readme_section("fsi-channel", _channel_table())
     write_readme_section("fsi-fringe", _fringe_table())
+    write_readme_section("fsi-cfd3-threshold", _threshold_table())
+
+
+def _threshold_table():
+    """The ``cfd3-threshold`` runs as a table, the published CFD3 shedding in its header."""
+    from fishjax.validation.channel_cases import CFD3_REFERENCE
+
+    drag, lift = CFD3_REFERENCE["drag"], CFD3_REFERENCE["lift"]
+    rows = [f"Turek & Hron CFD3 (Re = 200): lift amplitude {lift[1]:g} N/m at {lift[2]:g} Hz, "
+            f"drag mean {drag[0]:g} N/m.", "",
+            "| cells per D | kernel | Re | retraction (cells) | lift amplitude (N/m) "
+            "| its change from the window before | lift frequency (Hz) | lift mean (N/m) "
+            "| drag mean (N/m) | status | wall s |", "|---" * 11 + "|"]
+    for r in sorted(_load().get("cfd3_threshold", []),
+                    key=lambda r: (r["retraction"], r["kernel"], r["cells_per_diameter"], r["re_d"])):
+        ok = r["status"] == "ok"
+        num = lambda v, f: format(v, f) if ok else "-"
+        rows.append(f"| {r['cells_per_diameter']} | {r['kernel']} | {r['re_d']:g} "
+                    f"| {r['retraction']:.3g} | {num(r['lift_amplitude'], '.3g')} "
+                    f"| {num(100 * r['drift'], '+.0f')}% | {num(r['lift_frequency'], '.3f')} "
+                    f"| {num(r['lift_mean'], '.3g')} | {num(r['drag_mean'], '.4g')} "
+                    f"| {r['status']} | {r['wall_s']:.0f} |")
+    return "\n".join(rows)
 
 
 def _fringe_table():
@@ -365,7 +423,7 @@ def _channel_table():
 
 
 if __name__ == "__main__":
-    {"slab": slab, "cfd2": cfd2, "cfd3": cfd3, "fringe": fringe, "fsi3": lambda: _fsi("fsi3"),
+    {"slab": slab, "cfd2": cfd2, "cfd3": cfd3, "cfd3-threshold": cfd3_threshold, "fringe": fringe, "fsi3": lambda: _fsi("fsi3"),
      "fsi2": lambda: _fsi("fsi2"), "slab-subset": lambda: slab((2, 1)), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
      "fsi2-subset": lambda: _fsi("fsi2", (2, 2)),
      "fsi3-fringe": lambda: _fsi("fsi3", fringe=5000.0),

@@ -370,6 +370,17 @@ def load_run(path):
     return cfg, X.reshape(-1, 6), F.reshape(-1, 3), flags.reshape(-1)
 
 
+def progress(path) -> str:
+    """Where a run file stands, in words: its complete generations and the genomes of the
+    generation in progress that are kept (:meth:`RunLog.save_batch`)."""
+    with h5py.File(path, "r") as f:
+        n, pop = int(f.attrs["complete"]), f["X"].shape[1]
+        part = f.get("partial")
+        kept = (int(part["finished"][...].sum())
+                if part is not None and int(part.attrs["generation"]) == n else 0)
+    return f"{n} complete generations of {pop} genomes; {kept} of generation {n} kept"
+
+
 def load_failures(path) -> list[dict]:
     """Every flagged genome of a run file's complete generations, in order:
     ``{"generation", "genome", "reason", "t"}``, `t` the time its rollout failed

@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from .optimize import OBJECTIVE_LABELS, load_failures, load_run, non_dominated
+from .optimize import OBJECTIVE_LABELS, load_failures, load_run, non_dominated, progress
 
 
 def still_error(cfg: dict) -> float | None:
@@ -60,6 +60,8 @@ def summarize(path) -> dict:
     seed cuts, *and* not below :func:`still_error`; the second condition keeps the
     seed's cut from discarding a whole front whose errors span a narrow range."""
     cfg, X, F, flags = load_run(path)
+    if not len(flags):
+        raise ValueError(f"it holds no complete generation yet ({progress(path)})")
     ok = flags == 0
     X, F = X[ok], F[ok]
     nd = non_dominated(F)

@@ -232,11 +232,39 @@ def test_channel_cases_check_their_window_and_fringe_before_anything_runs():
 
     for kwargs, name in (({"t_end": 3.0, "window": 2.0}, "t_end, window"),
                          ({"fringe_strength": 0.0}, "fringe_strength"),
-                         ({"cells_per_diameter": 2}, "cells_per_diameter")):
+                         ({"cells_per_diameter": 2}, "cells_per_diameter"),
+                         ({"re_d": 0.0}, "re_d"), ({"retraction": 1.0}, "retraction"),
+                         ({"retraction": -0.1}, "retraction")):
         with pytest.raises(ValueError, match=name):
             turek_hron_cfd3(**kwargs)
     with pytest.raises(ValueError, match="fringe_strength"):
         turek_hron_cfd2(fringe_strength=-1.0)
+
+
+def test_retracted_channel_bodies_cover_the_retracted_geometry():
+    """`retraction` moves every rigid face inward: the obstacle's weights sum to the area
+    of the cylinder of radius r - d with its bar of half-thickness 0.01 - d ending at
+    0.6 - d (up to the lens between circle and bar, below 2e-7 m^2), the wall band loses
+    2 d of its height, and no point lies outside the retracted shapes."""
+    from fishjax.validation.channel_cases import (BAR_END, CHANNEL, CYLINDER_CENTRE,
+                                                  CYLINDER_RADIUS, channel_scene)
+
+    h = 0.1 / 20
+    for d_cells in (0.0, 1.0 / 3.0):
+        d = d_cells * h
+        cfg = channel_scene(20, retraction=d_cells)
+        pts, w, body = cfg.body.points, cfg.body.weights, cfg.body.body_labels
+        inlet = cfg.flow.fringe.inlet
+        r, half = CYLINDER_RADIUS - d, 0.01 - d
+        x0 = CYLINDER_CENTRE[0] + np.sqrt(r**2 - half**2)
+        area = np.pi * r**2 + (BAR_END - d - x0) * 2 * half
+        assert abs(w[body == 0].sum() - area) < 2e-7
+        ob = pts[body == 0] - [inlet + CYLINDER_CENTRE[0], CYLINDER_CENTRE[1]]
+        inside = (np.hypot(*ob.T) <= r) | ((np.abs(ob[:, 1]) <= half)
+                                           & (ob[:, 0] <= BAR_END - d - CYLINDER_CENTRE[0]))
+        assert inside.all()
+        band = cfg.flow.grid.ly - CHANNEL[1] - 2 * d
+        np.testing.assert_allclose(w[body == 1].sum(), band * cfg.flow.grid.lx, rtol=1e-12)
 
 
 def test_turek_hron_fsi_input_is_checked_before_anything_runs():

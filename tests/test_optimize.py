@@ -14,7 +14,7 @@ import pytest
 
 from fishjax.cli import main
 from fishjax.evaluation import Batch, batches
-from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, load_failures, optimize
+from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, load_failures, optimize, progress
 
 LO, HI = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
 
@@ -117,6 +117,7 @@ def test_an_interrupted_generation_keeps_its_finished_batches(tmp_path):
     with h5py.File(out) as f:
         assert f.attrs["complete"] == 2 and f["partial"].attrs["generation"] == 2
         np.testing.assert_array_equal(f["partial/finished"][...], np.arange(14) < 6)
+    assert progress(out) == "2 complete generations of 14 genomes; 6 of generation 2 kept"
     interrupted = calls[-1]
     streaming.stop_after = None
     calls.clear()
@@ -128,6 +129,19 @@ def test_an_interrupted_generation_keeps_its_finished_batches(tmp_path):
         for name in ("X", "F", "flags", "failed_at"):
             np.testing.assert_array_equal(a[name][...], b[name][...])
         assert np.isfinite(a["failed_at"][...]).any()
+
+
+def test_a_report_of_a_run_with_no_complete_generation_says_where_it_stands(tmp_path):
+    from fishjax.optimize import RunLog
+    from fishjax.report import summarize
+
+    out = str(tmp_path / "run.h5")
+    log = RunLog(out, {"scene": "x"}, pop_size=4)
+    X = np.full((4, 6), 0.01)
+    log.save_batch(X, np.arange(2), np.ones((2, 3)), np.zeros(2), np.full(2, np.nan), None, 5.0)
+    with pytest.raises(ValueError, match="no complete generation yet .0 complete generations "
+                                         "of 4 genomes; 2 of generation 0 kept"):
+        summarize(out)
 
 
 SCRIPT = textwrap.dedent("""

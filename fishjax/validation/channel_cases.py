@@ -54,18 +54,25 @@ CFD3_REFERENCE = {"mean_velocity": 2.0, "drag": (439.45, 5.6183, 4.3956),
                   "lift": (-11.893, 437.81, 4.3956)}
 
 
-def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True):
+def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
+                    retraction: float = 0.0):
     """The cylinder and the bar behind it as one cloud ``(points, dV)``: the disk on rings
     (:func:`~fishjax.rigid.disk_points`), the bar as a cell-centred grid from where it
     leaves the circle to ``x = 0.6``; the weights sum to the union's area up to the thin
     lens between the circle and the bar's flat end (below 2e-7 m^2). ``bar=False``: the
-    cylinder alone (Schafer & Turek's 1996 channel, there 2.2 long)."""
-    (cx, cy), r, half = CYLINDER_CENTRE, CYLINDER_RADIUS, 0.5 * BAR_THICKNESS
+    cylinder alone (Schafer & Turek's 1996 channel, there 2.2 long). `retraction` (m):
+    every face moved inward by it (radius and bar half-thickness less it, the bar's end at
+    ``0.6 - retraction``), the correction for a kernel that widens the body by as much."""
+    _require(0 <= retraction < 0.25 * BAR_THICKNESS, "retraction",
+             f">= 0 and below a quarter of the bar's thickness ({0.25 * BAR_THICKNESS} m)",
+             retraction)
+    (cx, cy) = CYLINDER_CENTRE
+    r, half = CYLINDER_RADIUS - retraction, 0.5 * BAR_THICKNESS - retraction
     disk = disk_points(r, spacing, centre=(cx, cy))
     if not bar:
         return disk[0] + np.asarray(offset), disk[1]
-    bar = rectangle_points((cx + np.sqrt(r**2 - half**2), cy - half), (BAR_END, cy + half),
-                           spacing)
+    bar = rectangle_points((cx + np.sqrt(r**2 - half**2), cy - half),
+                           (BAR_END - retraction, cy + half), spacing)
     pts = np.concatenate([disk[0], bar[0]]) + np.asarray(offset)
     return pts, np.concatenate([disk[1], bar[1]])
 
@@ -89,12 +96,12 @@ _RIGID_OPTIONS = {
 
 def channel_box(cells_per_diameter: int, mean_velocity: float, ramp_time: float = 2.0,
                 inlet: float = 0.1, outflow_ramp: float = 0.5, wall_cells: int = 5,
-                strength: float = FRINGE_STRENGTH):
+                strength: float = FRINGE_STRENGTH, retraction: float = 0.0):
     """The box of the Turek-Hron scenes at ``h = 0.1 / cells_per_diameter``: ``(grid,
     fringe, walls, h)`` with the channel from ``x = inlet``, the
     :class:`~fishjax.fluid.InflowFringe` of rate `strength` (1/s) ahead of it and behind
     it, and the wall band ``(points, dV)`` of cell-centred points about ``h`` apart above
-    ``y = 0.41``."""
+    ``y = 0.41``, its two faces moved into the band by `retraction` cells (``h`` each)."""
     _require(isinstance(cells_per_diameter, int) and cells_per_diameter >= 4,
              "cells_per_diameter", "an integer >= 4", cells_per_diameter)
     _require(wall_cells >= 2, "wall_cells", ">= 2", wall_cells)
@@ -108,29 +115,38 @@ def channel_box(cells_per_diameter: int, mean_velocity: float, ramp_time: float 
                                 ramp_length=grid.lx - inlet - length, channel=(0.0, height),
                                 mean_velocity=mean_velocity, ramp_time=ramp_time,
                                 strength=strength)
-    return grid, fringe, rectangle_points((0.0, height), (grid.lx, grid.ly), h), h
+    band = rectangle_points((0.0, height + retraction * h), (grid.lx, grid.ly - retraction * h), h)
+    return grid, fringe, band, h
 
 
 def channel_scene(cells_per_diameter: int = 20, kernel: str = "bilinear",
-                  mean_velocity: float = 1.0, bar: bool = True, **box) -> RigidConfig:
+                  mean_velocity: float = 1.0, bar: bool = True, retraction: float = 0.0,
+                  **box) -> RigidConfig:
     """The rigid Turek-Hron scene (module docstring): cylinder and bar (or, ``bar=False``,
     the cylinder alone) as body 0, the walls as body 1, Lagrangian points about ``h``
-    apart; `box`: :func:`channel_box`'s options."""
-    grid, fringe, walls, h = channel_box(cells_per_diameter, mean_velocity, **box)
-    body = PointCloud.join(obstacle_points(h, offset=(fringe.inlet, 0.0), bar=bar), walls)
+    apart, every face moved into its body by `retraction` in units of ``h``; `box`:
+    :func:`channel_box`'s options."""
+    grid, fringe, walls, h = channel_box(cells_per_diameter, mean_velocity,
+                                         retraction=retraction, **box)
+    most = 0.25 * BAR_THICKNESS / h
+    _require(0 <= retraction < most, "retraction",
+             f">= 0 and below a quarter of the bar's thickness ({most:g} cells here)", retraction)
+    body = PointCloud.join(obstacle_points(h, offset=(fringe.inlet, 0.0), bar=bar,
+                                           retraction=retraction * h), walls)
     return RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                        body=body, kernel=kernel_from_name(kernel))
 
 
 def run_channel(config: RigidConfig, t_end: float, cfl: float = 0.25, sample_every: float = 0.01,
-                dtype: str = "float32"):
-    """Start from rest and run to `t_end` with ``dt = cfl h / (1.5 U)``; returns ``(times,
-    forces (T, 2) on the obstacle in N/m, status, dt, wall_s)``."""
+                dtype: str = "float32", viscosity: float = VISCOSITY):
+    """Start from rest and run to `t_end` with ``dt = cfl h / (1.5 U)`` at kinematic
+    `viscosity` (m^2/s); returns ``(times, forces (T, 2) on the obstacle in N/m, status,
+    dt, wall_s)``."""
     grid, fringe = config.flow.grid, config.flow.fringe
     dt = cfl * min(grid.hx, grid.hy) / (1.5 * fringe.mean_velocity)
     every = max(1, int(round(sample_every / dt)))
     n_chunks = int(round(t_end / (every * dt)))
-    params = RigidParams(re=jnp.asarray(1.0 / VISCOSITY), dt=jnp.asarray(dt), velocity=jnp.zeros(2))
+    params = RigidParams(re=jnp.asarray(1.0 / viscosity), dt=jnp.asarray(dt), velocity=jnp.zeros(2))
     state = init_rigid_state(config, params, dtype=dtype)
     check = flow_check(grid, cfl_max=1.0)
     obs = lambda s, p: FLUID_DENSITY * body_loads(config, s)[0][0]
@@ -189,20 +205,29 @@ def oscillation(t, y):
 @case("turek-hron-cfd3", "Turek & Hron's rigid channel test CFD3 (Re = 200, periodic "
       "shedding): mean, amplitude and frequency of drag and lift on the cylinder with its "
       "bar, the flow that drives FSI3's bar",
-      {**_RIGID_OPTIONS, "window": (float, "statistics over the last this many s")})
+      {**_RIGID_OPTIONS, "window": (float, "statistics over the last this many s"),
+       "re_d": (float, "the Reynolds number U D / nu (default 200, the test's; another one "
+                       "changes the viscosity, the results still compared with Re = 200's)"),
+       "retraction": (float, "every rigid face moved into its body by this many cells "
+                             "(default 0)")})
 def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 20.0,
-                    window: float = 2.0, fringe_strength: float = FRINGE_STRENGTH):
+                    window: float = 2.0, fringe_strength: float = FRINGE_STRENGTH,
+                    re_d: float = 200.0, retraction: float = 0.0):
     """Drag and lift over the last `window` seconds (mean, amplitude as half the
     peak-to-peak, frequency from whole cycles) against :data:`CFD3_REFERENCE`; ``drift``:
     the relative change of the lift amplitude from the window before (the shedding is
     saturated when it is small). Bands: the lift's frequency within 3% and amplitude within
     10%, the drag mean within 5% (FSI3's bands, so that a miss there can be told apart
-    from one in the flow that drives the bar)."""
+    from one in the flow that drives the bar). `re_d` and `retraction` (cells) are the
+    knobs of the shedding-threshold sweep (docs/validation.md, CFD3): the viscosity
+    ``U D / re_d``, and the faces of cylinder, bar and walls moved inward."""
     _require(t_end > 2 * window > 0, "t_end, window", "t_end > 2 window > 0 (s)", (t_end, window))
+    _require(re_d > 0, "re_d", "> 0", re_d)
     ref = CFD3_REFERENCE
     config = channel_scene(cells_per_diameter, kernel, mean_velocity=ref["mean_velocity"],
-                           strength=fringe_strength)
-    times, forces, status, dt, wall = run_channel(config, t_end, sample_every=1e-3)
+                           strength=fringe_strength, retraction=retraction)
+    nu = ref["mean_velocity"] * 2 * CYLINDER_RADIUS / re_d
+    times, forces, status, dt, wall = run_channel(config, t_end, sample_every=1e-3, viscosity=nu)
     last = times > t_end - window
     before = (times > t_end - 2 * window) & ~last
     metrics = {"status": describe(status, dt), "wall_s": wall}
@@ -219,7 +244,7 @@ def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
              "drag_mean_error": [-0.05, 0.05]}
     grid = config.flow.grid
     return result("turek-hron-cfd3", metrics, bands,
-                  {"re_d": ref["mean_velocity"] * 2 * CYLINDER_RADIUS / VISCOSITY,
+                  {"re_d": re_d, "retraction": retraction,
                    "cells_per_diameter": cells_per_diameter, "h": grid.hx, "kernel": kernel,
                    "fringe_strength": fringe_strength, "t_end": t_end, "window": window,
                    "dt": dt, "grid": [grid.nx, grid.ny],
