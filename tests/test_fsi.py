@@ -241,6 +241,21 @@ def test_channel_cases_check_their_window_and_fringe_before_anything_runs():
         turek_hron_cfd2(fringe_strength=-1.0)
 
 
+def test_a_channel_run_that_blows_up_reports_when_and_why_and_no_numbers():
+    """CFD3's channel at 8 cells per D and Re = 3000 (a cell Reynolds number near 400,
+    far past what AB2 with central advection holds at CFL 0.25) stops with the CFL flag
+    during the inflow's ramp: the case says when and why, its statistics are NaN and it
+    fails its bands, instead of reporting the loads of a dead run or raising."""
+    from fishjax.validation.channel_cases import turek_hron_cfd3
+
+    r = turek_hron_cfd3(8, re_d=3000.0, t_end=2.5, window=1.0)
+    m = r["metrics"]
+    assert m["status"].startswith("failed at step") and "CFL" in m["status"]
+    assert 0.5 < float(m["status"].split("t = ")[1].split(")")[0]) < 2.5
+    assert not r["passed"] and all(np.isnan(v) for k, v in m.items()
+                                   if k not in ("status", "wall_s"))
+
+
 def test_retracted_channel_bodies_cover_the_retracted_geometry():
     """`retraction` moves every rigid face inward: the obstacle's weights sum to the area
     of the cylinder of radius r - d with its bar of half-thickness 0.01 - d ending at

@@ -178,6 +178,7 @@ def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
                "drag_error": drag / ref["drag"] - 1, "lift_error": lift / ref["lift"] - 1,
                "drift": float(np.max(np.abs(forces[last].mean(0) / prev - 1))),
                "status": describe(status, dt), "wall_s": wall}
+    _blank_if_failed(metrics, status)
     bands = {"drag_error": [-0.05, 0.05], "lift_error": [-0.05, 0.05]}
     grid = config.flow.grid
     return result("turek-hron-cfd2", metrics, bands,
@@ -187,6 +188,14 @@ def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
                    "t_end": t_end, "dt": dt, "grid": [grid.nx, grid.ny],
                    "box": [grid.lx, grid.ly], "points": len(config.body.weights),
                    "reference": {"drag": ref["drag"], "lift": ref["lift"]}})
+
+
+def _blank_if_failed(metrics: dict, status) -> None:
+    """A run stopped by its health check (``status``) has no flow in its statistics'
+    windows: every metric but ``status`` (which says when and why) and ``wall_s`` becomes
+    NaN, so that the case fails its bands instead of reporting numbers of a dead run."""
+    if int(status.code) != 0:
+        metrics.update({k: float("nan") for k in metrics if k not in ("status", "wall_s")})
 
 
 def oscillation(t, y):
@@ -238,8 +247,9 @@ def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
                         f"{name}_mean_error": mean / ref[name][0] - 1,
                         f"{name}_amplitude_error": amp / ref[name][1] - 1})
     metrics["lift_frequency_error"] = metrics["lift_frequency"] / ref["lift"][2] - 1
-    metrics["drift"] = metrics["lift_amplitude"] / oscillation(
-        times[before], forces[before, 1])[1] - 1
+    previous = oscillation(times[before], forces[before, 1])[1]
+    metrics["drift"] = metrics["lift_amplitude"] / previous - 1 if previous > 0 else float("nan")
+    _blank_if_failed(metrics, status)
     bands = {"lift_frequency_error": [-0.03, 0.03], "lift_amplitude_error": [-0.1, 0.1],
              "drag_mean_error": [-0.05, 0.05]}
     grid = config.flow.grid
@@ -438,6 +448,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                         f"{name}_amplitude_error": amp / ref[1] - 1,
                         f"{name}_frequency_error": freq / ref[2] - 1})
     metrics["drag_mean_error"] = metrics["drag_mean"] / spec["drag"][0] - 1
+    _blank_if_failed(metrics, status)
     bands = {"uy_frequency_error": [-0.03, 0.03], "ux_frequency_error": [-0.03, 0.03],
              "uy_amplitude_error": [-0.1, 0.1], "ux_amplitude_error": [-0.1, 0.1],
              "drag_mean_error": [-0.05, 0.05]}
