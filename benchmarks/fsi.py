@@ -12,6 +12,7 @@
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py fsi3-fringe # FSI3 at 20 cells with the inflow fringe at 5000/s
+    python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
     python benchmarks/fsi.py table       # redraw the tables from the JSON
 
 **slab**: ``fishjax validate slab-shear`` (exact time-periodic solution) for the four
@@ -56,6 +57,11 @@ other row across the layer (stride 2 x 1, implicit, 32 and 64 cells), the FSI3 a
 bars at 2 x 2 (15 and 20 cells), each with both kernels. Their records carry
 ``coupling_stride``.
 
+**fsi3-re**: FSI3 at 20 cells per D, Peskin-4, at ``re_d`` = :data:`FSI3_RE` instead of 200
+(the viscosity lowered, the inflow kept): the Reynolds number at which fishjax's rigid
+CFD3 wake sheds as the benchmark's does at 200 (``cfd3-threshold``). Its records carry
+``re_d``.
+
 **profile**: cases (1, 1, 10) and (1, 100, 100) at 64 cells, explicit update, both kernels:
 the largest error of the grid velocity over the third period at each height, against the
 distance from the slab (stored under ``profiles`` in the JSON, drawn to
@@ -87,7 +93,11 @@ THRESHOLD_RUNS = ([(20, "bilinear", re, 0.0) for re in (200.0, 210.0, 220.0, 230
                                                          300.0)]
                   + [(30, "bilinear", re, 0.0) for re in (210.0, 220.0)]
                   + [(20, "peskin4", re, 0.0) for re in (220.0, 250.0)]
-                  + [(cells, "bilinear", 200.0, 1.0 / 3.0) for cells in (20, 30)])
+                  + [(cells, "bilinear", 200.0, 1.0 / 3.0) for cells in (20, 30, 40)]
+                  + [(30, "peskin4", 200.0, 1.0)])
+#: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
+#: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.
+FSI3_RE = 250.0
 #: Inflow fringe rates (1/s) of the ``fringe`` sweep.
 FRINGE_RATES = (200.0, 1000.0, 5000.0, 25000.0)
 #: Schafer & Turek (1996), unsteady test 2D-2 (Re = 100): the published ranges of the peak
@@ -125,8 +135,9 @@ FRINGE_BEFORE = 200.0
 
 
 def _setting(r) -> tuple:
-    """A channel record's (multiplier stride, fringe rate)."""
-    return _stride(r), r.get("fringe_strength", FRINGE_BEFORE)
+    """A channel record's (multiplier stride, fringe rate, Reynolds number if not the
+    test's)."""
+    return _stride(r), r.get("fringe_strength", FRINGE_BEFORE), r.get("re_d")
 
 
 def slab(stride=(1, 1)):
@@ -167,10 +178,11 @@ def slab(stride=(1, 1)):
 
 
 def _channel(case: str, cells_list, kernels, run, reference, default_kernel, stride=(1, 1),
-             fringe=FRINGE_BEFORE):
-    """Run `run(cells, kernel) -> result` (at multiplier `stride` and fringe rate `fringe`)
-    over grids and kernels, one record per metric of `reference` (metric -> published
-    value); resumes where a killed run stopped."""
+             fringe=FRINGE_BEFORE, re_d=None):
+    """Run `run(cells, kernel) -> result` (at multiplier `stride`, fringe rate `fringe` and
+    Reynolds number `re_d`, None for the test's) over grids and kernels, one record per
+    metric of `reference` (metric -> published value); resumes where a killed run
+    stopped."""
     from fishjax.validation.channel_cases import FRINGE_STRENGTH
 
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
@@ -179,7 +191,7 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
     for kernel in kernels:
         for cells in cells_list:
             h = 0.1 / cells
-            if (case, kernel, h, (stride, fringe)) in done:
+            if (case, kernel, h, (stride, fringe, re_d)) in done:
                 continue
             r = run(cells, kernel)
             m = r["metrics"]
@@ -189,11 +201,12 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
                                 "value": m[metric], "reference": ref,
                                 "rel_error": m[metric] / ref - 1, "wall_s": m["wall_s"],
                                 "default": (kernel == default_kernel and stride == (1, 1)
-                                            and fringe == FRINGE_STRENGTH),
+                                            and fringe == FRINGE_STRENGTH and re_d is None),
                                 "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
                                 "status": m["status"], "cells_per_diameter": cells,
                                 "fringe_strength": r["parameters"]["fringe_strength"],
-                                **({} if update is None else {"solid_update": update})})
+                                **({} if update is None else {"solid_update": update}),
+                                **({} if re_d is None else {"re_d": re_d})})
             _save("records", records)
             print(json.dumps(records[-1]), flush=True)
 
@@ -264,20 +277,21 @@ def fringe():
         print(json.dumps(records[-1]), flush=True)
 
 
-def _fsi(test: str, stride=(1, 1), fringe=FRINGE_BEFORE):
+def _fsi(test: str, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None):
     """The sweep of one FSI test; with a `stride` other than (1, 1), 15 and 20 cells with
-    the bar's multiplier on that subset; with another `fringe` rate, 20 cells, Peskin-4."""
+    the bar's multiplier on that subset; with another `fringe` rate or a Reynolds number
+    `re_d`, 20 cells, Peskin-4."""
     from fishjax.validation.channel_cases import FSI_TESTS, turek_hron_fsi
 
     spec = FSI_TESTS[test]
-    full = stride == (1, 1) and fringe == FRINGE_BEFORE
+    single = fringe != FRINGE_BEFORE or re_d is not None
     _channel(f"turek-hron-{test}",
-             FSI_CELLS[test] if full else (20,) if fringe != FRINGE_BEFORE else (15, 20),
-             ("peskin4", "bilinear") if fringe == FRINGE_BEFORE else ("peskin4",),
+             (20,) if single else FSI_CELLS[test] if stride == (1, 1) else (15, 20),
+             ("peskin4",) if single else ("peskin4", "bilinear"),
              lambda c, k: turek_hron_fsi(test, c, k, coupling_stride=stride,
-                                         fringe_strength=fringe),
+                                         fringe_strength=fringe, re_d=re_d),
              {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, "peskin4", stride,
-             fringe)
+             fringe, re_d)
 
 
 def profile():
@@ -371,7 +385,7 @@ def _threshold_table():
         num = lambda v, f: format(v, f) if ok else "-"
         rows.append(f"| {r['cells_per_diameter']} | {r['kernel']} | {r['re_d']:g} "
                     f"| {r['retraction']:.3g} | {num(r['lift_amplitude'], '.3g')} "
-                    f"| {num(100 * r['drift'], '+.0f')}% | {num(r['lift_frequency'], '.3f')} "
+                    f"| {num(100 * r['drift'], '+.0f') + '%' * ok} | {num(r['lift_frequency'], '.3f')} "
                     f"| {num(r['lift_mean'], '.3g')} | {num(r['drag_mean'], '.4g')} "
                     f"| {r['status']} | {r['wall_s']:.0f} |")
     return "\n".join(rows)
@@ -404,8 +418,9 @@ def _channel_table():
                     for m in metrics) + ")", "",
                 "| kernel | cells per D | " + " | ".join(metrics) + " | wall s |",
                 "|---|---|" + "---|" * (len(metrics) + 1)]
-        for kernel, setting, cells in sorted({(r["kernel"], _setting(r), r["cells_per_diameter"])
-                                              for r in sel}):
+        rows = {(r["kernel"], _setting(r), r["cells_per_diameter"]) for r in sel}
+        for kernel, setting, cells in sorted(rows, key=lambda k: (k[0], k[1][:2], k[1][2] or 0,
+                                                                  k[2])):
             row = {r["metric"]: r for r in sel
                    if (r["kernel"], _setting(r), r["cells_per_diameter"]) == (kernel, setting, cells)}
             first = next(iter(row.values()))
@@ -413,9 +428,10 @@ def _channel_table():
                               if m in row else "-")
             cells_text = (" | ".join(cell(m) for m in metrics) if first["status"] == "ok" else
                           " | ".join([first["status"]] + [""] * (len(metrics) - 1)))
-            stride, fringe = setting
+            stride, fringe, re_d = setting
             label = ("" if stride == (1, 1) else f", multiplier stride {stride[0]} x {stride[1]}"
-                     ) + ("" if fringe == FRINGE_BEFORE else f", fringe {fringe:g}/s")
+                     ) + ("" if fringe == FRINGE_BEFORE else f", fringe {fringe:g}/s"
+                          ) + ("" if re_d is None else f", Re {re_d:g}")
             out.append(f"| {kernel}{label}{' (default)' if first['default'] else ''} "
                        f"| {cells} | {cells_text} | {first['wall_s']:.0f} |")
         out.append("")
@@ -427,4 +443,5 @@ if __name__ == "__main__":
      "fsi2": lambda: _fsi("fsi2"), "slab-subset": lambda: slab((2, 1)), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
      "fsi2-subset": lambda: _fsi("fsi2", (2, 2)),
      "fsi3-fringe": lambda: _fsi("fsi3", fringe=5000.0),
+     "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),
      "profile": profile, "table": table}[sys.argv[1] if len(sys.argv) > 1 else "table"]()

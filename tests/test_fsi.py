@@ -287,7 +287,8 @@ def test_turek_hron_fsi_input_is_checked_before_anything_runs():
 
     for kwargs, name in (({"test": "fsi9"}, "test"), ({"t_end": -1.0}, "t_end"),
                          ({"window": 30.0}, "window"), ({"cells_per_diameter": 2}, "cells_per_diameter"),
-                         ({"kernel": "foo"}, "kernel"), ({"dt": 0.0}, "dt")):
+                         ({"kernel": "foo"}, "kernel"), ({"dt": 0.0}, "dt"),
+                         ({"re_d": -200.0}, "re_d")):
         with pytest.raises(ValueError, match=name):
             turek_hron_fsi(**kwargs)
 

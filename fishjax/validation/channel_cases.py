@@ -86,6 +86,8 @@ def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
 #: loads converged in it.
 FRINGE_STRENGTH = 200.0
 _FRINGE_OPTION = (float, f"the inflow fringe's rate in 1/s (default {FRINGE_STRENGTH:g})")
+_RE_OPTION = (float, "the Reynolds number U D / nu (default: the test's; another one changes "
+                     "the viscosity, the results still compared with the test's)")
 #: The options of the rigid channel cases.
 _RIGID_OPTIONS = {
     "cells_per_diameter": (int, "grid cells per cylinder diameter (h = 0.1 m / this)"),
@@ -215,8 +217,7 @@ def oscillation(t, y):
       "shedding): mean, amplitude and frequency of drag and lift on the cylinder with its "
       "bar, the flow that drives FSI3's bar",
       {**_RIGID_OPTIONS, "window": (float, "statistics over the last this many s"),
-       "re_d": (float, "the Reynolds number U D / nu (default 200, the test's; another one "
-                       "changes the viscosity, the results still compared with Re = 200's)"),
+       "re_d": _RE_OPTION,
        "retraction": (float, "every rigid face moved into its body by this many cells "
                              "(default 0)")})
 def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 20.0,
@@ -353,7 +354,8 @@ def turek_hron_csm(test: str = "csm2", across=(4, 8, 16)):
 
 def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "peskin4",
               solid_update: str = "implicit", spacing: float = 0.8, dt: float | None = None,
-              refresh: int | None = None, coupling_stride: tuple = (1, 1), **box):
+              refresh: int | None = None, coupling_stride: tuple = (1, 1),
+              viscosity: float = VISCOSITY, **box):
     """An FSI test of Turek & Hron in the box: ``(config, params, state, dt)``. The bar is
     a passive neo-Hookean :class:`~fishjax.beam.BeamMesh` (nodes about ``spacing h``
     apart, its free end the beam's head face at x = 0.6, its other end face clamped) of
@@ -361,7 +363,8 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     Default dt:
     ``8 / omega_max`` of the bar (the implicit update; 0.4 / omega_max explicit), at most
     ``0.25 h / (FLOW_SPEED_FACTOR 1.5 U)``. `coupling_stride`: the bar's multiplier points
-    (:class:`~fishjax.coupling.SwimmerConfig`; ``(1, 1)`` every node)."""
+    (:class:`~fishjax.coupling.SwimmerConfig`; ``(1, 1)`` every node); `viscosity`: the
+    fluid's kinematic viscosity (m^2/s, the test's 1e-3 by default)."""
     from ..coupling import SwimmerConfig, SwimParams, init_swim_state, place_body
     from ..frame import Fixed
     from ..solid import max_frequency
@@ -388,7 +391,7 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
                  0.25 * h / (FLOW_SPEED_FACTOR * 1.5 * spec["mean_velocity"]))
     inertia = {} if neutral else {"rho_r": jnp.asarray(spec["rho_r"]),
                                   "froude": jnp.asarray(0.0), "gravity": jnp.zeros(2)}
-    params = SwimParams(re=jnp.asarray(1.0 / VISCOSITY), dt=jnp.asarray(dt), material=material,
+    params = SwimParams(re=jnp.asarray(1.0 / viscosity), dt=jnp.asarray(dt), material=material,
                         **inertia)
     x0 = place_body(mesh, head=(fringe.inlet + BAR_END, CYLINDER_CENTRE[1]))
     return config, params, init_swim_state(config, params, x0=x0, dtype="float32"), dt
@@ -398,7 +401,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    solid_update: str = "implicit", t_end: float | None = None,
                    window: float | None = None, dt: float | None = None,
                    refresh: int | None = None, spacing: float = 0.8,
-                   coupling_stride: tuple = (1, 1), fringe_strength: float = FRINGE_STRENGTH):
+                   coupling_stride: tuple = (1, 1), fringe_strength: float = FRINGE_STRENGTH,
+                   re_d: float | None = None):
     """Tip point A (the middle of the bar's free end; reference (0.6, 0.2)) and the loads
     on cylinder and bar over the last `window` seconds: mean, amplitude and frequency of
     its displacement ``(u_x, u_y)``, and of drag and lift ``F = rho_f (-sum lam dV +
@@ -407,7 +411,9 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     samples). `t_end` and `window` default to the test's (:data:`FSI_TESTS`: FSI3 12 and
     2 s, its flutter saturated by about 4 s; FSI2 20 and 4 s, its flutter still growing at
     8 s). Bands: frequencies within 3%, displacement amplitudes within 10%, drag mean
-    within 5%."""
+    within 5%. `re_d`: the Reynolds number ``U D / nu`` (default the test's, 200 for FSI3
+    and 100 for FSI2; another changes the viscosity, the results still compared with the
+    test's)."""
     import jax
 
     from ..coupling import body_multiplier_force, make_swim_step, obstacle_loads, swim_check
@@ -417,8 +423,12 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     window = spec["window"] if window is None else window
     _require(t_end > 0, "t_end", "> 0 (s)", t_end)
     _require(0 < window <= t_end, "window", f"in (0, t_end = {t_end}] (s)", window)
+    velocity_scale = spec["mean_velocity"] * 2 * CYLINDER_RADIUS
+    re_d = velocity_scale / VISCOSITY if re_d is None else re_d
+    _require(re_d > 0, "re_d", "> 0", re_d)
     config, params, state, dt = fsi_scene(test, cells_per_diameter, kernel, solid_update,
                                           spacing, dt, refresh, coupling_stride,
+                                          viscosity=velocity_scale / re_d,
                                           strength=fringe_strength)
     mesh = config.mesh
     dv = jnp.asarray(mesh.area, state.x.dtype)
@@ -458,8 +468,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    "kernel": kernel, "solid_update": solid_update, "dt": dt, "t_end": t_end,
                    "spacing": spacing, "refresh": config.solid_update.refresh,
                    "coupling_stride": list(config.coupling_stride), "window": window,
-                   "fringe_strength": fringe_strength, "grid": [grid.nx, grid.ny],
-                   "nodes": mesh.n_nodes,
+                   "fringe_strength": fringe_strength, "re_d": re_d,
+                   "grid": [grid.nx, grid.ny], "nodes": mesh.n_nodes,
                    "rho_r": spec["rho_r"], "G": spec["mu_s"] / FLUID_DENSITY,
                    "reference": {k: spec[k] for k in ("ux", "uy", "drag", "lift")}})
 
@@ -474,7 +484,7 @@ _FSI_OPTIONS = {
                   "CFL 0.25 at twice the inflow's peak)"),
     "refresh": (int, "steps per factorisation of the implicit update (default 11)"),
     "spacing": (float, "the bar's node spacing in grid cells (default 0.8)"),
-    "fringe_strength": _FRINGE_OPTION}
+    "fringe_strength": _FRINGE_OPTION, "re_d": _RE_OPTION}
 for _test, _what in (("fsi3", "rho_r = 1, Re = 200"), ("fsi2", "rho_r = 10, Re = 100")):
     case(f"turek-hron-{_test}", f"Turek & Hron's {_test.upper()} ({_what}): the elastic bar's "
          "tip displacement, drag and lift against the published means, amplitudes and "
