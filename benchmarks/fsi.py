@@ -5,6 +5,7 @@
     python benchmarks/fsi.py cfd2        # Turek & Hron's rigid CFD2 test (resumable)
     python benchmarks/fsi.py cfd3        # Turek & Hron's rigid CFD3 test (resumable)
     python benchmarks/fsi.py cfd3-threshold  # CFD3's channel: where its wake starts to shed
+    python benchmarks/fsi.py cfd2-retracted  # CFD2 with the rigid faces retracted (resumable)
     python benchmarks/fsi.py fringe      # the channel's loads against the inflow fringe's rate
     python benchmarks/fsi.py fsi3        # Turek & Hron's FSI3 test (resumable)
     python benchmarks/fsi.py fsi2        # Turek & Hron's FSI2 test (resumable)
@@ -38,6 +39,10 @@ t = 20 s: whether and how strongly fishjax's wake behind cylinder and bar sheds,
 the benchmark's sheds at Re = 200. Stored under ``cfd3_threshold`` in the JSON, the lift
 amplitude's ``drift`` (its change from the window before) telling a growing oscillation
 from a decaying one.
+
+**cfd2-retracted**: CFD2 at 20 and 30 cells per D with every rigid face retracted by the
+kernel's widening (bilinear a third of a cell, Peskin-4 one cell at 30 cells: the
+corrections with which CFD3's wake sheds), records as ``cfd2``'s with ``retraction``.
 
 **fringe**: the rigid channel at 20 cells per diameter, bilinear kernel, against the inflow
 fringe's rate (:data:`FRINGE_RATES`): the cylinder alone at Re = 100 (Schafer & Turek's
@@ -136,8 +141,8 @@ FRINGE_BEFORE = 200.0
 
 def _setting(r) -> tuple:
     """A channel record's (multiplier stride, fringe rate, Reynolds number if not the
-    test's)."""
-    return _stride(r), r.get("fringe_strength", FRINGE_BEFORE), r.get("re_d")
+    test's, face retraction in cells)."""
+    return _stride(r), r.get("fringe_strength", FRINGE_BEFORE), r.get("re_d"), r.get("retraction", 0.0)
 
 
 def slab(stride=(1, 1)):
@@ -178,11 +183,11 @@ def slab(stride=(1, 1)):
 
 
 def _channel(case: str, cells_list, kernels, run, reference, default_kernel, stride=(1, 1),
-             fringe=FRINGE_BEFORE, re_d=None):
-    """Run `run(cells, kernel) -> result` (at multiplier `stride`, fringe rate `fringe` and
-    Reynolds number `re_d`, None for the test's) over grids and kernels, one record per
-    metric of `reference` (metric -> published value); resumes where a killed run
-    stopped."""
+             fringe=FRINGE_BEFORE, re_d=None, retraction=0.0):
+    """Run `run(cells, kernel) -> result` (at multiplier `stride`, fringe rate `fringe`,
+    Reynolds number `re_d`, None for the test's, and face `retraction`) over grids and
+    kernels, one record per metric of `reference` (metric -> published value); resumes
+    where a killed run stopped."""
     from fishjax.validation.channel_cases import FRINGE_STRENGTH
 
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
@@ -191,7 +196,7 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
     for kernel in kernels:
         for cells in cells_list:
             h = 0.1 / cells
-            if (case, kernel, h, (stride, fringe, re_d)) in done:
+            if (case, kernel, h, (stride, fringe, re_d, retraction)) in done:
                 continue
             r = run(cells, kernel)
             m = r["metrics"]
@@ -201,12 +206,14 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
                                 "value": m[metric], "reference": ref,
                                 "rel_error": m[metric] / ref - 1, "wall_s": m["wall_s"],
                                 "default": (kernel == default_kernel and stride == (1, 1)
-                                            and fringe == FRINGE_STRENGTH and re_d is None),
+                                            and fringe == FRINGE_STRENGTH and re_d is None
+                                            and retraction == 0.0),
                                 "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
                                 "status": m["status"], "cells_per_diameter": cells,
                                 "fringe_strength": r["parameters"]["fringe_strength"],
                                 **({} if update is None else {"solid_update": update}),
-                                **({} if re_d is None else {"re_d": re_d})})
+                                **({} if re_d is None else {"re_d": re_d}),
+                                **({} if retraction == 0.0 else {"retraction": retraction})})
             _save("records", records)
             print(json.dumps(records[-1]), flush=True)
 
@@ -217,6 +224,16 @@ def cfd2():
     _channel("turek-hron-cfd2", CFD2_CELLS, ("bilinear", "peskin4"),
              lambda c, k: turek_hron_cfd2(c, k), {m: CFD2_REFERENCE[m] for m in ("drag", "lift")},
              "bilinear")
+
+
+def cfd2_retracted():
+    from fishjax.validation.channel_cases import CFD2_REFERENCE, turek_hron_cfd2
+
+    reference = {m: CFD2_REFERENCE[m] for m in ("drag", "lift")}
+    for kernel, retraction, cells in (("bilinear", 1.0 / 3.0, (20, 30)), ("peskin4", 1.0, (30,))):
+        _channel("turek-hron-cfd2", cells, (kernel,),
+                 lambda c, k: turek_hron_cfd2(c, k, retraction=retraction), reference,
+                 "bilinear", retraction=retraction)
 
 
 def cfd3():
@@ -420,7 +437,7 @@ def _channel_table():
                 "|---|---|" + "---|" * (len(metrics) + 1)]
         rows = {(r["kernel"], _setting(r), r["cells_per_diameter"]) for r in sel}
         for kernel, setting, cells in sorted(rows, key=lambda k: (k[0], k[1][:2], k[1][2] or 0,
-                                                                  k[2])):
+                                                                  k[1][3], k[2])):
             row = {r["metric"]: r for r in sel
                    if (r["kernel"], _setting(r), r["cells_per_diameter"]) == (kernel, setting, cells)}
             first = next(iter(row.values()))
@@ -428,10 +445,11 @@ def _channel_table():
                               if m in row else "-")
             cells_text = (" | ".join(cell(m) for m in metrics) if first["status"] == "ok" else
                           " | ".join([first["status"]] + [""] * (len(metrics) - 1)))
-            stride, fringe, re_d = setting
+            stride, fringe, re_d, retraction = setting
             label = ("" if stride == (1, 1) else f", multiplier stride {stride[0]} x {stride[1]}"
                      ) + ("" if fringe == FRINGE_BEFORE else f", fringe {fringe:g}/s"
-                          ) + ("" if re_d is None else f", Re {re_d:g}")
+                          ) + ("" if re_d is None else f", Re {re_d:g}"
+                               ) + ("" if not retraction else f", faces retracted {retraction:.3g} h")
             out.append(f"| {kernel}{label}{' (default)' if first['default'] else ''} "
                        f"| {cells} | {cells_text} | {first['wall_s']:.0f} |")
         out.append("")
@@ -439,7 +457,7 @@ def _channel_table():
 
 
 if __name__ == "__main__":
-    {"slab": slab, "cfd2": cfd2, "cfd3": cfd3, "cfd3-threshold": cfd3_threshold, "fringe": fringe, "fsi3": lambda: _fsi("fsi3"),
+    {"slab": slab, "cfd2": cfd2, "cfd2-retracted": cfd2_retracted, "cfd3": cfd3, "cfd3-threshold": cfd3_threshold, "fringe": fringe, "fsi3": lambda: _fsi("fsi3"),
      "fsi2": lambda: _fsi("fsi2"), "slab-subset": lambda: slab((2, 1)), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
      "fsi2-subset": lambda: _fsi("fsi2", (2, 2)),
      "fsi3-fringe": lambda: _fsi("fsi3", fringe=5000.0),

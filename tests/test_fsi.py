@@ -239,6 +239,8 @@ def test_channel_cases_check_their_window_and_fringe_before_anything_runs():
             turek_hron_cfd3(**kwargs)
     with pytest.raises(ValueError, match="fringe_strength"):
         turek_hron_cfd2(fringe_strength=-1.0)
+    with pytest.raises(ValueError, match="retraction"):
+        turek_hron_cfd2(retraction=2.0)
 
 
 def test_a_channel_run_that_blows_up_reports_when_and_why_and_no_numbers():

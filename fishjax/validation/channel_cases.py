@@ -93,7 +93,8 @@ _RIGID_OPTIONS = {
     "cells_per_diameter": (int, "grid cells per cylinder diameter (h = 0.1 m / this)"),
     "kernel": (str, "bilinear (default), peskin4 or roma3"),
     "t_end": (float, "final time in s (the inflow ramps up over the first 2 s)"),
-    "fringe_strength": _FRINGE_OPTION}
+    "fringe_strength": _FRINGE_OPTION,
+    "retraction": (float, "every rigid face moved into its body by this many cells (default 0)")}
 
 
 def channel_box(cells_per_diameter: int, mean_velocity: float, ramp_time: float = 2.0,
@@ -164,14 +165,15 @@ def run_channel(config: RigidConfig, t_end: float, cfl: float = 0.25, sample_eve
       "lift on the cylinder with its bar, walls and parabolic inflow in the periodic box",
       _RIGID_OPTIONS)
 def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 8.0,
-                    fringe_strength: float = FRINGE_STRENGTH):
+                    fringe_strength: float = FRINGE_STRENGTH, retraction: float = 0.0):
     """Drag and lift averaged over the last second against Turek & Hron's 136.7 and
     10.53 N/m; ``drift``: the largest relative change of the two between the means over
     the second-last and the last second (the run is long enough when it is small). Bands:
-    drag and lift within 5%."""
+    drag and lift within 5%. `retraction`: every rigid face moved inward by that many
+    cells (:func:`channel_scene`)."""
     ref = CFD2_REFERENCE
     config = channel_scene(cells_per_diameter, kernel, mean_velocity=ref["mean_velocity"],
-                           strength=fringe_strength)
+                           strength=fringe_strength, retraction=retraction)
     times, forces, status, dt, wall = run_channel(config, t_end)
     last, before = times > t_end - 1.0, (times > t_end - 2.0) & (times <= t_end - 1.0)
     drag, lift = forces[last].mean(0)
@@ -187,7 +189,7 @@ def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
                   {"re_d": ref["mean_velocity"] * 2 * CYLINDER_RADIUS / VISCOSITY,
                    "cells_per_diameter": cells_per_diameter, "h": config.flow.grid.hx,
                    "kernel": kernel, "fringe_strength": fringe_strength,
-                   "t_end": t_end, "dt": dt, "grid": [grid.nx, grid.ny],
+                   "retraction": retraction, "t_end": t_end, "dt": dt, "grid": [grid.nx, grid.ny],
                    "box": [grid.lx, grid.ly], "points": len(config.body.weights),
                    "reference": {"drag": ref["drag"], "lift": ref["lift"]}})
 
@@ -217,9 +219,7 @@ def oscillation(t, y):
       "shedding): mean, amplitude and frequency of drag and lift on the cylinder with its "
       "bar, the flow that drives FSI3's bar",
       {**_RIGID_OPTIONS, "window": (float, "statistics over the last this many s"),
-       "re_d": _RE_OPTION,
-       "retraction": (float, "every rigid face moved into its body by this many cells "
-                             "(default 0)")})
+       "re_d": _RE_OPTION})
 def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 20.0,
                     window: float = 2.0, fringe_strength: float = FRINGE_STRENGTH,
                     re_d: float = 200.0, retraction: float = 0.0):
