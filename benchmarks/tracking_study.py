@@ -36,7 +36,7 @@ import tomllib
 import numpy as np
 
 from fishjax.evaluation import make_population_evaluator
-from fishjax.optimize import optimize
+from fishjax.optimize import optimize, progress
 from fishjax.tracking import H005_RUN, run_setup, tracking_setup
 from fishjax.report import make_report, summarize
 
@@ -158,7 +158,17 @@ def table(preset: str):
     from fluid_step import write_readme_section
 
     folder = os.path.join(HERE, "results", "tracking")
-    names = [n for n in SCENES if os.path.exists(os.path.join(folder, f"{preset}_{n}.h5"))]
+    names = []
+    for name in SCENES:
+        path = os.path.join(folder, f"{preset}_{name}.h5")
+        if not os.path.exists(path):
+            continue
+        with h5py.File(path, "r") as f:
+            complete = int(f.attrs["complete"])
+        if complete:
+            names.append(name)
+        else:
+            print(f"{name}: {progress(path)}; not in the report until a generation is complete")
     summaries, wall = {}, {}
     for name in names:
         path = os.path.join(folder, f"{preset}_{name}.h5")
