@@ -263,7 +263,8 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
     **Arguments:**
 
     - `evaluate(X)`: genomes (pop_size, 6) -> objectives (pop_size, 3) and int flags
-      (pop_size,) (0 = healthy). Always called with exactly ``pop_size`` rows. An evaluator
+      (pop_size,) (0 = healthy). Called with the generation's ``pop_size`` rows (padded
+      to it), or on resume with the rows of the batches the log does not keep. An evaluator
       with a ``done`` parameter (every one of :mod:`fishjax.evaluation`) is called as
       ``evaluate(X, done=callback)`` and reports each finished batch
       (:class:`fishjax.evaluation.Batch`): the batch is logged at once (a resumed run
