@@ -194,7 +194,8 @@ def dask_evaluator(cfg: dict, client, retries: int = 2, timeout: float | None = 
     or is not done ``timeout`` seconds after the call began, is flagged
     (:data:`fishjax.runner.WORKER`, objectives :data:`~fishjax.population.PENALTY`) and the
     other batches keep their results. ``done`` hears of the batches a worker finished, in
-    the order they finish; a flagged batch is not reported (it is in the returned flags). ``evaluate.last_workers`` names the worker that
+    the order they finish; a flagged batch is not reported (it is in the returned flags).
+    ``evaluate.last_workers`` names the worker that
     evaluated each genome of the last call (or why none did); the run log keeps it
     (:class:`fishjax.optimize.RunLog`); ``evaluate.last_compute_s`` is the longest time a
     worker spent inside its evaluator, summed over its batches (the rest of the call's

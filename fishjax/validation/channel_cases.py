@@ -64,8 +64,8 @@ def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
     every face moved inward by it (radius and bar half-thickness less it, the bar's end at
     ``0.6 - retraction``), the correction for a kernel that widens the body by as much."""
     _require(0 <= retraction < 0.25 * BAR_THICKNESS, "retraction",
-             f">= 0 and below a quarter of the bar's thickness ({0.25 * BAR_THICKNESS} m)",
-             retraction)
+             f">= 0 and below a quarter of the bar's thickness ({0.25 * BAR_THICKNESS} m, "
+             f"{0.25 * BAR_THICKNESS / spacing:g} cells of {spacing:g} m)", retraction)
     (cx, cy) = CYLINDER_CENTRE
     r, half = CYLINDER_RADIUS - retraction, 0.5 * BAR_THICKNESS - retraction
     disk = disk_points(r, spacing, centre=(cx, cy))
@@ -131,9 +131,6 @@ def channel_scene(cells_per_diameter: int = 20, kernel: str = "bilinear",
     :func:`channel_box`'s options."""
     grid, fringe, walls, h = channel_box(cells_per_diameter, mean_velocity,
                                          retraction=retraction, **box)
-    most = 0.25 * BAR_THICKNESS / h
-    _require(0 <= retraction < most, "retraction",
-             f">= 0 and below a quarter of the bar's thickness ({most:g} cells here)", retraction)
     body = PointCloud.join(obstacle_points(h, offset=(fringe.inlet, 0.0), bar=bar,
                                            retraction=retraction * h), walls)
     return RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
