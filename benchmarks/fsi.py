@@ -14,6 +14,7 @@
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py fsi3-fringe # FSI3 at 20 cells with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
+    python benchmarks/fsi.py fsi3-retracted  # FSI3 with every face retracted (resumable)
     python benchmarks/fsi.py table       # redraw the tables from the JSON
 
 **slab**: ``fishjax validate slab-shear`` (exact time-periodic solution) for the four
@@ -41,8 +42,13 @@ amplitude's ``drift`` (its change from the window before) telling a growing osci
 from a decaying one.
 
 **cfd2-retracted**: CFD2 at 20 and 30 cells per D with every rigid face retracted by the
-kernel's widening (bilinear a third of a cell, Peskin-4 one cell at 30 cells: the
-corrections with which CFD3's wake sheds), records as ``cfd2``'s with ``retraction``.
+kernel's widening (:data:`RETRACTIONS`: bilinear a third of a cell, Peskin-4 one cell at 30
+cells: the corrections with which CFD3's wake sheds), records as ``cfd2``'s with
+``retraction``.
+
+**fsi3-retracted**: FSI3 with the same corrections (:data:`FSI3_RETRACTIONS`), the bar
+thinned by them on each face with its bending stiffness and mass per length kept
+(``turek_hron_fsi(retraction=)``).
 
 **fringe**: the rigid channel at 20 cells per diameter, bilinear kernel, against the inflow
 fringe's rate (:data:`FRINGE_RATES`): the cylinder alone at Re = 100 (Schafer & Turek's
@@ -100,6 +106,13 @@ THRESHOLD_RUNS = ([(20, "bilinear", re, 0.0) for re in (200.0, 210.0, 220.0, 230
                   + [(20, "peskin4", re, 0.0) for re in (220.0, 250.0)]
                   + [(cells, "bilinear", 200.0, 1.0 / 3.0) for cells in (20, 30, 40)]
                   + [(30, "peskin4", 200.0, 1.0)])
+#: The face retractions (kernel, cells, grids) of ``cfd2-retracted`` and ``fsi3-retracted``:
+#: each kernel's widening of a rigid body (bilinear about h/3; Peskin-4 over a cell, one
+#: cell at 30 cells per D, where its retracted CFD3 wake sheds).
+RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30)), ("peskin4", 1.0, (30,)))
+#: ``fsi3-retracted``'s: the same, the bilinear one also at 40 cells (its retracted CFD3
+#: wake sheds from 30 cells, and the flutter's deficit falls with it).
+FSI3_RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30, 40)), ("peskin4", 1.0, (30,)))
 #: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
 #: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.
 FSI3_RE = 250.0
@@ -230,7 +243,7 @@ def cfd2_retracted():
     from fishjax.validation.channel_cases import CFD2_REFERENCE, turek_hron_cfd2
 
     reference = {m: CFD2_REFERENCE[m] for m in ("drag", "lift")}
-    for kernel, retraction, cells in (("bilinear", 1.0 / 3.0, (20, 30)), ("peskin4", 1.0, (30,))):
+    for kernel, retraction, cells in RETRACTIONS:
         _channel("turek-hron-cfd2", cells, (kernel,),
                  lambda c, k: turek_hron_cfd2(c, k, retraction=retraction), reference,
                  "bilinear", retraction=retraction)
@@ -298,17 +311,28 @@ def _fsi(test: str, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None):
     """The sweep of one FSI test; with a `stride` other than (1, 1), 15 and 20 cells with
     the bar's multiplier on that subset; with another `fringe` rate or a Reynolds number
     `re_d`, 20 cells, Peskin-4."""
+    single = fringe != FRINGE_BEFORE or re_d is not None
+    _fsi_runs(test, (20,) if single else FSI_CELLS[test] if stride == (1, 1) else (15, 20),
+              ("peskin4",) if single else ("peskin4", "bilinear"), stride, fringe, re_d)
+
+
+def _fsi_runs(test: str, cells, kernels, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None,
+              retraction=0.0):
+    """One FSI test over `cells` and `kernels` at one setting, recorded by :func:`_channel`."""
     from fishjax.validation.channel_cases import FSI_TESTS, turek_hron_fsi
 
     spec = FSI_TESTS[test]
-    single = fringe != FRINGE_BEFORE or re_d is not None
-    _channel(f"turek-hron-{test}",
-             (20,) if single else FSI_CELLS[test] if stride == (1, 1) else (15, 20),
-             ("peskin4",) if single else ("peskin4", "bilinear"),
+    _channel(f"turek-hron-{test}", cells, kernels,
              lambda c, k: turek_hron_fsi(test, c, k, coupling_stride=stride,
-                                         fringe_strength=fringe, re_d=re_d),
+                                         fringe_strength=fringe, re_d=re_d,
+                                         retraction=retraction),
              {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, "peskin4", stride,
-             fringe, re_d)
+             fringe, re_d, retraction)
+
+
+def fsi3_retracted():
+    for kernel, retraction, cells in FSI3_RETRACTIONS:
+        _fsi_runs("fsi3", cells, (kernel,), retraction=retraction)
 
 
 def profile():
@@ -461,5 +485,5 @@ if __name__ == "__main__":
      "fsi2": lambda: _fsi("fsi2"), "slab-subset": lambda: slab((2, 1)), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
      "fsi2-subset": lambda: _fsi("fsi2", (2, 2)),
      "fsi3-fringe": lambda: _fsi("fsi3", fringe=5000.0),
-     "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),
+     "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE), "fsi3-retracted": fsi3_retracted,
      "profile": profile, "table": table}[sys.argv[1] if len(sys.argv) > 1 else "table"]()

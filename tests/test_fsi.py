@@ -290,9 +290,43 @@ def test_turek_hron_fsi_input_is_checked_before_anything_runs():
     for kwargs, name in (({"test": "fsi9"}, "test"), ({"t_end": -1.0}, "t_end"),
                          ({"window": 30.0}, "window"), ({"cells_per_diameter": 2}, "cells_per_diameter"),
                          ({"kernel": "foo"}, "kernel"), ({"dt": 0.0}, "dt"),
-                         ({"re_d": -200.0}, "re_d")):
+                         ({"re_d": -200.0}, "re_d"), ({"retraction": 1.0}, "retraction")):
         with pytest.raises(ValueError, match=name):
             turek_hron_fsi(**kwargs)
+
+
+def test_a_retracted_fsi_bar_keeps_its_bending_stiffness_and_mass_per_length():
+    """FSI's `retraction` moves the cylinder's and the walls' faces inward by d as CFD3's
+    does, and thins the elastic bar by d on each face, to t' = 0.02 - 2 d: its moduli
+    scaled so that G t^3 (the bending stiffness) is the benchmark's, its excess density so
+    that (rho_r - 1) t is, its free end where it was."""
+    from fishjax.validation.channel_cases import (BAR_LENGTH, BAR_THICKNESS, CHANNEL,
+                                                  CYLINDER_RADIUS, FSI_TESTS, fsi_scene)
+
+    h = 0.1 / 20
+    for test in ("fsi3", "fsi2"):
+        spec = FSI_TESTS[test]
+        for d_cells in (0.0, 1.0 / 3.0):
+            d = d_cells * h
+            config, params, state, _ = fsi_scene(test, 20, retraction=d_cells)
+            X = np.asarray(config.mesh.X)
+            t = X[:, 1].max() - X[:, 1].min()
+            assert abs(t - (BAR_THICKNESS - 2 * d)) < 1e-12
+            np.testing.assert_allclose(float(params.material.G) * t**3,
+                                       spec["mu_s"] / 1000.0 * BAR_THICKNESS**3, rtol=1e-9)
+            np.testing.assert_allclose(float(params.material.K0), 4 * float(params.material.G))
+            if test == "fsi2":
+                np.testing.assert_allclose((float(params.rho_r) - 1) * t,
+                                           (spec["rho_r"] - 1) * BAR_THICKNESS, rtol=1e-9)
+            x = np.asarray(state.x, float)
+            inlet = config.flow.fringe.inlet
+            assert abs(x[:, 0].max() - (inlet + 0.6)) < 1e-6          # the free end stays
+            assert abs(x[:, 0].min() - (inlet + 0.6 - BAR_LENGTH)) < 1e-6
+            w, body = config.obstacles.weights, config.obstacles.body_labels
+            np.testing.assert_allclose(w[body == 0].sum(), np.pi * (CYLINDER_RADIUS - d)**2,
+                                       rtol=1e-3)
+            band = config.flow.grid.ly - CHANNEL[1] - 2 * d
+            np.testing.assert_allclose(w[body == 1].sum(), band * config.flow.grid.lx, rtol=1e-12)
 
 
 @pytest.mark.slow

@@ -54,6 +54,14 @@ CFD3_REFERENCE = {"mean_velocity": 2.0, "drag": (439.45, 5.6183, 4.3956),
                   "lift": (-11.893, 437.81, 4.3956)}
 
 
+def _check_retraction(retraction: float, h: float) -> None:
+    """Refuse a face retraction (m) that is negative or would thin the bar by half or more,
+    naming the limit in m and in cells of `h`."""
+    _require(0 <= retraction < 0.25 * BAR_THICKNESS, "retraction",
+             f">= 0 and below a quarter of the bar's thickness ({0.25 * BAR_THICKNESS} m, "
+             f"{0.25 * BAR_THICKNESS / h:g} cells of {h:g} m)", retraction)
+
+
 def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
                     retraction: float = 0.0):
     """The cylinder and the bar behind it as one cloud ``(points, dV)``: the disk on rings
@@ -63,9 +71,7 @@ def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
     cylinder alone (Schafer & Turek's 1996 channel, there 2.2 long). `retraction` (m):
     every face moved inward by it (radius and bar half-thickness less it, the bar's end at
     ``0.6 - retraction``), the correction for a kernel that widens the body by as much."""
-    _require(0 <= retraction < 0.25 * BAR_THICKNESS, "retraction",
-             f">= 0 and below a quarter of the bar's thickness ({0.25 * BAR_THICKNESS} m, "
-             f"{0.25 * BAR_THICKNESS / spacing:g} cells of {spacing:g} m)", retraction)
+    _check_retraction(retraction, spacing)
     (cx, cy) = CYLINDER_CENTRE
     r, half = CYLINDER_RADIUS - retraction, 0.5 * BAR_THICKNESS - retraction
     disk = disk_points(r, spacing, centre=(cx, cy))
@@ -292,24 +298,24 @@ def _spec(tests: dict, test: str) -> dict:
     return tests[test]
 
 
-def bar_material(mu_s: float):
+def bar_material(mu_s: float, stiffening: float = 1.0):
     """The bar's neo-Hookean material for the benchmark's shear modulus `mu_s` (Pa), in
     the solver's units (per fluid density): ``G = mu_s / rho_f`` and ``K0 = 4 G`` (the
     benchmark's Saint Venant-Kirchhoff solid at Poisson ratio 0.4 has Lame lambda = 4 mu;
-    the two laws agree to first order in the strain)."""
+    the two laws agree to first order in the strain), both times `stiffening`."""
     from ..material import Material
 
-    G = mu_s / FLUID_DENSITY
+    G = stiffening * mu_s / FLUID_DENSITY
     return Material(G=jnp.asarray(G, float), K0=jnp.asarray(4 * G, float))
 
 
-def bar_mesh(n_along: int, n_across: int):
+def bar_mesh(n_along: int, n_across: int, thickness: float = BAR_THICKNESS):
     """The bar as a :class:`~fishjax.beam.BeamMesh` with about `n_along` x `n_across`
     elements: its head face (the free end) at the origin, its tail face (the clamped end)
-    at ``x = BAR_LENGTH``."""
+    at ``x = BAR_LENGTH``; `thickness` (m), the benchmark's 0.02 unless thinned."""
     from ..beam import BeamGeometry, make_beam_mesh
 
-    return make_beam_mesh(BeamGeometry(length=BAR_LENGTH, thickness=BAR_THICKNESS,
+    return make_beam_mesh(BeamGeometry(length=BAR_LENGTH, thickness=thickness,
                                        delta=0.9 * BAR_LENGTH, head=0.0), n_along, n_across)
 
 
@@ -352,7 +358,7 @@ def turek_hron_csm(test: str = "csm2", across=(4, 8, 16)):
 def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "peskin4",
               solid_update: str = "implicit", spacing: float = 0.8, dt: float | None = None,
               refresh: int | None = None, coupling_stride: tuple = (1, 1),
-              viscosity: float = VISCOSITY, **box):
+              viscosity: float = VISCOSITY, retraction: float = 0.0, **box):
     """An FSI test of Turek & Hron in the box: ``(config, params, state, dt)``. The bar is
     a passive neo-Hookean :class:`~fishjax.beam.BeamMesh` (nodes about ``spacing h``
     apart, its free end the beam's head face at x = 0.6, its other end face clamped) of
@@ -361,18 +367,30 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     ``8 / omega_max`` of the bar (the implicit update; 0.4 / omega_max explicit), at most
     ``0.25 h / (FLOW_SPEED_FACTOR 1.5 U)``. `coupling_stride`: the bar's multiplier points
     (:class:`~fishjax.coupling.SwimmerConfig`; ``(1, 1)`` every node); `viscosity`: the
-    fluid's kinematic viscosity (m^2/s, the test's 1e-3 by default)."""
+    fluid's kinematic viscosity (m^2/s, the test's 1e-3 by default). `retraction` (cells):
+    the correction of CFD3's rigid faces (:func:`channel_scene`) carried over: the cylinder's
+    radius and the walls' faces moved inward by ``retraction h``, and the bar thinned by as
+    much on each face, to ``t' = 0.02 - 2 retraction h``, with its bending stiffness and its
+    mass per length kept: its moduli times ``(0.02 / t')^3`` and its excess density
+    ``rho_r - 1`` times ``0.02 / t'`` (at ``rho_r = 1`` the fluid that fills the rest has
+    the bar's own density). Its free end stays at x = 0.6, where the tip is measured."""
     from ..coupling import SwimmerConfig, SwimParams, init_swim_state, place_body
     from ..frame import Fixed
     from ..solid import max_frequency
     from ..solid_update import from_name
 
     spec = _spec(FSI_TESTS, test)
-    grid, fringe, walls, h = channel_box(cells_per_diameter, spec["mean_velocity"], **box)
+    grid, fringe, walls, h = channel_box(cells_per_diameter, spec["mean_velocity"],
+                                         retraction=retraction, **box)
+    delta = retraction * h
+    _check_retraction(delta, h)
+    thickness = BAR_THICKNESS - 2 * delta
+    thinning = BAR_THICKNESS / thickness
     mesh = bar_mesh(max(4, int(round(BAR_LENGTH / (spacing * h)))),
-                    max(3, int(round(BAR_THICKNESS / (spacing * h)))))
-    cylinder = disk_points(CYLINDER_RADIUS, h, centre=(fringe.inlet + CYLINDER_CENTRE[0],
-                                                       CYLINDER_CENTRE[1]))
+                    max(3, int(round(thickness / (spacing * h)))), thickness)
+    cylinder = disk_points(CYLINDER_RADIUS - delta, h,
+                           centre=(fringe.inlet + CYLINDER_CENTRE[0], CYLINDER_CENTRE[1]))
+    rho_r = 1.0 + (spec["rho_r"] - 1.0) * thinning
     neutral = spec["rho_r"] == 1.0
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                            mesh=mesh, actuation=None, kernel=kernel_from_name(kernel),
@@ -381,12 +399,12 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
                            obstacles=PointCloud.join(cylinder, walls),
                            clamped=tuple(int(i) for i in mesh.tail_face),
                            coupling_stride=tuple(coupling_stride))
-    material = bar_material(spec["mu_s"])
+    material = bar_material(spec["mu_s"], stiffening=thinning**3)
     if dt is None:
-        omega = max_frequency(mesh, material, density=spec["rho_r"])
+        omega = max_frequency(mesh, material, density=rho_r)
         dt = min((8.0 if solid_update != "explicit" else 0.4) / omega,
                  0.25 * h / (FLOW_SPEED_FACTOR * 1.5 * spec["mean_velocity"]))
-    inertia = {} if neutral else {"rho_r": jnp.asarray(spec["rho_r"]),
+    inertia = {} if neutral else {"rho_r": jnp.asarray(rho_r),
                                   "froude": jnp.asarray(0.0), "gravity": jnp.zeros(2)}
     params = SwimParams(re=jnp.asarray(1.0 / viscosity), dt=jnp.asarray(dt), material=material,
                         **inertia)
@@ -399,7 +417,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    window: float | None = None, dt: float | None = None,
                    refresh: int | None = None, spacing: float = 0.8,
                    coupling_stride: tuple = (1, 1), fringe_strength: float = FRINGE_STRENGTH,
-                   re_d: float | None = None):
+                   re_d: float | None = None, retraction: float = 0.0):
     """Tip point A (the middle of the bar's free end; reference (0.6, 0.2)) and the loads
     on cylinder and bar over the last `window` seconds: mean, amplitude and frequency of
     its displacement ``(u_x, u_y)``, and of drag and lift ``F = rho_f (-sum lam dV +
@@ -410,7 +428,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     8 s). Bands: frequencies within 3%, displacement amplitudes within 10%, drag mean
     within 5%. `re_d`: the Reynolds number ``U D / nu`` (default the test's, 200 for FSI3
     and 100 for FSI2; another changes the viscosity, the results still compared with the
-    test's)."""
+    test's). `retraction` (cells): every face moved inward, the bar thinned with its bending
+    stiffness and mass per length kept (:func:`fsi_scene`)."""
     import jax
 
     from ..coupling import body_multiplier_force, make_swim_step, obstacle_loads, swim_check
@@ -426,7 +445,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     config, params, state, dt = fsi_scene(test, cells_per_diameter, kernel, solid_update,
                                           spacing, dt, refresh, coupling_stride,
                                           viscosity=velocity_scale / re_d,
-                                          strength=fringe_strength)
+                                          retraction=retraction, strength=fringe_strength)
     mesh = config.mesh
     dv = jnp.asarray(mesh.area, state.x.dtype)
     obs = lambda s, p: {"tip": mesh.midline(s.x)[0],
@@ -466,7 +485,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    "spacing": spacing, "refresh": config.solid_update.refresh,
                    "coupling_stride": list(config.coupling_stride), "window": window,
                    "fringe_strength": fringe_strength, "re_d": re_d,
-                   "grid": [grid.nx, grid.ny], "nodes": mesh.n_nodes,
+                   "retraction": retraction, "grid": [grid.nx, grid.ny], "nodes": mesh.n_nodes,
                    "rho_r": spec["rho_r"], "G": spec["mu_s"] / FLUID_DENSITY,
                    "reference": {k: spec[k] for k in ("ux", "uy", "drag", "lift")}})
 
@@ -481,7 +500,9 @@ _FSI_OPTIONS = {
                   "CFL 0.25 at twice the inflow's peak)"),
     "refresh": (int, "steps per factorisation of the implicit update (default 11)"),
     "spacing": (float, "the bar's node spacing in grid cells (default 0.8)"),
-    "fringe_strength": _FRINGE_OPTION, "re_d": _RE_OPTION}
+    "fringe_strength": _FRINGE_OPTION, "re_d": _RE_OPTION,
+    "retraction": (float, "every face moved into its body by this many cells, the bar thinned "
+                          "with its bending stiffness and mass per length kept (default 0)")}
 for _test, _what in (("fsi3", "rho_r = 1, Re = 200"), ("fsi2", "rho_r = 10, Re = 100")):
     case(f"turek-hron-{_test}", f"Turek & Hron's {_test.upper()} ({_what}): the elastic bar's "
          "tip displacement, drag and lift against the published means, amplitudes and "
