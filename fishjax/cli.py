@@ -11,6 +11,8 @@ import sys
 
 import numpy as np
 
+from .params import use_dtype
+
 
 ALL_CORES_HELP = ("let XLA split each operation over every core (default on a CPU-only "
                   "host: the run is pinned to one core, which is faster for one simulation; "
@@ -151,6 +153,7 @@ def _swim(args, extra) -> int:
         if ns.restart:
             values = {**dataclasses.asdict(stored_setup(ns.restart)), "dt": None,
                       "cg_iterations": None, "out": ns.restart, **values}
+        use_dtype(values.get("dtype"))
         setup = SwimSetup(**values)
         with _cores(ns.all_cores):
             summary = run_swim(setup, restart=ns.restart, strict_dt=not ns.allow_unstable_dt,
@@ -212,6 +215,7 @@ def _optimize(args, extra) -> int:
                      if v is not None and k not in ("preset", "out", "config", "no_progress",
                                                     "cpu_devices", "workers",
                                                     "scheduler")})
+        use_dtype(over.get("dtype"))
         cfg = tracking_setup(ns.preset, **over)
         if ns.workers is not None and ns.scheduler is not None:
             raise ValueError("--workers and --scheduler choose two ways to evaluate; give one")
@@ -245,6 +249,7 @@ def _optimize(args, extra) -> int:
 
 def _refine(args, extra) -> int:
     from .gradients import METHODS, MODES, refine_run
+    from .tracking import stored_dtype
 
     p = argparse.ArgumentParser(prog="fishjax refine", description="Refine the front of a run "
                                 "file by gradient steps (optax) through the closed-loop rollout; "
@@ -267,6 +272,7 @@ def _refine(args, extra) -> int:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     ns = p.parse_args(_negative_values(extra))
+    use_dtype(stored_dtype(ns.run))
     try:
         with _cores(ns.all_cores):
             summary = refine_run(ns.run, method=ns.method, steps=ns.steps,
@@ -281,6 +287,7 @@ def _refine(args, extra) -> int:
 
 def _report(args, extra) -> int:
     from .report import make_report
+    from .tracking import stored_dtype
 
     p = argparse.ArgumentParser(prog="fishjax report", description="Figures of a run file "
                                 "(Pareto front, correlations, k_p vs error, trajectories).")
@@ -290,6 +297,7 @@ def _report(args, extra) -> int:
                    help="re-simulate the min-error and min-energy controllers (Fig. 5)")
     p.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
     ns = p.parse_args(extra)
+    use_dtype(stored_dtype(ns.run))
     try:
         with _cores(ns.all_cores or not ns.trajectories):
             summary = make_report(ns.run, ns.out, trajectories=ns.trajectories)

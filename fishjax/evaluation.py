@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .controller import check_gains
+from .params import use_dtype
 from .tracking import tracking_scene
 
 
@@ -171,10 +172,7 @@ def _batch_on_worker(cfg_json: str, B):
     evaluate = _ON_WORKER.get(cfg_json)
     if evaluate is None:
         cfg = json.loads(cfg_json)
-        if cfg["dtype"] == "float64":
-            import jax
-
-            jax.config.update("jax_enable_x64", True)
+        use_dtype(cfg["dtype"])
         evaluate = _ON_WORKER[cfg_json] = local_evaluator(cfg)
     t0 = time.perf_counter()
     F, flags, when = evaluate.run_batch(B)

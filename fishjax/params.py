@@ -84,6 +84,25 @@ def cast_floats(tree, dtype):
     return jax.tree.map(cast, tree)
 
 
+def check_dtype(dtype) -> None:
+    """Refuse a float64 `dtype` while JAX's 64-bit mode is off: JAX would make every array
+    of the run float32 and only warn. The fix the message names: turn the mode on first
+    (``jax.config.update("jax_enable_x64", True)`` or ``JAX_ENABLE_X64=1``; the command
+    line does so itself for ``--dtype float64``)."""
+    if np.dtype(dtype) == np.float64 and not jax.config.read("jax_enable_x64"):
+        raise ValueError("dtype must be float32 while JAX's 64-bit mode is off (float64 would "
+                         "run as float32): call jax.config.update('jax_enable_x64', True) or "
+                         "set JAX_ENABLE_X64=1 first; got float64")
+
+
+def use_dtype(dtype) -> None:
+    """Turn JAX's 64-bit mode on (process-wide) for a float64 run, before anything of it is
+    built; nothing for any other `dtype`. The command line calls it for ``--dtype float64``
+    and for a run file that ran in float64."""
+    if dtype is not None and np.dtype(dtype) == np.float64:
+        jax.config.update("jax_enable_x64", True)
+
+
 def check_known(what: str, keys, allowed) -> None:
     """Raise ``ValueError`` for keys not in ``allowed``, naming each with the nearest
     valid name (``what``: e.g. "config keys of fishjax swim")."""

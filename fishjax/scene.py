@@ -22,7 +22,7 @@ from .coupling import SwimmerConfig, SwimParams
 from .grid import Grid, _require
 from .kernels import KERNELS, kernel_from_name
 from .material import Material
-from .params import allowed_range, check_number, check_range
+from .params import allowed_range, check_dtype, check_number, check_range
 from .solid import max_frequency
 from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
 
@@ -95,6 +95,7 @@ class SwimSetup:
                 _require(ok, name, f"one of {lo}" if lo else "a file path", value)
             else:
                 check_number(name, value, lo, hi, bounds, integer=kind is int)
+        check_dtype(self.dtype)
         _require(isinstance(self.box, (tuple, list)) and len(self.box) == 2, "box",
                  "two lengths (lx, ly)", self.box)
         for length in self.box:

@@ -81,6 +81,16 @@ def run_setup(path: str, **overrides) -> dict:
                           **{**{k: stored[k] for k in keys if k in stored}, **overrides})
 
 
+def stored_dtype(path: str) -> str | None:
+    """The dtype a run file's run used; None where the file cannot say (whoever reads it
+    next reports why)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return json.loads(f.attrs["config_json"]).get("dtype")
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 #: Meaning and allowed values of the run's own settings, for the command line's help (the
 #: swimmer's settings are described by :data:`fishjax.scene.FIELD_HELP`).
 SETTING_HELP = {

@@ -330,3 +330,22 @@ def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
     assert tracking_setup("study", **h005)["thickness"] == 0.05
     old = {k: v for k, v in dataclasses.asdict(SwimSetup(**H005)).items() if k != "coupling_stride"}
     assert setup_from_dict(old) == SwimSetup(**H005)
+
+
+def test_float64_without_jax_64_bit_mode_is_refused_not_run_as_float32():
+    """With JAX's 64-bit mode off, JAX would make every array of a ``dtype="float64"``
+    run float32 and only warn: the setup refuses it by name, with the fix, and the
+    command line's ``use_dtype`` (what ``--dtype float64`` calls) turns the mode on."""
+    import subprocess
+    import sys
+
+    code = ("import jax; from fishjax.scene import SwimSetup; from fishjax.params import use_dtype\n"
+            "try:\n SwimSetup(dtype='float64').check(); print('ran')\n"
+            "except ValueError as e: print('refused:', e)\n"
+            "SwimSetup(dtype='float32').check()\n"
+            "use_dtype('float64'); SwimSetup(dtype='float64').check()\n"
+            "print('x64', jax.config.read('jax_enable_x64'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**__import__("os").environ, "JAX_ENABLE_X64": "0"}, check=True).stdout
+    assert out.startswith("refused: dtype must be float32 while JAX's 64-bit mode is off")
+    assert "jax_enable_x64" in out and out.strip().endswith("x64 True")
