@@ -8,6 +8,9 @@ reduced scale, resumable.
     python benchmarks/tracking_study.py --regrid calibrated-v0.1  # its front at the converged setting
     python benchmarks/tracking_study.py --replay calibrated-v0.1 0  # generation 0 again, as it ran
     python benchmarks/tracking_study.py --replay calibrated-v0.1 0 --alone 7 --around 31.46
+    python benchmarks/tracking_study.py --replay converged-v0.1 0 --alone 7 --around 27.72 \
+        --set 'dtype="float64"' t_end=30     # a float32 failure again in float64
+    python benchmarks/tracking_study.py --cost converged-v0.1   # a genome's cost, float32 and 64
 
 Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
 Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
@@ -16,8 +19,8 @@ h_E = 1/64 (``fishjax.scene.H005``, fishjax's default body until the calibrated 
 replaced it), one straight scene at the seed's unscaled v = 0.2 (``seed-speed``), and the
 calibrated h = 0.025 body on the unscaled v = 0.1 (``calibrated-v0.1``: h_E = 1/128,
 t = 40, about 45 minutes a generation of 8 on one core), and the same at the presets'
-converged setting (``converged-v0.1``: bilinear at 1/192, about 2 hours a generation on two
-cores). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
+converged setting (``converged-v0.1``: bilinear at 1/192, about 1.5 hours a generation on
+two idle cores). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
 gains, the population evaluated by one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
 interrupted resumes where it stopped (the log keeps each finished batch). The report (``docs/tracking_study.md``
@@ -37,7 +40,8 @@ import numpy as np
 
 from fishjax.evaluation import make_population_evaluator
 from fishjax.optimize import optimize, progress
-from fishjax.tracking import H005_RUN, run_setup, tracking_setup
+from fishjax.params import use_dtype
+from fishjax.tracking import H005_RUN, run_setup, stored_dtype, tracking_setup
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -72,6 +76,7 @@ def run_scene(name: str, preset: str, overrides: dict) -> str:
     generations is skipped as it is (files older than a setting cannot be resumed)."""
     import h5py
 
+    use_dtype(overrides.get("dtype", SCENES[name].get("dtype")))
     cfg = tracking_setup(preset, **{**SCENES[name], **overrides})
     out = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
     if os.path.exists(out):
@@ -231,6 +236,16 @@ def table(preset: str):
 REGRID = {"kernel": "bilinear", "coupling_stride": [2, 2], "cells_per_length": 192, "dt": None}
 
 
+def _append(name: str, rec: dict) -> dict:
+    """Append `rec` to the JSON list ``results/<name>`` (made if missing), print it and
+    return it."""
+    out = os.path.join(HERE, "results", name)
+    recs = json.load(open(out)) if os.path.exists(out) else []
+    json.dump(recs + [rec], open(out, "w"), indent=1)
+    print(json.dumps(rec), flush=True)
+    return rec
+
+
 def regrid(name: str, preset: str, count: int) -> dict:
     """Re-evaluate `count` members of a scene's non-dominated set (the lowest e, C_ot and
     E first, then by e) at :data:`REGRID`, one vmapped batch in this process: how far the
@@ -255,21 +270,21 @@ def regrid(name: str, preset: str, count: int) -> dict:
            "flags": flags_new.tolist(),
            "failed_at": [None if np.isnan(w) else float(w) for w in when],
            "change": (F_new / F[picks] - 1).tolist()}
-    out = os.path.join(HERE, "results", "tracking_regrid.json")
-    recs = json.load(open(out)) if os.path.exists(out) else []
-    json.dump(recs + [rec], open(out, "w"), indent=1)
-    print(json.dumps(rec), flush=True)
-    return rec
+    return _append("tracking_regrid.json", rec)
 
 
 def replay(name: str, preset: str, generation: int, alone: int | None = None,
-           around: float = 0.0) -> dict:
+           around: float = 0.0, overrides: dict | None = None) -> dict:
     """Re-evaluate one logged generation of a scene as it ran (its stored settings, its
     batches) in this process: whether its objectives and flags come back bit for bit, and
-    when each flagged genome fails (the log may predate ``failed_at``). With `alone`, only
-    that genome, unbatched, with what the health check watches at every control interval
+    when each flagged genome fails (the log may predate ``failed_at``). The generation in
+    progress counts: its genomes are in the file's ``partial`` group, and only its kept
+    genomes have logged objectives. With `alone`, only that genome, unbatched, with what
+    the health check watches at every control interval
     (``make_tracking_rollout(health=True)``): its extremes over the run and within 1.5 of
-    time `around`. Appends to ``results/tracking_replay.json``."""
+    time `around`. `overrides`: settings changed for the replay (``dtype="float64"`` asks
+    whether a float32 failure is the arithmetic's; ``t_end`` shortens the run, whose
+    trajectory up to then is the same). Appends to ``results/tracking_replay.json``."""
     import h5py
     import jax.numpy as jnp
 
@@ -279,11 +294,19 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     from fishjax.tracking import tracking_scene
 
     path = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
-    cfg = run_setup(path)
+    overrides = overrides or {}
+    use_dtype(overrides.get("dtype") or stored_dtype(path))
+    cfg = run_setup(path, **overrides)
     with h5py.File(path, "r") as f:
-        X, F0, flags0 = f["X"][generation], f["F"][generation], f["flags"][generation]
+        n = int(f.attrs["complete"])
+        node = f if generation < n else f.get("partial")
+        if node is None or (generation >= n and int(node.attrs["generation"]) != generation):
+            raise SystemExit(f"{path}: generation {generation} is neither complete ({n} are) "
+                             f"nor the one in progress")
+        at = generation if node is f else slice(None)
+        X, F0, flags0 = node["X"][at], node["F"][at], node["flags"][at]
     rec = {"scene": name, "file": os.path.relpath(path, HERE), "generation": generation,
-           "flags_logged": flags0.tolist()}
+           "overrides": overrides, "flags_logged": flags0.tolist()}
     t0 = time.time()
     if alone is None:
         evaluate = local_evaluator(cfg)
@@ -302,15 +325,53 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
         t = (np.arange(scene.n_control) + 1) * cfg["dt_c"]
         near = np.abs(t - around) <= 1.5
         rec.update(alone=alone, dt=dt, flags=[int(status.code)], F=np.asarray(F).tolist(),
+                   failed_at=float(status.step) * dt if int(status.code) else None,
                    run={k: [float(v.min()), float(v.max())] for k, v in seen.items()},
                    around=around,
                    near={k: [float(v[near].min()), float(v[near].max())] for k, v in seen.items()})
     rec["wall_s"] = time.time() - t0
-    out = os.path.join(HERE, "results", "tracking_replay.json")
-    recs = json.load(open(out)) if os.path.exists(out) else []
-    json.dump(recs + [rec], open(out, "w"), indent=1)
-    print(json.dumps(rec), flush=True)
-    return rec
+    return _append("tracking_replay.json", rec)
+
+
+#: Rollout length (time units) of the ``--cost`` measurement, and its rounds per dtype.
+COST_T_END, COST_ROUNDS = 1.0, 3
+
+
+def cost(name: str, preset: str, genome: int = 0) -> dict:
+    """One genome's rollout cost per simulated time unit in the scene, float32 and float64
+    in this process, on one core: genome `genome` of the scene's logged generation 0 (or
+    in progress), run to ``COST_T_END`` alone (batch 1, as ``converged-v0.1`` runs it),
+    compiled once per dtype, then timed in ``COST_ROUNDS`` rounds alternating the dtypes
+    (best of them). Appends to ``results/tracking_cost.json``."""
+    import h5py
+
+    from fishjax.evaluation import local_evaluator
+
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    use_dtype("float64")
+    with h5py.File(os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5"), "r") as f:
+        X = (f["X"][0] if int(f.attrs["complete"]) else f["partial"]["X"][...])[genome:genome + 1]
+    evaluators, rec = {}, {"scene": name, "preset": preset, "genome": genome,
+                           "t_end": COST_T_END, "rounds": COST_ROUNDS}
+    for dtype in ("float32", "float64"):
+        cfg = tracking_setup(preset, **{**SCENES[name], "t_end": COST_T_END, "dtype": dtype,
+                                        "batch": 1})
+        evaluators[dtype] = local_evaluator(cfg)
+        t0 = time.perf_counter()
+        evaluators[dtype].run_batch(X)
+        rec[f"{dtype}_compile_and_run_s"] = time.perf_counter() - t0
+        rec["dt"] = evaluators[dtype].dt
+    best = {d: np.inf for d in evaluators}
+    for _ in range(COST_ROUNDS):
+        for dtype, evaluate in evaluators.items():
+            t0 = time.perf_counter()
+            F, flags, _ = evaluate.run_batch(X)
+            best[dtype] = min(best[dtype], time.perf_counter() - t0)
+            rec[f"{dtype}_flags"] = flags.tolist()
+    for dtype, b in best.items():
+        rec[f"{dtype}_s_per_time_unit"] = b / COST_T_END
+    rec["float64_over_float32"] = best["float64"] / best["float32"]
+    return _append("tracking_cost.json", rec)
 
 
 def main():
@@ -327,8 +388,12 @@ def main():
     ap.add_argument("--alone", type=int, help="--replay only this genome, unbatched, watched")
     ap.add_argument("--around", type=float, default=0.0,
                     help="--alone: also the extremes within 1.5 of this time")
+    ap.add_argument("--cost", metavar="SCENE", choices=sorted(SCENES),
+                    help="one genome's rollout cost per time unit, float32 and float64")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
-                    help="optimisation settings for every scene, e.g. pop_size=8 n_gen=3")
+                    help="optimisation settings for every scene, e.g. pop_size=8 n_gen=3 "
+                         "(--replay: settings changed for the replay, e.g. "
+                         "'dtype=\"float64\"' t_end=30)")
     args = ap.parse_args()
     overrides = {}
     for item in args.set:
@@ -337,8 +402,12 @@ def main():
     if args.regrid:
         regrid(args.regrid, args.preset, args.count)
         return
+    if args.cost:
+        cost(args.cost, args.preset)
+        return
     if args.replay:
-        replay(args.replay[0], args.preset, int(args.replay[1]), args.alone, args.around)
+        replay(args.replay[0], args.preset, int(args.replay[1]), args.alone, args.around,
+               overrides)
         return
     if not args.table:
         for name in args.only or SCENES:
