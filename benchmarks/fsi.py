@@ -106,7 +106,7 @@ THRESHOLD_RUNS = ([(20, "bilinear", re, 0.0) for re in (200.0, 210.0, 220.0, 230
                   + [(20, "peskin4", re, 0.0) for re in (220.0, 250.0)]
                   + [(cells, "bilinear", 200.0, 1.0 / 3.0) for cells in (20, 30, 40)]
                   + [(30, "peskin4", 200.0, 1.0)])
-#: The face retractions (kernel, cells, grids) of ``cfd2-retracted`` and ``fsi3-retracted``:
+#: The face retractions (kernel, retraction in cells, grids) of ``cfd2-retracted``:
 #: each kernel's widening of a rigid body (bilinear about h/3; Peskin-4 over a cell, one
 #: cell at 30 cells per D, where its retracted CFD3 wake sheds).
 RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30)), ("peskin4", 1.0, (30,)))

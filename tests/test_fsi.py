@@ -301,7 +301,8 @@ def test_a_retracted_fsi_bar_keeps_its_bending_stiffness_and_mass_per_length():
     scaled so that G t^3 (the bending stiffness) is the benchmark's, its excess density so
     that (rho_r - 1) t is, its free end where it was."""
     from fishjax.validation.channel_cases import (BAR_LENGTH, BAR_THICKNESS, CHANNEL,
-                                                  CYLINDER_RADIUS, FSI_TESTS, fsi_scene)
+                                                  CYLINDER_RADIUS, FLUID_DENSITY, FSI_TESTS,
+                                                  fsi_scene)
 
     h = 0.1 / 20
     for test in ("fsi3", "fsi2"):
@@ -313,7 +314,8 @@ def test_a_retracted_fsi_bar_keeps_its_bending_stiffness_and_mass_per_length():
             t = X[:, 1].max() - X[:, 1].min()
             assert abs(t - (BAR_THICKNESS - 2 * d)) < 1e-12
             np.testing.assert_allclose(float(params.material.G) * t**3,
-                                       spec["mu_s"] / 1000.0 * BAR_THICKNESS**3, rtol=1e-9)
+                                       spec["mu_s"] / FLUID_DENSITY * BAR_THICKNESS**3,
+                                       rtol=1e-9)
             np.testing.assert_allclose(float(params.material.K0), 4 * float(params.material.G))
             if test == "fsi2":
                 np.testing.assert_allclose((float(params.rho_r) - 1) * t,
