@@ -110,9 +110,10 @@ THRESHOLD_RUNS = ([(20, "bilinear", re, 0.0) for re in (200.0, 210.0, 220.0, 230
 #: each kernel's widening of a rigid body (bilinear about h/3; Peskin-4 over a cell, one
 #: cell at 30 cells per D, where its retracted CFD3 wake sheds).
 RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30)), ("peskin4", 1.0, (30,)))
-#: ``fsi3-retracted``'s: the same, the bilinear one also at 40 cells (its retracted CFD3
-#: wake sheds from 30 cells, and the flutter's deficit falls with it).
-FSI3_RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30, 40)), ("peskin4", 1.0, (30,)))
+#: ``fsi3-retracted``'s: the same, the bilinear one also at 40-60 cells (its retracted CFD3
+#: wake sheds from 30 cells, and the flutter's deficit falls with it; 50 and 60 test
+#: whether the first order fitted to 20-40 is asymptotic).
+FSI3_RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30, 40, 50, 60)), ("peskin4", 1.0, (30,)))
 #: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
 #: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.
 FSI3_RE = 250.0
@@ -204,31 +205,30 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
     from fishjax.validation.channel_cases import FRINGE_STRENGTH
 
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    records = _load()["records"]
-    done = {(r["case"], r["kernel"], r["h_E"], _setting(r)) for r in records}
+    done = {(r["case"], r["kernel"], r["h_E"], _setting(r)) for r in _load()["records"]}
     for kernel in kernels:
         for cells in cells_list:
             h = 0.1 / cells
             if (case, kernel, h, (stride, fringe, re_d, retraction)) in done:
                 continue
             r = run(cells, kernel)
-            m = r["metrics"]
-            for metric, ref in reference.items():
-                update = r["parameters"].get("solid_update")
-                records.append({"case": case, "kernel": kernel, "h_E": h, "metric": metric,
-                                "value": m[metric], "reference": ref,
-                                "rel_error": m[metric] / ref - 1, "wall_s": m["wall_s"],
-                                "default": (kernel == default_kernel and stride == (1, 1)
-                                            and fringe == FRINGE_STRENGTH and re_d is None
-                                            and retraction == 0.0),
-                                "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
-                                "status": m["status"], "cells_per_diameter": cells,
-                                "fringe_strength": r["parameters"]["fringe_strength"],
-                                **({} if update is None else {"solid_update": update}),
-                                **({} if re_d is None else {"re_d": re_d}),
-                                **({} if retraction == 0.0 else {"retraction": retraction})})
-            _save("records", records)
-            print(json.dumps(records[-1]), flush=True)
+            m, update = r["metrics"], r["parameters"].get("solid_update")
+            new = [{"case": case, "kernel": kernel, "h_E": h, "metric": metric,
+                    "value": m[metric], "reference": ref, "rel_error": m[metric] / ref - 1,
+                    "wall_s": m["wall_s"],
+                    "default": (kernel == default_kernel and stride == (1, 1)
+                                and fringe == FRINGE_STRENGTH and re_d is None
+                                and retraction == 0.0),
+                    "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
+                    "status": m["status"], "cells_per_diameter": cells,
+                    "fringe_strength": r["parameters"]["fringe_strength"],
+                    **({} if update is None else {"solid_update": update}),
+                    **({} if re_d is None else {"re_d": re_d}),
+                    **({} if retraction == 0.0 else {"retraction": retraction})}
+                   for metric, ref in reference.items()]
+            # re-read: another process may have added its runs since this one started
+            _save("records", _load()["records"] + new)
+            print(json.dumps(new[-1]), flush=True)
 
 
 def cfd2():

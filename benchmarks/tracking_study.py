@@ -333,6 +333,73 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     return _append("tracking_replay.json", rec)
 
 
+def locate(name: str, preset: str, generation: int, genome: int,
+           overrides: dict | None = None) -> dict:
+    """Where a genome's rollout first fails within its failing control interval: replayed
+    alone (`overrides` as for :func:`replay`; ``t_end`` shortens it) keeping its last
+    healthy state (``make_tracking_rollout(keep_state=True)``), the one at the start of the
+    failing interval, then stepped through that interval one coupled step at a time
+    (:func:`fishjax.runner.step_through`) with the health check and the state's extremes
+    after every step, and, for the first step that fails, which of its stages
+    (:meth:`fishjax.coupling.SwimStep.stages`) is first non-finite, and where.
+    Appends to ``results/tracking_locate.json``."""
+    import h5py
+    import jax.numpy as jnp
+
+    from fishjax.coupling import SwimParams, make_swim_step, observe, swim_check
+    from fishjax.material import Material
+    from fishjax.population import make_tracking_rollout
+    from fishjax.runner import REASONS, jit_rollout, step_through
+    from fishjax.tracking import tracking_scene
+
+    path = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
+    overrides = overrides or {}
+    use_dtype(overrides.get("dtype") or stored_dtype(path))
+    cfg = run_setup(path, **overrides)
+    with h5py.File(path, "r") as f:
+        node = f if generation < int(f.attrs["complete"]) else f["partial"]
+        X = node["X"][generation] if node is f else node["X"][...]
+    scene, dt = tracking_scene(cfg)
+    dtype = jnp.dtype(cfg["dtype"])
+    args = [jnp.asarray(v, dtype) for v in (X[genome], cfg["re"], dt, cfg["G"], cfg["K0"])]
+    t0 = time.time()
+    _, diag, status = jit_rollout(make_tracking_rollout(scene, keep_state=True))(*args)
+    rec = {"scene": name, "file": os.path.relpath(path, HERE), "generation": generation,
+           "genome": genome, "overrides": overrides, "dt": dt,
+           "rollout_code": int(status.code), "rollout_failed_at": float(status.step) * dt,
+           "replay_s": time.time() - t0}
+    if not int(status.code):
+        rec["found"] = "no failure"
+        return _append("tracking_locate.json", rec)
+    k = int(round(float(status.step) * dt / cfg["dt_c"])) - 1      # the failing interval
+    config = scene.swimmer
+    watch = observe(config)
+    p = SwimParams(re=args[1], dt=args[2], material=Material(G=args[3], K0=args[4]),
+                   alpha_l=diag["alpha_l"][k], alpha_r=diag["alpha_r"][k])
+
+    def extremes(s, p):
+        return {"max_abs_u": jnp.max(jnp.abs(s.flow.u)), "max_abs_v": jnp.max(jnp.abs(s.v)),
+                "max_abs_lam": jnp.max(jnp.abs(s.lam)),
+                **{k: v for k, v in watch(s, p).items() if k in ("j_min", "cfl", "solve_residual")}}
+
+    steps, failing = step_through(make_swim_step(config), diag["state"], p,
+                                  scene.steps_per_control, swim_check(config), extremes)
+    rec.update(alpha=[float(p.alpha_l), float(p.alpha_r)], steps=steps)
+    if failing is None:
+        rec["found"] = "the stepped interval did not fail"
+        return _append("tracking_locate.json", rec)
+    rec["found"] = REASONS[steps[-1]["code"]]
+    bad = [k for k, v in failing.items()                          # in the step's order
+           if k != "state" and not np.all(np.isfinite(np.asarray(v)))]
+    rec["first_nonfinite_stage"] = bad[0] if bad else None
+    rec["nonfinite_stages"] = bad
+    rec["residual"] = float(failing["residual"])
+    if bad:
+        where = np.argwhere(~np.isfinite(np.asarray(failing[bad[0]])))
+        rec["nonfinite_count"], rec["nonfinite_first_index"] = len(where), where[0].tolist()
+    return _append("tracking_locate.json", rec)
+
+
 #: Rollout length (time units) of the ``--cost`` measurement, and its rounds per dtype.
 COST_T_END, COST_ROUNDS = 1.0, 3
 
@@ -388,6 +455,8 @@ def main():
     ap.add_argument("--alone", type=int, help="--replay only this genome, unbatched, watched")
     ap.add_argument("--around", type=float, default=0.0,
                     help="--alone: also the extremes within 1.5 of this time")
+    ap.add_argument("--locate", nargs=3, metavar=("SCENE", "GENERATION", "GENOME"),
+                    help="step a failed genome's failing control interval one step at a time")
     ap.add_argument("--cost", metavar="SCENE", choices=sorted(SCENES),
                     help="one genome's rollout cost per time unit, float32 and float64")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
@@ -401,6 +470,10 @@ def main():
         overrides[k] = json.loads(v)
     if args.regrid:
         regrid(args.regrid, args.preset, args.count)
+        return
+    if args.locate:
+        scene, gen, genome = args.locate
+        locate(scene, args.preset, int(gen), int(genome), overrides)
         return
     if args.cost:
         cost(args.cost, args.preset)

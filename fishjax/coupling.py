@@ -288,6 +288,9 @@ class SwimStep(eqx.Module):
     """
 
     config: SwimmerConfig
+    #: The names of :meth:`stages`' fields, in the order the step makes them.
+    STAGES = ("force", "u_star", "u_at_points", "v", "lam", "x", "residual", "force_change",
+              "u_new", "state")
 
     @property
     def refresh(self) -> int | None:
@@ -326,6 +329,15 @@ class SwimStep(eqx.Module):
         return extras
 
     def __call__(self, state: SwimState, p: SwimParams, prepared=None) -> SwimState:
+        return self.stages(state, p, prepared)["state"]
+
+    def stages(self, state: SwimState, p: SwimParams, prepared=None) -> dict:
+        """The step's fields stage by stage, keyed by :attr:`STAGES`, the order it makes
+        them in (to find which stage of a failing step first goes non-finite): ``force``
+        (2, nx, ny), the previous multiplier spread; ``u_star``, the predicted velocity;
+        ``u_at_points`` (Np, 2), it interpolated; the solid update's ``v``, ``lam``, ``x``
+        and ``residual``; ``force_change``, the multiplier's change spread; ``u_new``; and
+        ``state``, the new :class:`SwimState` (what the step returns)."""
         config = self.config
         flow, mesh, update, grid = config.flow, config.mesh, config.solid_update, config.flow.grid
         obstacles = config.obstacles
@@ -371,8 +383,10 @@ class SwimStep(eqx.Module):
                            work_fluid=acc.work_fluid + dt * power_fluid,
                            strain=acc.strain + dt * energy,
                            residual=jnp.maximum(acc.residual, residual))
-        return SwimState(flow=fluid.advance(fs, u_new, g, dt, frame_u), x=x, v=v, lam=lam, acc=acc,
-                         lam_obstacles=lam_obstacles)
+        new = SwimState(flow=fluid.advance(fs, u_new, g, dt, frame_u), x=x, v=v, lam=lam,
+                        acc=acc, lam_obstacles=lam_obstacles)
+        return dict(zip(self.STAGES, (force, u_star, us, v, lam, x, residual, force_change,
+                                      u_new, new)))
 
 
 def obstacle_loads(config: SwimmerConfig, state: SwimState):

@@ -66,7 +66,7 @@ class TrackingScene(eqx.Module):
 
 
 def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
-                          health: bool = False):
+                          health: bool = False, keep_state: bool = False):
     """``run(genome (6,), re, dt, G, K0) -> (objectives (3,), diagnostics, status)``.
 
     Pure and vmappable over every argument; ``dt`` must equal
@@ -81,6 +81,11 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
     looks at (diagnostics ``j_min``, the smallest element Jacobian; ``cfl``; and
     ``solve_residual``, the largest relative residual of the solid solve so far; each
     (n_control,)); absent from the compiled rollout when False.
+
+    `keep_state`: also return, as diagnostics ``state`` and ``controller``, the final
+    :class:`~fishjax.coupling.SwimState` (a failed rollout's last healthy one, at the end
+    of the control interval before the one that failed) and controller state, to look at
+    or to step on from.
     """
     if checkpoint is not None:
         _require(isinstance(checkpoint, int) and checkpoint >= 1, "checkpoint",
@@ -132,7 +137,8 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
                          s.acc.strain / t_end])
         obj = jnp.where(st.failed | ~jnp.all(jnp.isfinite(obj)), PENALTY, obj)
         diag = {"com": com, "target": xt, "alpha_l": al, "alpha_r": ar, "path_length": d,
-                "work": s.acc.work_fluid, "work_body": s.acc.work, **seen}
+                "work": s.acc.work_fluid, "work_body": s.acc.work, **seen,
+                **({"state": s, "controller": cs} if keep_state else {})}
         return obj, diag, st
 
     return run

@@ -129,12 +129,8 @@ def _advance(step, params, every: int):
         prepared = step.prepare(s, params)
         return jax.lax.scan(lambda c, _: (step(c, params, prepared), None), s, None, length=length)[0]
 
-    runs = -(-every // refresh)
-    short, longer = every // runs, every % runs           # `longer` runs of short + 1 steps
-    sizes = [(longer, short + 1), (runs - longer, short)]
-
     def advance(s):
-        for count, length in sizes:
+        for count, length in run_lengths(every, refresh):
             if count == 1:
                 s = run(s, length)
             elif count > 1:
@@ -142,6 +138,52 @@ def _advance(step, params, every: int):
         return s
 
     return advance
+
+
+def run_lengths(every: int, refresh: int) -> list[tuple[int, int]]:
+    """How a chunk of `every` steps is cut into runs of at most `refresh` steps, each on
+    one factorisation: ``[(count, length), ...]``, ``ceil(every / refresh)`` runs in all, of
+    as equal length as can be, the longer ones first."""
+    runs = -(-every // refresh)
+    short, longer = every // runs, every % runs           # `longer` runs of short + 1 steps
+    return [(longer, short + 1), (runs - longer, short)]
+
+
+def step_through(step, state, params, every: int, check: Callable[[Any, Any], jax.Array],
+                 observe: Callable[[Any, Any], Any] | None = None):
+    """Replay one chunk of :func:`rollout` a step at a time, to find where in it a rollout
+    fails: `every` steps of ``step`` from `state` (e.g. a failed rollout's last healthy
+    state), on the chunk's factorisation schedule (:func:`run_lengths`), with ``check``
+    after every step. Each call is jitted on its own, so the steps are not bitwise those of
+    the compiled rollout.
+
+    **Returns:** ``(seen, failing)``: ``seen``, one dict per step taken (``step``, the step
+    count; ``code``, the check's reason; and ``observe(state, params)``'s values as floats),
+    up to the first that fails; ``failing``, that step's stages (``step.stages(...)``, in
+    the order of ``step.STAGES``, for a step that has them,
+    :meth:`fishjax.coupling.SwimStep.stages`; else ``{"state": ...}``), or ``None`` if no
+    step failed.
+    """
+    stages = getattr(step, "stages", None)
+    stages = jax.jit(stages if stages is not None else
+                     lambda s, p, *prepared: {"state": step(s, p, *prepared)})
+    after = jax.jit(lambda s: (check(s, params), {} if observe is None else observe(s, params)))
+    refresh = getattr(step, "refresh", None)
+    lengths = ([every] if refresh is None else
+               [n for count, n in run_lengths(every, refresh) for _ in range(count)])
+    seen = []
+    for length in lengths:
+        prepared = () if refresh is None else (jax.jit(step.prepare)(state, params),)
+        for _ in range(length):
+            out = stages(state, params, *prepared)
+            out = {k: out[k] for k in getattr(step, "STAGES", out)}     # jit sorts the keys
+            code, obs = after(out["state"])
+            seen.append({"step": int(_step_count(out["state"])), "code": int(code),
+                         **{k: float(v) for k, v in obs.items()}})
+            if int(code) != OK:
+                return seen, out
+            state = out["state"]
+    return seen, None
 
 
 def _step_count(state):

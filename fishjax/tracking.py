@@ -144,7 +144,9 @@ def tracking_scene(cfg: dict):
     seed's slowest target; 0.2 and 0.3 are above the body's top speed).
     """
     _, swimmer, params = _swim_setup(cfg)
-    steps = max(1, int(math.ceil(cfg["dt_c"] / float(params.dt))))
+    # a stored dt_c / n must give n steps again, not n + 1, though dt_c / dt rounds above n
+    # (in float64 for some n, in float32 for most): a thousandth of a step's slack
+    steps = max(1, math.ceil(cfg["dt_c"] / float(params.dt) - 1e-3))
     ctrl = ControllerConfig(alpha_max=cfg["alpha_max"], period=cfg["period"], dt_c=cfg["dt_c"],
                             t_forward=cfg["t_forward"], t_heading=cfg["t_heading"])
     scene = TrackingScene(swimmer=swimmer, controller=ctrl, target=target_from_config(cfg),

@@ -385,6 +385,21 @@ def test_tracking_scene_carries_the_body_and_the_coupling_of_its_settings():
     assert old.controller.alpha_max == 0.25 and old.target.speed == 0.2
 
 
+def test_a_stored_time_step_gives_its_run_the_same_steps_per_control_interval():
+    """A run stores dt = dt_c / n; replayed from the file, the scene takes n steps a
+    control interval again, not n + 1, though dt_c / (dt_c / n) rounds above n (n = 27 and
+    53 in float64; with JAX's 64-bit mode off dt is float32, and the converged-v0.1
+    study's 69 replayed as 70 and ran a different trajectory)."""
+    from fishjax.tracking import tracking_scene, tracking_setup
+
+    for n in (23, 27, 40, 53, 69):
+        scene, dt = tracking_scene(tracking_setup("quick", dt=0.01 / n, dtype="float32"))
+        assert scene.steps_per_control == n and dt == 0.01 / n
+    # a dt that does not divide the interval is still lowered to the next whole number
+    scene, dt = tracking_scene(tracking_setup("quick", dt=0.01 / 69.5, dtype="float32"))
+    assert scene.steps_per_control == 70 and dt == pytest.approx(0.01 / 70, rel=1e-12)
+
+
 def test_calibrated_tracking_config_is_a_valid_run_of_the_calibrated_body():
     """benchmarks/configs/seed_calibrated_tracking.toml (`fishjax optimize --config`, the
     tracking study's calibrated-v0.1 scene) names only optimisation settings, passes the

@@ -8,19 +8,53 @@ import numpy as np
 import pytest
 
 from fishjax.controller import ControllerConfig
+from fishjax.coupling import SwimParams, make_swim_step, swim_check
+from fishjax.material import Material
 from fishjax.population import PENALTY, TrackingScene, make_tracking_rollout
-from fishjax.runner import OK
+from fishjax.runner import OK, step_through
 from fishjax.validation.coupled_cases import small_scene
 
 DT = 2e-5
 
 
-def _scene():
-    cfg = small_scene(n_per=16)
+def _scene(t_end=0.2, solid_update="explicit"):
+    cfg = small_scene(n_per=16, solid_update=solid_update)
     ctrl = ControllerConfig(period=cfg.actuation.period, dt_c=0.01, t_forward=0.05,
                             t_heading=0.1)
-    return TrackingScene(swimmer=cfg, controller=ctrl, t_end=0.2,
+    return TrackingScene(swimmer=cfg, controller=ctrl, t_end=t_end,
                          steps_per_control=int(round(0.01 / DT)))
+
+
+def test_a_failed_rollout_keeps_its_last_healthy_state_and_stepping_it_finds_the_failing_step():
+    # Re = 1e-3: explicit viscosity far above its limit, the rollout fails in a few steps;
+    # the implicit solid update, so the stepping follows the factorisation schedule
+    scene = _scene(t_end=0.03, solid_update="implicit")
+    spc = scene.steps_per_control
+    genome = jnp.asarray([0.1, 0.0, 0.0, 0.1, 0.0, 0.0])
+    _, diag, st = jax.jit(make_tracking_rollout(scene, keep_state=True))(
+        genome, jnp.asarray(1e-3), jnp.asarray(DT), jnp.asarray(1e3), jnp.asarray(1e4))
+    fail, kept = int(st.step), diag["state"]
+    assert int(st.code) != OK and fail % spc == 0
+    # the state kept is the one at the start of the failing control interval, finite
+    assert int(kept.n) == fail - spc
+    assert all(bool(jnp.all(jnp.isfinite(a))) for a in jax.tree.leaves(kept))
+    k = fail // spc - 1
+    p = SwimParams(re=1e-3, dt=DT, material=Material(G=1e3, K0=1e4),
+                   alpha_l=diag["alpha_l"][k], alpha_r=diag["alpha_r"][k])
+    seen, failing = step_through(make_swim_step(scene.swimmer), kept, p, spc,
+                                 swim_check(scene.swimmer),
+                                 lambda s, p: {"u": jnp.max(jnp.abs(s.flow.u))})
+    # one record a step, consecutive, healthy until the last, which fails inside the interval
+    assert [r["step"] for r in seen] == list(range(int(kept.n) + 1, int(kept.n) + 1 + len(seen)))
+    assert [r["code"] for r in seen[:-1]] == [OK] * (len(seen) - 1) and seen[-1]["code"] != OK
+    assert int(kept.n) < seen[-1]["step"] <= fail
+    # and the failing step's stages, in the step's order, end in the state it returned
+    assert list(failing) == ["force", "u_star", "u_at_points", "v", "lam", "x", "residual",
+                             "force_change", "u_new", "state"]
+    assert int(failing["state"].n) == seen[-1]["step"]
+    # the observations say how: the flow's top speed grew step by step, by orders of magnitude
+    u = [r["u"] for r in seen]
+    assert all(b > a for a, b in zip(u, u[1:])) and u[-1] > 1e6 * u[0]
 
 
 @pytest.mark.slow
