@@ -333,20 +333,29 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     return _append("tracking_replay.json", rec)
 
 
+#: ``--locate``'s history: control intervals per recorded extreme (0.1 time units).
+HISTORY_WINDOW = 10
+
+
 def locate(name: str, preset: str, generation: int, genome: int,
            overrides: dict | None = None) -> dict:
     """Where a genome's rollout first fails within its failing control interval: replayed
-    alone (`overrides` as for :func:`replay`; ``t_end`` shortens it) keeping its last
+    in its batch as the run made it (a vmapped batch of ``batch`` genomes: a lone rollout
+    rounds differently, and a float32 closed loop carries the difference to another
+    trajectory; `overrides` as for :func:`replay`, ``t_end`` shortens it) keeping its last
     healthy state (``make_tracking_rollout(keep_state=True)``), the one at the start of the
-    failing interval, then stepped through that interval one coupled step at a time
+    failing interval and the history of what the health check watches (extremes over each
+    :data:`HISTORY_WINDOW` intervals), then stepped through that interval one coupled step at a time
     (:func:`fishjax.runner.step_through`) with the health check and the state's extremes
     after every step, and, for the first step that fails, which of its stages
     (:meth:`fishjax.coupling.SwimStep.stages`) is first non-finite, and where.
     Appends to ``results/tracking_locate.json``."""
     import h5py
+    import jax
     import jax.numpy as jnp
 
     from fishjax.coupling import SwimParams, make_swim_step, observe, swim_check
+    from fishjax.evaluation import batches
     from fishjax.material import Material
     from fishjax.population import make_tracking_rollout
     from fishjax.runner import REASONS, jit_rollout, step_through
@@ -361,20 +370,32 @@ def locate(name: str, preset: str, generation: int, genome: int,
         X = node["X"][generation] if node is f else node["X"][...]
     scene, dt = tracking_scene(cfg)
     dtype = jnp.dtype(cfg["dtype"])
-    args = [jnp.asarray(v, dtype) for v in (X[genome], cfg["re"], dt, cfg["G"], cfg["K0"])]
+    args = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
+    batch, member = divmod(genome, cfg["batch"])
+    run = jax.vmap(make_tracking_rollout(scene, health=True, keep_state=True),
+                   in_axes=(0, None, None, None, None))
     t0 = time.time()
-    _, diag, status = jit_rollout(make_tracking_rollout(scene, keep_state=True))(*args)
+    out = jit_rollout(run)(jnp.asarray(batches(X, cfg["batch"])[batch], dtype), *args)
+    _, diag, status = jax.tree.map(lambda a: a[member], out)
     rec = {"scene": name, "file": os.path.relpath(path, HERE), "generation": generation,
-           "genome": genome, "overrides": overrides, "dt": dt,
+           "genome": genome, "batch": cfg["batch"], "overrides": overrides, "dt": dt,
            "rollout_code": int(status.code), "rollout_failed_at": float(status.step) * dt,
            "replay_s": time.time() - t0}
+    # the watched quantities' history, the largest (j_min: smallest) of each HISTORY_WINDOW
+    # control intervals, up to the failing one
+    k = (int(round(float(status.step) * dt / cfg["dt_c"])) if int(status.code)
+         else scene.n_control) - 1                                  # the failing interval
+    w, n = HISTORY_WINDOW, (k + 1) // HISTORY_WINDOW * HISTORY_WINDOW
+    rec["history"] = {"t_end_of_window": [(i + 1) * w * cfg["dt_c"] for i in range(n // w)]}
+    for key in ("j_min", "cfl", "node_speed", "multiplier"):
+        v = np.asarray(diag[key], float)[:n].reshape(-1, w)
+        rec["history"][key] = (v.min(1) if key == "j_min" else v.max(1)).tolist()
     if not int(status.code):
         rec["found"] = "no failure"
         return _append("tracking_locate.json", rec)
-    k = int(round(float(status.step) * dt / cfg["dt_c"])) - 1      # the failing interval
     config = scene.swimmer
     watch = observe(config)
-    p = SwimParams(re=args[1], dt=args[2], material=Material(G=args[3], K0=args[4]),
+    p = SwimParams(re=args[0], dt=args[1], material=Material(G=args[2], K0=args[3]),
                    alpha_l=diag["alpha_l"][k], alpha_r=diag["alpha_r"][k])
 
     def extremes(s, p):

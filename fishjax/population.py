@@ -79,8 +79,9 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
 
     `health`: also record, at the end of every control interval, what the health check
     looks at (diagnostics ``j_min``, the smallest element Jacobian; ``cfl``; and
-    ``solve_residual``, the largest relative residual of the solid solve so far; each
-    (n_control,)); absent from the compiled rollout when False.
+    ``solve_residual``, the largest relative residual of the solid solve so far), and the
+    body's largest node speed ``node_speed`` and multiplier ``multiplier`` (``|lam|``, force
+    per unit area); each (n_control,); absent from the compiled rollout when False.
 
     `keep_state`: also return, as diagnostics ``state`` and ``controller``, the final
     :class:`~fishjax.coupling.SwimState` (a failed rollout's last healthy one, at the end
@@ -122,8 +123,10 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
             filled = jnp.minimum(k + 1, w)
             avg = jnp.sum(ubuf, 0) / filled
             d = d + jnp.linalg.norm(avg) * ctrl.dt_c
-            seen = {} if watch is None else {k: v for k, v in watch(s, p).items()
-                                             if k in ("j_min", "cfl", "solve_residual")}
+            seen = {} if watch is None else {
+                **{k: v for k, v in watch(s, p).items() if k in ("j_min", "cfl", "solve_residual")},
+                "node_speed": jnp.max(jnp.linalg.norm(s.v, axis=1)),
+                "multiplier": jnp.max(jnp.linalg.norm(s.lam, axis=1))}
             return (s, cs, st, ubuf, d), (com, xt, al, ar, seen)
 
         zero = jnp.zeros((), state.x.dtype)

@@ -31,13 +31,17 @@ def test_a_failed_rollout_keeps_its_last_healthy_state_and_stepping_it_finds_the
     scene = _scene(t_end=0.03, solid_update="implicit")
     spc = scene.steps_per_control
     genome = jnp.asarray([0.1, 0.0, 0.0, 0.1, 0.0, 0.0])
-    _, diag, st = jax.jit(make_tracking_rollout(scene, keep_state=True))(
+    _, diag, st = jax.jit(make_tracking_rollout(scene, health=True, keep_state=True))(
         genome, jnp.asarray(1e-3), jnp.asarray(DT), jnp.asarray(1e3), jnp.asarray(1e4))
     fail, kept = int(st.step), diag["state"]
     assert int(st.code) != OK and fail % spc == 0
     # the state kept is the one at the start of the failing control interval, finite
     assert int(kept.n) == fail - spc
     assert all(bool(jnp.all(jnp.isfinite(a))) for a in jax.tree.leaves(kept))
+    # the watched body speed and multiplier are the kept state's once it is frozen
+    assert diag["node_speed"].shape == diag["multiplier"].shape == (scene.n_control,)
+    np.testing.assert_allclose(diag["node_speed"][-1], jnp.max(jnp.linalg.norm(kept.v, axis=1)))
+    np.testing.assert_allclose(diag["multiplier"][-1], jnp.max(jnp.linalg.norm(kept.lam, axis=1)))
     k = fail // spc - 1
     p = SwimParams(re=1e-3, dt=DT, material=Material(G=1e3, K0=1e4),
                    alpha_l=diag["alpha_l"][k], alpha_r=diag["alpha_r"][k])
