@@ -339,16 +339,20 @@ HISTORY_WINDOW = 10
 
 def locate(name: str, preset: str, generation: int, genome: int,
            overrides: dict | None = None) -> dict:
-    """Where a genome's rollout first fails within its failing control interval: replayed
-    in its batch as the run made it (a vmapped batch of ``batch`` genomes: a lone rollout
-    rounds differently, and a float32 closed loop carries the difference to another
-    trajectory; `overrides` as for :func:`replay`, ``t_end`` shortens it) keeping its last
-    healthy state (``make_tracking_rollout(keep_state=True)``), the one at the start of the
-    failing interval and the history of what the health check watches (extremes over each
-    :data:`HISTORY_WINDOW` intervals), then stepped through that interval one coupled step at a time
-    (:func:`fishjax.runner.step_through`) with the health check and the state's extremes
-    after every step, and, for the first step that fails, which of its stages
-    (:meth:`fishjax.coupling.SwimStep.stages`) is first non-finite, and where.
+    """Where a genome's rollout first fails within its failing control interval.
+
+    1. Replay it in its batch as the run made it (a vmapped batch of ``batch`` genomes: a
+       lone rollout rounds differently, and a float32 closed loop carries the difference
+       to another trajectory; `overrides` as for :func:`replay`, ``t_end`` shortens it),
+       keeping its last healthy state, the one at the start of the failing interval
+       (``make_tracking_rollout(keep_state=True)``), and the history of what the health
+       watch records (extremes over each :data:`HISTORY_WINDOW` intervals).
+    2. Step through that interval one coupled step at a time
+       (:func:`fishjax.runner.step_through`), with the health check and the state's
+       extremes after every step.
+    3. For the first step that fails, name the first of its stages
+       (:meth:`fishjax.coupling.SwimStep.stages`) that is non-finite, and where.
+
     Appends to ``results/tracking_locate.json``."""
     import h5py
     import jax
@@ -401,7 +405,8 @@ def locate(name: str, preset: str, generation: int, genome: int,
     def extremes(s, p):
         return {"max_abs_u": jnp.max(jnp.abs(s.flow.u)), "max_abs_v": jnp.max(jnp.abs(s.v)),
                 "max_abs_lam": jnp.max(jnp.abs(s.lam)),
-                **{k: v for k, v in watch(s, p).items() if k in ("j_min", "cfl", "solve_residual")}}
+                **{key: v for key, v in watch(s, p).items()
+                   if key in ("j_min", "cfl", "solve_residual")}}
 
     steps, failing = step_through(make_swim_step(config), diag["state"], p,
                                   scene.steps_per_control, swim_check(config), extremes)
@@ -410,7 +415,7 @@ def locate(name: str, preset: str, generation: int, genome: int,
         rec["found"] = "the stepped interval did not fail"
         return _append("tracking_locate.json", rec)
     rec["found"] = REASONS[steps[-1]["code"]]
-    bad = [k for k, v in failing.items()                          # in the step's order
+    bad = [key for key, v in failing.items()                      # in the step's order
            if k != "state" and not np.all(np.isfinite(np.asarray(v)))]
     rec["first_nonfinite_stage"] = bad[0] if bad else None
     rec["nonfinite_stages"] = bad
