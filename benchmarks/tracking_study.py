@@ -416,7 +416,7 @@ def locate(name: str, preset: str, generation: int, genome: int,
         return _append("tracking_locate.json", rec)
     rec["found"] = REASONS[steps[-1]["code"]]
     bad = [key for key, v in failing.items()                      # in the step's order
-           if k != "state" and not np.all(np.isfinite(np.asarray(v)))]
+           if key != "state" and not np.all(np.isfinite(np.asarray(v)))]
     rec["first_nonfinite_stage"] = bad[0] if bad else None
     rec["nonfinite_stages"] = bad
     rec["residual"] = float(failing["residual"])
