@@ -171,9 +171,10 @@ def step_through(step, state, params, every: int, check: Callable[[Any, Any], ja
     refresh = getattr(step, "refresh", None)
     lengths = ([every] if refresh is None else
                [n for count, n in run_lengths(every, refresh) for _ in range(count)])
+    prepare = None if refresh is None else jax.jit(step.prepare)      # one jit, every run
     seen = []
     for length in lengths:
-        prepared = () if refresh is None else (jax.jit(step.prepare)(state, params),)
+        prepared = () if prepare is None else (prepare(state, params),)
         for _ in range(length):
             out = stages(state, params, *prepared)
             out = {k: out[k] for k in getattr(step, "STAGES", out)}     # jit sorts the keys
