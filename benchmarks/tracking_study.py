@@ -11,6 +11,10 @@ reduced scale, resumable.
     python benchmarks/tracking_study.py --replay converged-v0.1 0 --alone 7 --around 27.72 \
         --set 'dtype="float64"' t_end=30     # a float32 failure again in float64
     python benchmarks/tracking_study.py --cost converged-v0.1   # a genome's cost, float32 and 64
+    python benchmarks/tracking_study.py --locate converged-v0.1 0 3 --substeps 2 4 \
+        --set t_end=34           # where genome 3 fails; its failing interval at dt / 2, dt / 4
+    python benchmarks/tracking_study.py --motion converged-v0.1 0 3 30.5 --set t_end=34
+                                 # its body's motion from t = 30.5, and the figure
 
 Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
 Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
@@ -321,7 +325,7 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
         args = [jnp.asarray(v, dtype) for v in (X[alone], cfg["re"], dt, cfg["G"], cfg["K0"])]
         F, seen, status = jit_rollout(make_tracking_rollout(scene, health=True))(*args)
         seen = {k: np.asarray(v, float) for k, v in seen.items()
-                if k in ("j_min", "cfl", "solve_residual")}
+                if k in ("j_min", "cfl", "solve_residual", "node_speed", "multiplier")}
         t = (np.arange(scene.n_control) + 1) * cfg["dt_c"]
         near = np.abs(t - around) <= 1.5
         rec.update(alone=alone, dt=dt, flags=[int(status.code)], F=np.asarray(F).tolist(),
@@ -337,32 +341,22 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
 HISTORY_WINDOW = 10
 
 
-def locate(name: str, preset: str, generation: int, genome: int,
-           overrides: dict | None = None) -> dict:
-    """Where a genome's rollout first fails within its failing control interval.
-
-    1. Replay it in its batch as the run made it (a vmapped batch of ``batch`` genomes: a
-       lone rollout rounds differently, and a float32 closed loop carries the difference
-       to another trajectory; `overrides` as for :func:`replay`, ``t_end`` shortens it),
-       keeping its last healthy state, the one at the start of the failing interval
-       (``make_tracking_rollout(keep_state=True)``), and the history of what the health
-       watch records (extremes over each :data:`HISTORY_WINDOW` intervals).
-    2. Step through that interval one coupled step at a time
-       (:func:`fishjax.runner.step_through`), with the health check and the state's
-       extremes after every step.
-    3. For the first step that fails, name the first of its stages
-       (:meth:`fishjax.coupling.SwimStep.stages`) that is non-finite, and where.
-
-    Appends to ``results/tracking_locate.json``."""
+def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
+                     overrides: dict | None, **rollout_options):
+    """Replay one genome in its batch as the run made it (a vmapped batch of ``batch``
+    genomes: a lone rollout rounds differently, and a float32 closed loop carries the
+    difference to another trajectory; `overrides` as for :func:`replay`, ``t_end``
+    shortens it). `rollout_options` go to :func:`fishjax.population.make_tracking_rollout`
+    (``health``, ``keep_state``, ``record``). Returns ``(cfg, scene, args, diag, status,
+    rec)``: ``args`` the rollout's (re, dt, G, K0), ``diag`` and ``status`` the genome's,
+    ``rec`` the replay's record so far."""
     import h5py
     import jax
     import jax.numpy as jnp
 
-    from fishjax.coupling import SwimParams, make_swim_step, observe, swim_check
     from fishjax.evaluation import batches
-    from fishjax.material import Material
     from fishjax.population import make_tracking_rollout
-    from fishjax.runner import REASONS, jit_rollout, step_through
+    from fishjax.runner import jit_rollout
     from fishjax.tracking import tracking_scene
 
     path = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
@@ -376,7 +370,7 @@ def locate(name: str, preset: str, generation: int, genome: int,
     dtype = jnp.dtype(cfg["dtype"])
     args = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
     batch, member = divmod(genome, cfg["batch"])
-    run = jax.vmap(make_tracking_rollout(scene, health=True, keep_state=True),
+    run = jax.vmap(make_tracking_rollout(scene, **rollout_options),
                    in_axes=(0, None, None, None, None))
     t0 = time.time()
     out = jit_rollout(run)(jnp.asarray(batches(X, cfg["batch"])[batch], dtype), *args)
@@ -385,6 +379,37 @@ def locate(name: str, preset: str, generation: int, genome: int,
            "genome": genome, "batch": cfg["batch"], "overrides": overrides, "dt": dt,
            "rollout_code": int(status.code), "rollout_failed_at": float(status.step) * dt,
            "replay_s": time.time() - t0}
+    return cfg, scene, args, diag, status, rec
+
+
+def locate(name: str, preset: str, generation: int, genome: int,
+           overrides: dict | None = None, substeps: tuple[int, ...] = ()) -> dict:
+    """Where a genome's rollout first fails within its failing control interval.
+
+    1. Replay it in its batch as the run made it (:func:`_replay_in_batch`), keeping its
+       last healthy state, the one at the start of the failing interval
+       (``make_tracking_rollout(keep_state=True)``), and the history of what the health
+       watch records (extremes over each :data:`HISTORY_WINDOW` intervals).
+    2. Step through that interval one coupled step at a time
+       (:func:`fishjax.runner.step_through`), with the health check and the state's
+       extremes after every step.
+    3. For the first step that fails, name the first of its stages
+       (:meth:`fishjax.coupling.SwimStep.stages`) that is non-finite, and where.
+    4. For each M in `substeps`, step the same interval from the same state at ``dt / M``
+       (M times the steps; the same factorisation schedule in steps): whether the
+       failure is the time step's. Its extremes over the interval go to ``substeps``.
+
+    Appends to ``results/tracking_locate.json``."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from fishjax.coupling import SwimParams, make_swim_step, observe, swim_check
+    from fishjax.material import Material
+    from fishjax.runner import REASONS, step_through
+
+    cfg, scene, args, diag, status, rec = _replay_in_batch(
+        name, preset, generation, genome, overrides, health=True, keep_state=True)
+    dt = rec["dt"]
     # the watched quantities' history, the largest (j_min: smallest) of each HISTORY_WINDOW
     # control intervals, up to the failing one
     k = (int(round(float(status.step) * dt / cfg["dt_c"])) if int(status.code)
@@ -408,9 +433,19 @@ def locate(name: str, preset: str, generation: int, genome: int,
                 **{key: v for key, v in watch(s, p).items()
                    if key in ("j_min", "cfl", "solve_residual")}}
 
-    steps, failing = step_through(make_swim_step(config), diag["state"], p,
-                                  scene.steps_per_control, swim_check(config), extremes)
-    rec.update(alpha=[float(p.alpha_l), float(p.alpha_r)], steps=steps)
+    step, check = make_swim_step(config), swim_check(config)
+    steps, failing = step_through(step, diag["state"], p, scene.steps_per_control, check,
+                                  extremes)
+    rec.update(alpha=[float(p.alpha_l), float(p.alpha_r)], steps=steps, substeps={})
+    for m in substeps:             # the step count times M keeps the time n dt (actuation)
+        start = eqx.tree_at(lambda s: s.flow.n, diag["state"], diag["state"].flow.n * m)
+        seen, bad = step_through(step, start, eqx.tree_at(lambda q: q.dt, p, p.dt / m),
+                                 m * scene.steps_per_control, check, extremes)
+        rec["substeps"][str(m)] = {
+            "dt": rec["dt"] / m, "found": REASONS[seen[-1]["code"]] if bad is not None
+            else "the stepped interval did not fail", "steps_taken": len(seen),
+            **{key: (min if key == "j_min" else max)(r[key] for r in seen)
+               for key in ("j_min", "cfl", "max_abs_u", "max_abs_v", "max_abs_lam")}}
     if failing is None:
         rec["found"] = "the stepped interval did not fail"
         return _append("tracking_locate.json", rec)
@@ -424,6 +459,123 @@ def locate(name: str, preset: str, generation: int, genome: int,
         where = np.argwhere(~np.isfinite(np.asarray(failing[bad[0]])))
         rec["nonfinite_count"], rec["nonfinite_first_index"] = len(where), where[0].tolist()
     return _append("tracking_locate.json", rec)
+
+
+def motion(name: str, preset: str, generation: int, genome: int, t_from: float,
+           overrides: dict | None = None) -> str:
+    """The body's motion at the control rate from time `t_from` to the end of the replay
+    (or its failure): replayed in its batch as the run made it (:func:`_replay_in_batch`),
+    recording every control interval's node positions and velocities, element Jacobians,
+    multiplier magnitudes, the flow's top speed and where it is (lab frame), the
+    controller's ``(alpha_L, alpha_R)``. Saved (not committed: a few MB) to
+    ``results/tracking/<preset>_<name>_g<generation>_<genome>_motion.npz``; returns the path."""
+    import jax.numpy as jnp
+
+    from fishjax.material import jacobians
+    from fishjax.tracking import tracking_scene
+
+    scene, _ = tracking_scene(run_setup(os.path.join(HERE, "results", "tracking",
+                                                     f"{preset}_{name}.h5"), **(overrides or {})))
+    mesh, grid = scene.swimmer.mesh, scene.swimmer.flow.grid
+    X, Y = (jnp.asarray(a) for a in grid.nodes())
+
+    def record(s, p):
+        speed = jnp.linalg.norm(s.flow.u, axis=0)
+        i = jnp.argmax(speed)
+        return {"x": s.x, "v": s.v, "J": jnp.min(jacobians(mesh, s.x), axis=1),
+                "lam": jnp.linalg.norm(s.lam, axis=1), "u_max": speed.ravel()[i],
+                "u_max_at": s.flow.x0 + jnp.stack([X.ravel()[i], Y.ravel()[i]]).astype(s.x.dtype)}
+
+    cfg, scene, args, diag, status, rec = _replay_in_batch(
+        name, preset, generation, genome, overrides, record=record)
+    t = (np.arange(scene.n_control) + 1) * cfg["dt_c"]
+    k = (int(round(rec["rollout_failed_at"] / cfg["dt_c"])) if rec["rollout_code"]
+         else scene.n_control)                         # intervals that ended healthy
+    keep = (t >= t_from - 1e-9) & (np.arange(scene.n_control) < k)
+    out = os.path.join(HERE, "results", "tracking",
+                       f"{preset}_{name}_g{generation}_{genome}_motion.npz")
+    np.savez_compressed(out, t=t[keep], alpha_l=np.asarray(diag["alpha_l"])[keep],
+                        alpha_r=np.asarray(diag["alpha_r"])[keep],
+                        com=np.asarray(diag["com"])[keep], target=np.asarray(diag["target"])[keep],
+                        s=mesh.s, stations=mesh.stations, per_station=mesh.per_station,
+                        **{key: np.asarray(v)[keep] for key, v in diag["recorded"].items()},
+                        rec=json.dumps(rec))
+    print(json.dumps(rec), out, flush=True)
+    return out
+
+
+def motion_report(path: str) -> dict:
+    """What :func:`motion`'s record says, per control interval: where on the body
+    (station ``s / L``) the fastest node relative to the body's mean velocity is, and how
+    fast; how much of it is within a station (the spread of the velocity across the
+    thickness, a station's own deformation, against its mean: bending); the smallest
+    element Jacobian and its station; the flow's top speed and the station nearest to it
+    (and how far, in cells); the controller's ``alpha``; the target's offset along its
+    path, whose sign is the position error's. Draws the first two along the body against
+    time, with the controller and the offset, in ``docs/img/motion_g<generation>_<genome>.png``
+    and appends the per-interval series to ``results/tracking_motion.json``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fishjax.tracking import tracking_scene
+
+    d = np.load(path)
+    rec = json.loads(str(d["rec"]))
+    cfg = run_setup(os.path.join(HERE, rec["file"]), **rec["overrides"])
+    scene, _ = tracking_scene(cfg)
+    mesh, h = scene.swimmer.mesh, 1.0 / cfg["cells_per_length"]
+    n_st, per = int(d["stations"]), int(d["per_station"])
+    t, x, v = d["t"], d["x"].astype(float), d["v"].astype(float)
+    area = np.asarray(mesh.area, float)
+    u_body = np.einsum("n,tni->ti", area, v) / area.sum()
+    rel = np.linalg.norm(v - u_body[:, None], axis=2).reshape(len(t), n_st, per)
+    vs = v.reshape(len(t), n_st, per, 2)
+    spread = np.linalg.norm(vs - vs.mean(2, keepdims=True), axis=3).max(2)   # (nt, stations)
+    s_station = np.asarray(mesh.s, float).reshape(n_st, per)[:, 0]
+    el_station = np.asarray(mesh.iso.conn).min(1) // per
+    J = d["J"].astype(float)
+    near = np.linalg.norm(x - d["u_max_at"][:, None].astype(float), axis=2)
+    speed = rel.max(2)
+    series = {
+        "t": t.tolist(), "alpha_l": d["alpha_l"].tolist(), "alpha_r": d["alpha_r"].tolist(),
+        "rel_speed_max": speed.max(1).tolist(),
+        "rel_speed_at_s": s_station[speed.argmax(1)].tolist(),
+        "spread_max": spread.max(1).tolist(),
+        "spread_at_s": s_station[spread.argmax(1)].tolist(),
+        "j_min": J.min(1).tolist(), "j_min_at_s": s_station[el_station[J.argmin(1)]].tolist(),
+        "u_max": d["u_max"].astype(float).tolist(),
+        "u_max_nearest_s": s_station[near.argmin(1) // per].tolist(),
+        "u_max_distance_cells": (near.min(1) / h).tolist(),
+        "multiplier_max": d["lam"].astype(float).max(1).tolist()}
+    r = d["target"].astype(float) - d["com"].astype(float)
+    vt = np.gradient(d["target"].astype(float), t, axis=0)      # the target's velocity
+    along = np.sum(r * vt, 1) / np.linalg.norm(vt, axis=1)   # r . v / |v|: e1's sign
+    series["target_offset"] = r.tolist()
+    fig = plt.figure(figsize=(7.5, 9))
+    grid = fig.add_gridspec(4, 2, width_ratios=[40, 1], height_ratios=[3, 3, 1.5, 1.5])
+    ax = [fig.add_subplot(grid[0, 0])]
+    ax += [fig.add_subplot(grid[i, 0], sharex=ax[0]) for i in (1, 2, 3)]
+    for i, field, label in ((0, speed, "|v - <v>| (L/T),\nlargest across the body"),
+                            (1, spread, "velocity spread across\nthe thickness (L/T)")):
+        m = ax[i].pcolormesh(t, s_station, field.T, shading="nearest", cmap="magma",
+                             vmax=np.percentile(field, 99))
+        ax[i].set_ylabel("s / L (head 0, tail 1)")
+        fig.colorbar(m, cax=fig.add_subplot(grid[i, 1]), label=label)
+    ax[2].plot(t, d["alpha_l"], label="alpha_L")
+    ax[2].plot(t, d["alpha_r"], label="alpha_R")
+    ax[2].set_ylabel("alpha")
+    ax[2].legend(loc="upper left", fontsize=8)
+    ax[3].plot(t, along, "k")
+    ax[3].axhline(0.0, color="grey", lw=0.5)
+    ax[3].set_ylabel("r . v / |v| (L):\ntarget ahead by")
+    ax[3].set_xlabel("t (T)")
+    fig.suptitle(f"{rec['scene']}, generation {rec['generation']}, genome {rec['genome']}")
+    fig.tight_layout()
+    fig.savefig(os.path.join(HERE, "..", "docs", "img",
+                             f"motion_g{rec['generation']}_{rec['genome']}.png"), dpi=110)
+    return _append("tracking_motion.json", {**rec, "npz": os.path.relpath(path, HERE),
+                                             "series": series})
 
 
 #: Rollout length (time units) of the ``--cost`` measurement, and its rounds per dtype.
@@ -483,6 +635,11 @@ def main():
                     help="--alone: also the extremes within 1.5 of this time")
     ap.add_argument("--locate", nargs=3, metavar=("SCENE", "GENERATION", "GENOME"),
                     help="step a failed genome's failing control interval one step at a time")
+    ap.add_argument("--substeps", nargs="*", type=int, default=[], metavar="M",
+                    help="--locate: step the failing interval again at dt / M too")
+    ap.add_argument("--motion", nargs=4, metavar=("SCENE", "GENERATION", "GENOME", "T_FROM"),
+                    help="record a genome's body motion at the control rate from T_FROM on")
+    ap.add_argument("--motion-report", metavar="NPZ", help="report a saved --motion record")
     ap.add_argument("--cost", metavar="SCENE", choices=sorted(SCENES),
                     help="one genome's rollout cost per time unit, float32 and float64")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
@@ -499,7 +656,15 @@ def main():
         return
     if args.locate:
         scene, gen, genome = args.locate
-        locate(scene, args.preset, int(gen), int(genome), overrides)
+        locate(scene, args.preset, int(gen), int(genome), overrides, tuple(args.substeps))
+        return
+    if args.motion_report:
+        motion_report(args.motion_report)
+        return
+    if args.motion:
+        scene, gen, genome, t_from = args.motion
+        motion_report(motion(scene, args.preset, int(gen), int(genome), float(t_from),
+                             overrides))
         return
     if args.cost:
         cost(args.cost, args.preset)

@@ -14,6 +14,10 @@
   swimmer toward it (a positive beta turns right [S]); no filter on its derivative [S].
 - Start-up [S]: the forward loop switches on at ``t_forward`` (2) and the heading loop at
   ``t_heading`` (4); before that ``alpha0 = alpha_max`` and ``beta = 0``.
+- Activation **[R]**, off by default: with ``activation_time = tau > 0`` the muscles'
+  ``(alpha_L, alpha_R)`` follow the controller's with a first-order lag, ``alpha <- alpha
+  + (1 - exp(-dt_c / tau)) (alpha_cmd - alpha)`` once per interval, instead of stepping to
+  them (the seed's outputs applied at once, zero-order hold).
 
 All functions are pure and work under ``jit``/``vmap``; the controller runs every control
 interval ``dt_c`` with zero-order hold in between.
@@ -24,6 +28,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .grid import _require
 from .params import check_range
@@ -42,6 +47,12 @@ class ControllerConfig(eqx.Module):
     - `dt_c`: control interval, > 0 (**[R]** 0.01 = T/200); the window holds
       ``round(T / dt_c)`` samples.
     - `t_forward`, `t_heading`: switch-on times of the two loops [S: 2 and 4].
+    - `activation_time`: the muscles' activation time constant tau (>= 0, in time units);
+      **[R]** 0 (default): the outputs step to their new values every interval, as in the
+      seed. Muscle does not step: where the outputs jump between their bounds from one
+      interval to the next (the sign of ``e1`` flipping abeam of the target, the heading
+      loop chattering; docs/tracking_study.md), the body is struck at the control rate.
+      Absent from the compiled controller when 0.
     """
 
     alpha_max: float = eqx.field(static=True, default=0.25)
@@ -50,6 +61,7 @@ class ControllerConfig(eqx.Module):
     dt_c: float = eqx.field(static=True, default=0.01)
     t_forward: float = eqx.field(static=True, default=2.0)
     t_heading: float = eqx.field(static=True, default=4.0)
+    activation_time: float = eqx.field(static=True, default=0.0)
 
     def __check_init__(self):
         _require(0 < self.alpha_max < 1, "alpha_max", "in (0, 1)", self.alpha_max)
@@ -58,6 +70,7 @@ class ControllerConfig(eqx.Module):
                      self.beta_max)
         _require(self.period > 0, "period", "> 0", self.period)
         _require(0 < self.dt_c <= self.period, "dt_c", "in (0, period]", self.dt_c)
+        _require(self.activation_time >= 0, "activation_time", ">= 0", self.activation_time)
 
     @property
     def bias_max(self) -> float:
@@ -133,8 +146,9 @@ def heading_error(r, chord):
 class ControllerState(eqx.Module):
     """Controller memory. Ring buffers of the last ``window`` samples of ``e1`` and of the
     tail-to-head chord, the number of samples taken, the two integrals, the previous
-    filtered ``e1`` and ``e2`` (for the derivatives), the current outputs, and the running
-    integrals of ``|e1|`` and ``|e2|`` (the tracking objective)."""
+    filtered ``e1`` and ``e2`` (for the derivatives), the current outputs, the muscles'
+    ``alpha_l``, ``alpha_r`` (the outputs split, or lagging them: `activation_time`), and the
+    running integrals of ``|e1|`` and ``|e2|`` (the tracking objective)."""
 
     e1_buf: jax.Array
     chord_buf: jax.Array
@@ -145,6 +159,8 @@ class ControllerState(eqx.Module):
     e2_prev: jax.Array
     alpha0: jax.Array
     beta: jax.Array
+    alpha_l: jax.Array
+    alpha_r: jax.Array
     abs_e1: jax.Array
     abs_e2: jax.Array
 
@@ -154,7 +170,9 @@ def init_controller(config: ControllerConfig, dtype="float64") -> ControllerStat
     return ControllerState(e1_buf=jnp.zeros(config.window, dtype),
                            chord_buf=jnp.zeros((config.window, 2), dtype),
                            count=jnp.zeros((), jnp.int32), i1=z, i2=z, e1_bar_prev=z, e2_prev=z,
-                           alpha0=jnp.asarray(config.alpha_max, dtype), beta=z, abs_e1=z, abs_e2=z)
+                           alpha0=jnp.asarray(config.alpha_max, dtype), beta=z,
+                           alpha_l=jnp.asarray(config.alpha_max, dtype),
+                           alpha_r=jnp.asarray(config.alpha_max, dtype), abs_e1=z, abs_e2=z)
 
 
 def control_update(config: ControllerConfig, gains: Gains, state: ControllerState, t, com,
@@ -188,17 +206,19 @@ def control_update(config: ControllerConfig, gains: Gains, state: ControllerStat
     i1 = jnp.where(fwd_on, i1, state.i1)
     b = jnp.where(head_on, b, 0.0)
     i2 = jnp.where(head_on, i2, state.i2)
+    al, ar = split_bias(a0, b, config.alpha_max)
+    if config.activation_time > 0:
+        w = 1.0 - np.exp(-dtc / config.activation_time)
+        al, ar = state.alpha_l + w * (al - state.alpha_l), state.alpha_r + w * (ar - state.alpha_r)
     new = ControllerState(e1_buf=e1_buf, chord_buf=chord_buf, count=state.count + 1, i1=i1, i2=i2,
-                          e1_bar_prev=e1_bar, e2_prev=e2, alpha0=a0, beta=b,
-                          abs_e1=state.abs_e1 + jnp.abs(e1) * dtc,
+                          e1_bar_prev=e1_bar, e2_prev=e2, alpha0=a0, beta=b, alpha_l=al,
+                          alpha_r=ar, abs_e1=state.abs_e1 + jnp.abs(e1) * dtc,
                           abs_e2=state.abs_e2 + jnp.abs(e2) * dtc)
-    return new, split_bias(a0, b, config.alpha_max)
+    return new, (al, ar)
 
 
 def check_gains(genome, lower, upper) -> None:
     """A genome (N, 6) inside its bounds, finite; raises ``ValueError`` naming the gain."""
-    import numpy as np
-
     g = np.asarray(genome, float)
     if g.ndim != 2 or g.shape[1] != 6:
         raise ValueError(f"genome must have shape (N, 6); got {g.shape}")

@@ -66,7 +66,7 @@ class TrackingScene(eqx.Module):
 
 
 def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
-                          health: bool = False, keep_state: bool = False):
+                          health: bool = False, keep_state: bool = False, record=None):
     """``run(genome (6,), re, dt, G, K0) -> (objectives (3,), diagnostics, status)``.
 
     Pure and vmappable over every argument; ``dt`` must equal
@@ -87,6 +87,12 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
     :class:`~fishjax.coupling.SwimState` (a failed rollout's last healthy one, at the end
     of the control interval before the one that failed) and controller state, to look at
     or to step on from.
+
+    `record`: ``record(state, params) -> dict`` of arrays, evaluated at the end of every
+    control interval (``params`` that interval's :class:`~fishjax.coupling.SwimParams`);
+    diagnostics ``recorded`` holds each entry stacked over the intervals, ``(n_control,
+    ...)`` (the body's nodes ``lambda s, p: {"x": s.x, "v": s.v}``: its motion at the
+    control rate). Absent from the compiled rollout when None.
     """
     if checkpoint is not None:
         _require(isinstance(checkpoint, int) and checkpoint >= 1, "checkpoint",
@@ -127,6 +133,8 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
                 **{k: v for k, v in watch(s, p).items() if k in ("j_min", "cfl", "solve_residual")},
                 "node_speed": jnp.max(jnp.linalg.norm(s.v, axis=1)),
                 "multiplier": jnp.max(jnp.linalg.norm(s.lam, axis=1))}
+            if record is not None:
+                seen = {**seen, "recorded": record(s, p)}
             return (s, cs, st, ubuf, d), (com, xt, al, ar, seen)
 
         zero = jnp.zeros((), state.x.dtype)

@@ -43,7 +43,7 @@ H005_RUN = {**H005, "alpha_max": 0.25, "target_speed": 0.2}
 #: The values settings added after a run file was written had before they existed, so
 #: that :func:`run_setup` gives an older file the run it made (the reduced study's files
 #: predate `thickness` and `coupling_stride`: they ran the h = 0.05 body at every node).
-BEFORE_SETTING = {**BEFORE_FIELD, "thickness": 0.05}
+BEFORE_SETTING = {**BEFORE_FIELD, "thickness": 0.05, "activation_time": 0.0}
 
 
 def tracking_setup(preset: str = "quick", **overrides) -> dict:
@@ -55,7 +55,7 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
                target="straight", target_speed=0.1, target_amplitude=2.0,
                target_offset=(1.0, 0.0), thickness=0.025, kernel="bilinear",
                solid_update="implicit", coupling_stride=(2, 2), dtype="float32", dt=None,
-               seed=0, batch=8, preset=preset)
+               activation_time=0.0, seed=0, batch=8, preset=preset)
     cfg.update(PRESETS[preset])
     check_known("optimisation settings", overrides, cfg)
     cfg.update(overrides)
@@ -102,6 +102,8 @@ SETTING_HELP = {
     "dt_c": "control interval (> 0; the seed's 0.01)",
     "t_forward": "time the position loop switches on (>= 0)",
     "t_heading": "time the heading loop switches on (>= 0)",
+    "activation_time": "the muscles' activation time constant (>= 0; 0: the controller's "
+                       "outputs applied at once, as in the seed)",
     "target_offset": "the target's start relative to the swimmer's CoM (L)",
     "batch": "genomes per vmapped call (an integer >= 1): every engine cuts the population "
              "into such batches, so that the objectives do not depend on the number of "
@@ -118,6 +120,7 @@ def check_tracking_setup(cfg: dict) -> None:
                                       ("batch", 1, "[]", True),
                                       ("t_end", 0, "()", False), ("dt_c", 0, "()", False),
                                       ("alpha_max", 0, "()", False),
+                                      ("activation_time", 0, "[]", False),
                                       ("target_speed", 0, "[]", False),
                                       ("target_amplitude", 0, "[]", False)):
         check_number(name, cfg[name], lo, None, bounds, integer)
@@ -134,8 +137,8 @@ def tracking_scene(cfg: dict):
     mesh and operators; compiles nothing.
 
     Scene keys: `re`, `G`, `K0`, `delta` (0.5 in the seed's optimisation), `period`,
-    `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `t_end`, `target`, `target_speed`,
-    `target_amplitude`, `target_offset`,
+    `alpha_max`, `dt_c`, `t_forward`, `t_heading`, `activation_time`, `t_end`, `target`,
+    `target_speed`, `target_amplitude`, `target_offset`,
     `thickness` (0.025, the calibrated body of docs/free_swimming.md; ``**H005`` of
     :mod:`fishjax.scene` is the earlier h = 0.05 body), `box`, `cells_per_length`, `kernel`,
     `solid_update`, `coupling_stride`, `dtype`, `dt` (None: :func:`fishjax.scene.default_dt`).
@@ -148,7 +151,8 @@ def tracking_scene(cfg: dict):
     # (in float64 for some n, in float32 for most): a thousandth of a step's slack
     steps = max(1, math.ceil(cfg["dt_c"] / float(params.dt) - 1e-3))
     ctrl = ControllerConfig(alpha_max=cfg["alpha_max"], period=cfg["period"], dt_c=cfg["dt_c"],
-                            t_forward=cfg["t_forward"], t_heading=cfg["t_heading"])
+                            t_forward=cfg["t_forward"], t_heading=cfg["t_heading"],
+                            activation_time=cfg["activation_time"])
     scene = TrackingScene(swimmer=swimmer, controller=ctrl, target=target_from_config(cfg),
                           target_offset=tuple(cfg["target_offset"]), t_end=cfg["t_end"],
                           steps_per_control=steps)

@@ -111,6 +111,27 @@ def test_heading_loop_turns_toward_the_target():
     assert np.all(h[:, 2] < 0) and np.all(h[:, 3] > h[:, 4])
 
 
+def test_the_activation_lag_follows_a_step_of_the_outputs_exponentially_and_is_off_by_default():
+    # a point target 5 L ahead of a still swimmer: both loops on at once, the position
+    # loop's output kp |r| = 0.2 from the first interval, the bias 0; the muscles start
+    # at alpha_max (the start-up output)
+    gains = Gains.from_array(jnp.asarray([0.04, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    still = (lambda t: jnp.zeros(2), lambda t: jnp.asarray([0.5, 0.0]),
+             lambda t: jnp.asarray([-0.5, 0.0]), lambda t: (jnp.asarray([5.0, 0.0]), jnp.zeros(2)))
+    tau = 0.05
+    _, at_once = _drive(ControllerConfig(t_forward=0.0, t_heading=0.0), gains, *still, 0.3)
+    cfg = ControllerConfig(t_forward=0.0, t_heading=0.0, activation_time=tau)
+    _, lagged = _drive(cfg, gains, *still, 0.3)
+    np.testing.assert_allclose(at_once[:, 1:5], [[0.2, 0.0, 0.2, 0.2]] * len(at_once), rtol=1e-12)
+    np.testing.assert_array_equal(lagged[:, 1:3], at_once[:, 1:3])   # the outputs themselves
+    k = np.arange(1, len(lagged) + 1)
+    expected = 0.2 + (AMAX - 0.2) * np.exp(-k * cfg.dt_c / tau)
+    np.testing.assert_allclose(lagged[:, 3], expected, rtol=1e-12)
+    np.testing.assert_allclose(lagged[:, 4], expected, rtol=1e-12)
+    with pytest.raises(ValueError, match=r"^activation_time must be >= 0"):
+        ControllerConfig(activation_time=-0.1)
+
+
 def test_targets():
     x, v = Straight(speed=0.2)(3.0, jnp.asarray([1.0, 0.5]))
     np.testing.assert_allclose(x, [1.6, 0.5])

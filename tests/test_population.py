@@ -31,7 +31,9 @@ def test_a_failed_rollout_keeps_its_last_healthy_state_and_stepping_it_finds_the
     scene = _scene(t_end=0.03, solid_update="implicit")
     spc = scene.steps_per_control
     genome = jnp.asarray([0.1, 0.0, 0.0, 0.1, 0.0, 0.0])
-    _, diag, st = jax.jit(make_tracking_rollout(scene, health=True, keep_state=True))(
+    record = lambda s, p: {"x": s.x, "alpha": jnp.stack([p.alpha_l, p.alpha_r])}
+    _, diag, st = jax.jit(make_tracking_rollout(scene, health=True, keep_state=True,
+                                                record=record))(
         genome, jnp.asarray(1e-3), jnp.asarray(DT), jnp.asarray(1e3), jnp.asarray(1e4))
     fail, kept = int(st.step), diag["state"]
     assert int(st.code) != OK and fail % spc == 0
@@ -42,6 +44,12 @@ def test_a_failed_rollout_keeps_its_last_healthy_state_and_stepping_it_finds_the
     assert diag["node_speed"].shape == diag["multiplier"].shape == (scene.n_control,)
     np.testing.assert_allclose(diag["node_speed"][-1], jnp.max(jnp.linalg.norm(kept.v, axis=1)))
     np.testing.assert_allclose(diag["multiplier"][-1], jnp.max(jnp.linalg.norm(kept.lam, axis=1)))
+    # what `record` asked for, at every control interval: the kept state's nodes at the
+    # last, the interval's controller output
+    rec = diag["recorded"]
+    assert rec["x"].shape == (scene.n_control,) + kept.x.shape
+    np.testing.assert_array_equal(rec["x"][-1], kept.x)
+    np.testing.assert_array_equal(rec["alpha"], jnp.stack([diag["alpha_l"], diag["alpha_r"]], 1))
     k = fail // spc - 1
     p = SwimParams(re=1e-3, dt=DT, material=Material(G=1e3, K0=1e4),
                    alpha_l=diag["alpha_l"][k], alpha_r=diag["alpha_r"][k])
