@@ -550,7 +550,8 @@ def motion_report(path: str) -> dict:
         "multiplier_max": d["lam"].astype(float).max(1).tolist()}
     r = d["target"].astype(float) - d["com"].astype(float)
     vt = np.gradient(d["target"].astype(float), t, axis=0)      # the target's velocity
-    along = np.sum(r * vt, 1) / np.linalg.norm(vt, axis=1)   # r . v / |v|: e1's sign
+    # r . v / |v|, whose sign is e1's (0 for a target at rest)
+    along = np.sum(r * vt, 1) / np.maximum(np.linalg.norm(vt, axis=1), 1e-30)
     series["target_offset"] = r.tolist()
     fig = plt.figure(figsize=(7.5, 9))
     grid = fig.add_gridspec(4, 2, width_ratios=[40, 1], height_ratios=[3, 3, 1.5, 1.5])
