@@ -382,6 +382,14 @@ def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
     return cfg, scene, args, diag, status, rec
 
 
+def _healthy_intervals(rec: dict, cfg: dict, scene) -> int:
+    """How many control intervals of a replay (:func:`_replay_in_batch`'s `rec`) ended
+    healthy: those before the failing one, or all of them."""
+    if not rec["rollout_code"]:
+        return scene.n_control
+    return int(round(rec["rollout_failed_at"] / cfg["dt_c"]))
+
+
 def locate(name: str, preset: str, generation: int, genome: int,
            overrides: dict | None = None, substeps: tuple[int, ...] = ()) -> dict:
     """Where a genome's rollout first fails within its failing control interval.
@@ -409,11 +417,9 @@ def locate(name: str, preset: str, generation: int, genome: int,
 
     cfg, scene, args, diag, status, rec = _replay_in_batch(
         name, preset, generation, genome, overrides, health=True, keep_state=True)
-    dt = rec["dt"]
     # the watched quantities' history, the largest (j_min: smallest) of each HISTORY_WINDOW
     # control intervals, up to the failing one
-    k = (int(round(float(status.step) * dt / cfg["dt_c"])) if int(status.code)
-         else scene.n_control) - 1                                  # the failing interval
+    k = _healthy_intervals(rec, cfg, scene) - 1                      # the failing interval
     w, n = HISTORY_WINDOW, (k + 1) // HISTORY_WINDOW * HISTORY_WINDOW
     rec["history"] = {"t_end_of_window": [(i + 1) * w * cfg["dt_c"] for i in range(n // w)]}
     for key in ("j_min", "cfl", "node_speed", "multiplier"):
@@ -489,8 +495,7 @@ def motion(name: str, preset: str, generation: int, genome: int, t_from: float,
     cfg, scene, args, diag, status, rec = _replay_in_batch(
         name, preset, generation, genome, overrides, record=record)
     t = (np.arange(scene.n_control) + 1) * cfg["dt_c"]
-    k = (int(round(rec["rollout_failed_at"] / cfg["dt_c"])) if rec["rollout_code"]
-         else scene.n_control)                         # intervals that ended healthy
+    k = _healthy_intervals(rec, cfg, scene)
     keep = (t >= t_from - 1e-9) & (np.arange(scene.n_control) < k)
     out = os.path.join(HERE, "results", "tracking",
                        f"{preset}_{name}_g{generation}_{genome}_motion.npz")
