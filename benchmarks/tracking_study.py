@@ -45,7 +45,7 @@ import numpy as np
 from fishjax.evaluation import make_population_evaluator
 from fishjax.optimize import optimize, progress
 from fishjax.params import use_dtype
-from fishjax.tracking import H005_RUN, run_setup, stored_dtype, tracking_setup
+from fishjax.tracking import BEFORE_SETTING, H005_RUN, run_setup, stored_dtype, tracking_setup
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -92,7 +92,7 @@ def run_scene(name: str, preset: str, overrides: dict) -> str:
     evaluate = make_population_evaluator(cfg)
     t0 = time.time()
     optimize(evaluate, out, pop_size=cfg["pop_size"], n_gen=cfg["n_gen"], seed=cfg["seed"],
-             config={**cfg, "dt": evaluate.dt}, progress=False)
+             config={**cfg, "dt": evaluate.dt}, progress=False, before=BEFORE_SETTING)
     evaluate.close()
     print(f"{name}: {time.time() - t0:.0f} s on {evaluate.workers} workers", flush=True)
     return out

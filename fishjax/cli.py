@@ -169,7 +169,7 @@ def _swim(args, extra) -> int:
 
 
 def _optimize(args, extra) -> int:
-    from .tracking import PRESETS, SETTING_HELP, tracking_setup
+    from .tracking import BEFORE_SETTING, PRESETS, SETTING_HELP, tracking_setup
     from .evaluation import make_population_evaluator
     from .optimize import optimize
     from .scene import FIELD_HELP
@@ -235,7 +235,8 @@ def _optimize(args, extra) -> int:
             X, F, infeasible = optimize(evaluate, ns.out, pop_size=cfg["pop_size"],
                                         n_gen=cfg["n_gen"], seed=cfg["seed"],
                                         config={**cfg, "dt": evaluate.dt},
-                                        progress=not ns.no_progress)
+                                        progress=not ns.no_progress,
+                                        before=BEFORE_SETTING)
         finally:
             evaluate.close()
     except ValueError as e:

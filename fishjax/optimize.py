@@ -113,11 +113,13 @@ class RunLog:
 
     `group`: keep the log in this group of the file instead of its root (a refinement in a
     run file, :func:`fishjax.gradients.refine`), created when missing; `jacobian`: log
-    ``J`` (gen, pop, 3, 6) too."""
+    ``J`` (gen, pop, 3, 6) too; `before`: as :func:`optimize`'s, for resuming a file written
+    before some of `config`'s settings existed."""
 
     def __init__(self, path: str, config: dict, pop_size: int, group: str | None = None,
-                 jacobian: bool = False):
+                 jacobian: bool = False, before: dict | None = None):
         self.path, self.config, self.pop = path, config, pop_size
+        self.before = json.loads(json.dumps(before or {}, sort_keys=True))
         self.group, self.names = group or "/", ("X", "F", "flags") + (("J",) if jacobian else ())
         if os.path.exists(path) and self._exists():
             self._check()
@@ -156,9 +158,11 @@ class RunLog:
         except Exception as e:  # noqa: BLE001 - any unreadable file is reported the same way
             raise ValueError(f"{self.path} is not a readable fishjax run file ({e}); "
                              f"it was left untouched") from None
-        if stored != json.loads(json.dumps(self.config, sort_keys=True)):
-            diff = sorted(k for k in set(stored) | set(self.config)
-                          if stored.get(k) != json.loads(json.dumps(self.config)).get(k))
+        # a setting the file predates counts as the value it had then (`before`)
+        stored = {**self.before, **stored}
+        config = {**self.before, **json.loads(json.dumps(self.config, sort_keys=True))}
+        if stored != config:
+            diff = sorted(k for k in set(stored) | set(config) if stored.get(k) != config.get(k))
             where = "" if self.group == "/" else f" (group {self.group})"
             raise ValueError(f"{self.path}{where} was written by a different configuration "
                              f"(differs in {diff}); it was left untouched: use another --out "
@@ -257,7 +261,7 @@ class RunLog:
 
 def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int = 0,
              lower=DEFAULT_LOWER, upper=DEFAULT_UPPER, config: dict | None = None,
-             progress: bool = True):
+             progress: bool = True, before: dict | None = None):
     """Run (or resume) U-NSGA-III; returns ``(X, F, flags)`` of the final population.
 
     **Arguments:**
@@ -274,6 +278,9 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
       has them, are logged beside the flags.
     - `out`: the HDF5 run file (created, or resumed when it exists).
     - `config`: everything else that defines the run (scene, preset), stored and checked.
+    - `before`: the values settings added to `config` since a run file was written had
+      before they existed (:data:`fishjax.tracking.BEFORE_SETTING`): a file without such a
+      setting resumes when `config` gives it that value, and is refused otherwise.
     """
     from pymoo.algorithms.moo.unsga3 import UNSGA3
     from pymoo.core.evaluator import Evaluator
@@ -287,7 +294,7 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
         raise ValueError(f"gain bounds must be 6 pairs with upper > lower; got {lower}, {upper}")
     meta = {**(config or {}), "pop_size": pop_size, "seed": seed, "lower": lower.tolist(),
             "upper": upper.tolist(), "algorithm": "UNSGA3"}
-    log = RunLog(out, meta, pop_size)
+    log = RunLog(out, meta, pop_size, before=before)
     done = log.generations()
     problem = Problem(n_var=6, n_obj=3, n_ieq_constr=1, xl=lower, xu=upper)
     with contextlib.redirect_stdout(sys.stderr):     # pymoo prints its notices; stdout is the result's

@@ -1,5 +1,6 @@
 """U-NSGA-III loop: reproducibility, HDF5 log, resume after SIGKILL, bad run files."""
 
+import json
 import hashlib
 import os
 import signal
@@ -189,6 +190,24 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     with h5py.File(out) as f:
         firsts = [repr(x) for x in f["X"][:, 0, 0]]
     assert sorted(set(evaluated)) == sorted(set(firsts))
+
+
+def test_a_run_file_older_than_a_setting_resumes_only_at_the_value_it_had_then(tmp_path):
+    out = str(tmp_path / "run.h5")
+    optimize(surrogate, out, pop_size=12, n_gen=1, seed=1, config={"target": "straight"},
+             progress=False)
+    with pytest.raises(ValueError, match="different configuration .*'lag'"):
+        optimize(surrogate, out, pop_size=12, n_gen=2, seed=1,
+                 config={"target": "straight", "lag": 0.0}, progress=False)
+    with pytest.raises(ValueError, match="different configuration .*'lag'"):
+        optimize(surrogate, out, pop_size=12, n_gen=2, seed=1,
+                 config={"target": "straight", "lag": 0.1}, progress=False,
+                 before={"lag": 0.0})
+    optimize(surrogate, out, pop_size=12, n_gen=2, seed=1,
+             config={"target": "straight", "lag": 0.0}, progress=False, before={"lag": 0.0})
+    with h5py.File(out) as f:
+        assert int(f.attrs["complete"]) == 2
+        assert json.loads(f.attrs["config_json"]).get("lag") is None     # the file as written
 
 
 def _digest(path):
