@@ -24,7 +24,8 @@ replaced it), one straight scene at the seed's unscaled v = 0.2 (``seed-speed``)
 calibrated h = 0.025 body on the unscaled v = 0.1 (``calibrated-v0.1``: h_E = 1/128,
 t = 40, about 45 minutes a generation of 8 on one core), and the same at the presets'
 converged setting (``converged-v0.1``: bilinear at 1/192, about 1.5 hours a generation on
-two idle cores). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
+two idle cores), and calibrated-v0.1 with the muscles' activation lag
+(``calibrated-v0.1-lag``: tau = 0.1, its first generation the same genomes). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
 gains, the population evaluated by one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
 interrupted resumes where it stopped (the log keeps each finished batch). The report (``docs/tracking_study.md``
@@ -73,6 +74,10 @@ with open(os.path.join(HERE, "configs", "seed_calibrated_tracking.toml"), "rb") 
 #: 8 on two otherwise idle cores (docs/tracking_study.md), so each genome is its own batch:
 #: the log keeps every finished batch, and a stop loses at most the genomes in flight.
 SCENES["converged-v0.1"] = {"t_end": 40.0, "batch": 1}
+#: calibrated-v0.1 with the muscles' activation lag (tau = 0.1 = T / 20, [R]): the same
+#: first generation (same seed), so its genomes pair with calibrated-v0.1's, with and
+#: without the lag; two batches of 4, so that a stop keeps a finished half.
+SCENES["calibrated-v0.1-lag"] = {**SCENES["calibrated-v0.1"], "activation_time": 0.1, "batch": 4}
 
 
 def run_scene(name: str, preset: str, overrides: dict) -> str:
