@@ -15,6 +15,8 @@ reduced scale, resumable.
         --set t_end=34           # where genome 3 fails; its failing interval at dt / 2, dt / 4
     python benchmarks/tracking_study.py --motion converged-v0.1 0 3 30.5 --set t_end=34
                                  # its body's motion from t = 30.5, and the figure
+    python benchmarks/tracking_study.py --pair calibrated-v0.1 calibrated-v0.1-lag 0
+                                 # the same genomes with and without the muscles' lag
 
 Scenes: straight and sinusoidal targets at the seed's v = 0.1, 0.2, 0.3 (Re = 500) and
 Re = 250, 1000 at v = 0.2 (straight), each with the target's speed (and the sinusoid's
@@ -282,6 +284,28 @@ def regrid(name: str, preset: str, count: int) -> dict:
     return _append("tracking_regrid.json", rec)
 
 
+def _generation(path: str, generation: int) -> dict:
+    """One generation of a run file, complete or in progress (its ``partial`` group):
+    ``X`` (pop, 6) and the logged ``F`` (pop, 3), ``flags`` (pop,), ``failed_at`` (pop,;
+    NaN where healthy or not recorded) and ``finished`` (pop,) bool (every genome of a
+    complete generation; F NaN where not finished)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        n = int(f.attrs["complete"])
+        if generation < n:
+            out = {k: f[k][generation] for k in ("X", "F", "flags")}
+            out["failed_at"] = (f["failed_at"][generation] if "failed_at" in f
+                                else np.full(len(out["flags"]), np.nan))
+            out["finished"] = np.ones(len(out["flags"]), bool)
+            return out
+        node = f.get("partial")
+        if node is None or int(node.attrs["generation"]) != generation:
+            raise SystemExit(f"{path}: generation {generation} is neither complete ({n} are) "
+                             f"nor the one in progress")
+        return {k: node[k][...] for k in ("X", "F", "flags", "failed_at", "finished")}
+
+
 def replay(name: str, preset: str, generation: int, alone: int | None = None,
            around: float = 0.0, overrides: dict | None = None) -> dict:
     """Re-evaluate one logged generation of a scene as it ran (its stored settings, its
@@ -294,7 +318,6 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     time `around`. `overrides`: settings changed for the replay (``dtype="float64"`` asks
     whether a float32 failure is the arithmetic's; ``t_end`` shortens the run, whose
     trajectory up to then is the same). Appends to ``results/tracking_replay.json``."""
-    import h5py
     import jax.numpy as jnp
 
     from fishjax.evaluation import batches, local_evaluator
@@ -306,14 +329,8 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     overrides = overrides or {}
     use_dtype(overrides.get("dtype") or stored_dtype(path))
     cfg = run_setup(path, **overrides)
-    with h5py.File(path, "r") as f:
-        n = int(f.attrs["complete"])
-        node = f if generation < n else f.get("partial")
-        if node is None or (generation >= n and int(node.attrs["generation"]) != generation):
-            raise SystemExit(f"{path}: generation {generation} is neither complete ({n} are) "
-                             f"nor the one in progress")
-        at = generation if node is f else slice(None)
-        X, F0, flags0 = node["X"][at], node["F"][at], node["flags"][at]
+    logged = _generation(path, generation)
+    X, F0, flags0 = logged["X"], logged["F"], logged["flags"]
     rec = {"scene": name, "file": os.path.relpath(path, HERE), "generation": generation,
            "overrides": overrides, "flags_logged": flags0.tolist()}
     t0 = time.time()
@@ -342,6 +359,46 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     return _append("tracking_replay.json", rec)
 
 
+def pair(first: str, second: str, preset: str, generation: int) -> dict:
+    """The same generation of two scenes that share its genomes (a first generation of the
+    same seed, population and bounds: e.g. ``calibrated-v0.1`` and ``calibrated-v0.1-lag``)
+    side by side: each genome's objectives and flags in both, the settings that differ, and
+    over the genomes healthy in both the median ratio of each objective (second / first)
+    with how many genomes it lowers. Appends to ``results/tracking_pair.json``."""
+    paths = [os.path.join(HERE, "results", "tracking", f"{preset}_{n}.h5") for n in (first, second)]
+    a, b = (_generation(p, generation) for p in paths)
+    if not np.array_equal(a["X"], b["X"]):
+        raise SystemExit(f"{first} and {second} do not share generation {generation}'s genomes")
+    cfg_a, cfg_b = (run_setup(p) for p in paths)
+    both = a["finished"] & b["finished"] & (a["flags"] == 0) & (b["flags"] == 0)
+    ratio = b["F"][both] / a["F"][both]
+    rec = {"scenes": [first, second], "generation": generation,
+           "files": [os.path.relpath(p, HERE) for p in paths],
+           "settings": {k: [cfg_a.get(k), cfg_b.get(k)] for k in sorted(set(cfg_a) | set(cfg_b))
+                        if cfg_a.get(k) != cfg_b.get(k)},
+           "genomes": [{"genome": k, "X": a["X"][k].tolist(),
+                        **{f"{tag}_{q}": (None if not run["finished"][k] else
+                                          run["F"][k].tolist() if q == "F" else
+                                          int(run["flags"][k]) if q == "flags" else
+                                          None if np.isnan(run["failed_at"][k])
+                                          else float(run["failed_at"][k]))
+                           for tag, run in (("first", a), ("second", b))
+                           for q in ("F", "flags", "failed_at")}}
+                       for k in range(len(a["X"]))],
+           "healthy_in_both": int(both.sum()),
+           "failed": [int(np.sum(run["finished"] & (run["flags"] != 0))) for run in (a, b)],
+           "median_ratio": dict(zip(("e", "C_ot", "E"), np.median(ratio, axis=0).tolist())),
+           "lowered": dict(zip(("e", "C_ot", "E"), np.sum(ratio < 1, axis=0).tolist()))}
+    print(f"| genome | {first}: e, C_ot, E | {second}: e, C_ot, E |\n|---|---|---|")
+    for g in rec["genomes"]:
+        cells = [("-" if g[f"{t}_F"] is None else
+                  "failed" + ("" if g[f"{t}_failed_at"] is None
+                              else f" at t = {g[f'{t}_failed_at']:.4g}") if g[f"{t}_flags"] else
+                  ", ".join(f"{v:.3g}" for v in g[f"{t}_F"])) for t in ("first", "second")]
+        print(f"| {g['genome']} | {cells[0]} | {cells[1]} |")
+    return _append("tracking_pair.json", rec)
+
+
 #: ``--locate``'s history: control intervals per recorded extreme (0.1 time units).
 HISTORY_WINDOW = 10
 
@@ -355,7 +412,6 @@ def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
     (``health``, ``keep_state``, ``record``). Returns ``(cfg, scene, args, diag, status,
     rec)``: ``args`` the rollout's (re, dt, G, K0), ``diag`` and ``status`` the genome's,
     ``rec`` the replay's record so far."""
-    import h5py
     import jax
     import jax.numpy as jnp
 
@@ -368,9 +424,7 @@ def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
     overrides = overrides or {}
     use_dtype(overrides.get("dtype") or stored_dtype(path))
     cfg = run_setup(path, **overrides)
-    with h5py.File(path, "r") as f:
-        node = f if generation < int(f.attrs["complete"]) else f["partial"]
-        X = node["X"][generation] if node is f else node["X"][...]
+    X = _generation(path, generation)["X"]
     scene, dt = tracking_scene(cfg)
     dtype = jnp.dtype(cfg["dtype"])
     args = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
@@ -650,6 +704,8 @@ def main():
                     help="--locate: step the failing interval again at dt / M too")
     ap.add_argument("--motion", nargs=4, metavar=("SCENE", "GENERATION", "GENOME", "T_FROM"),
                     help="record a genome's body motion at the control rate from T_FROM on")
+    ap.add_argument("--pair", nargs=3, metavar=("FIRST", "SECOND", "GENERATION"),
+                    help="one generation of two scenes with the same genomes, side by side")
     ap.add_argument("--motion-report", metavar="NPZ", help="report a saved --motion record")
     ap.add_argument("--cost", metavar="SCENE", choices=sorted(SCENES),
                     help="one genome's rollout cost per time unit, float32 and float64")
@@ -668,6 +724,9 @@ def main():
     if args.locate:
         scene, gen, genome = args.locate
         locate(scene, args.preset, int(gen), int(genome), overrides, tuple(args.substeps))
+        return
+    if args.pair:
+        pair(args.pair[0], args.pair[1], args.preset, int(args.pair[2]))
         return
     if args.motion_report:
         motion_report(args.motion_report)
