@@ -1,7 +1,7 @@
 """U-NSGA-III loop: reproducibility, HDF5 log, resume after SIGKILL, bad run files."""
 
-import json
 import hashlib
+import json
 import os
 import signal
 import subprocess
