@@ -27,8 +27,9 @@ calibrated h = 0.025 body on the unscaled v = 0.1 (``calibrated-v0.1``: h_E = 1/
 t = 40, about 45 minutes a generation of 8 on one core), and the same at the presets'
 converged setting (``converged-v0.1``: bilinear at 1/192, about 1.5 hours a generation on
 two idle cores), and calibrated-v0.1 with the muscles' activation lag
-(``calibrated-v0.1-lag``: tau = 0.1, its first generation the same genomes). Each is one `fishjax optimize` run (U-NSGA-III over the six PID
-gains, the population evaluated by one batched rollout) whose HDF5 log goes to
+(``calibrated-v0.1-lag``: tau = 0.1, its first generation the same genomes). Each is one
+`fishjax optimize` run (U-NSGA-III over the six PID gains, the population evaluated by
+one batched rollout) whose HDF5 log goes to
 ``benchmarks/results/tracking/``; a scene whose log is complete is skipped, one that was
 interrupted resumes where it stopped (the log keeps each finished batch). The report (``docs/tracking_study.md``
 table, ``benchmarks/results/tracking_study.json``) checks the seed's claims S10-S13 of
@@ -359,13 +360,24 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     return _append("tracking_replay.json", rec)
 
 
+def _logged(run: dict, k: int) -> dict:
+    """Genome `k`'s log in a :func:`_generation`: ``F``, ``flags``, ``failed_at`` (None
+    where not finished, or for a healthy genome's time)."""
+    if not run["finished"][k]:
+        return {"F": None, "flags": None, "failed_at": None}
+    t = run["failed_at"][k]
+    return {"F": run["F"][k].tolist(), "flags": int(run["flags"][k]),
+            "failed_at": None if np.isnan(t) else float(t)}
+
+
 def pair(first: str, second: str, preset: str, generation: int) -> dict:
     """The same generation of two scenes that share its genomes (a first generation of the
     same seed, population and bounds: e.g. ``calibrated-v0.1`` and ``calibrated-v0.1-lag``)
     side by side: each genome's objectives and flags in both, the settings that differ, and
     over the genomes healthy in both the median ratio of each objective (second / first)
     with how many genomes it lowers. Appends to ``results/tracking_pair.json``."""
-    paths = [os.path.join(HERE, "results", "tracking", f"{preset}_{n}.h5") for n in (first, second)]
+    paths = [os.path.join(HERE, "results", "tracking", f"{preset}_{n}.h5")
+             for n in (first, second)]
     a, b = (_generation(p, generation) for p in paths)
     if not np.array_equal(a["X"], b["X"]):
         raise SystemExit(f"{first} and {second} do not share generation {generation}'s genomes")
@@ -377,13 +389,8 @@ def pair(first: str, second: str, preset: str, generation: int) -> dict:
            "settings": {k: [cfg_a.get(k), cfg_b.get(k)] for k in sorted(set(cfg_a) | set(cfg_b))
                         if cfg_a.get(k) != cfg_b.get(k)},
            "genomes": [{"genome": k, "X": a["X"][k].tolist(),
-                        **{f"{tag}_{q}": (None if not run["finished"][k] else
-                                          run["F"][k].tolist() if q == "F" else
-                                          int(run["flags"][k]) if q == "flags" else
-                                          None if np.isnan(run["failed_at"][k])
-                                          else float(run["failed_at"][k]))
-                           for tag, run in (("first", a), ("second", b))
-                           for q in ("F", "flags", "failed_at")}}
+                        **{f"{tag}_{q}": v for tag, run in (("first", a), ("second", b))
+                           for q, v in _logged(run, k).items()}}
                        for k in range(len(a["X"]))],
            "healthy_in_both": int(both.sum()),
            "failed": [int(np.sum(run["finished"] & (run["flags"] != 0))) for run in (a, b)],
