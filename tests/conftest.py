@@ -19,9 +19,3 @@ def _strict_promotion():
     with jax.numpy_dtype_promotion("standard"):
         yield
 
-
-def pytest_collection_modifyitems(config, items):
-    # the slow tests first (each module's in its order): `pytest -n 2` hands tests out in
-    # collection order, so the long ones start early and the short ones fill in at the end
-    # (simulated on measured durations: the busier worker's share 790 s instead of 855)
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
