@@ -18,4 +18,3 @@ def _strict_promotion():
     # float32 runs must stay float32: forbid silent dtype promotion inside tests
     with jax.numpy_dtype_promotion("standard"):
         yield
-
