@@ -105,11 +105,12 @@ def matvec(D, U, x):
     return y.at[1:].add(jnp.einsum("nji,nj->ni", U, x[:-1]))
 
 
-#: Blocks larger than this are inverted by LAPACK's batched inverse: the unrolled
-#: elimination's program grows with b (measured in float64 on one core: b = 40, 10 blocks
-#: 1.2 ms against 0.37 ms, compiled in 6.3 s against 1.1 s; b = 160, 20 blocks 180 ms
-#: against 38 ms, compiled in 28 s against 1.6 s). The beam's blocks (10 at h_E = 1/64,
-#: 18 at 1/128) stay below it; the slab's strip (2 n_x, 80 at 64 cells) goes above.
+#: Blocks larger than this are inverted by LAPACK's batched inverse (partial pivoting).
+#: The bound was set when the elimination was unrolled and slower above it; as a loop it
+#: is about as fast (float64, one core, b = 40, 10 blocks: a factorisation and solve in
+#: 0.59 ms against LAPACK's 0.70 ms), and the bound stays so that large blocks keep
+#: LAPACK's pivoting. The beam's blocks (10 at h_E = 1/64, 18 at 1/128) stay below it;
+#: the slab's strip (2 n_x, 80 at 64 cells) goes above.
 GJ_MAX_BLOCK = 24
 
 
@@ -118,16 +119,22 @@ def _inverse(A):
     symmetric positive definite blocks), in place: step k is the rank-one update
     ``A -= (A[:, k] - e_k) (A[k, :] + e_k)^T / A[k, k]``, which leaves the pivot row
     divided by the pivot, the pivot column ``-A[:, k] / p`` and the pivot ``1/p``; blocks
-    above :data:`GJ_MAX_BLOCK` go to ``jnp.linalg.inv``."""
+    above :data:`GJ_MAX_BLOCK` go to ``jnp.linalg.inv``. The b steps are one loop, not
+    unrolled: the same run time, and a program that does not grow with b (b = 18, 65
+    blocks: 7 s to compile a factorisation and solve against 17 s unrolled)."""
     b = A.shape[-1]
     if b > GJ_MAX_BLOCK:
         return jnp.linalg.inv(A)
-    eye = np.eye(b, dtype=A.dtype)
-    for k in range(b):
-        col = A[..., :, k] - eye[k]
-        row = (A[..., k, :] + eye[k]) / A[..., k, k][..., None]
-        A = A - col[..., :, None] * row[..., None, :]
-    return A
+    index = jnp.arange(b)
+
+    def eliminate(k, A):
+        e = (index == k).astype(A.dtype)
+        pivot_row = jax.lax.dynamic_index_in_dim(A, k, -2, keepdims=False)
+        col = jax.lax.dynamic_index_in_dim(A, k, -1, keepdims=False) - e
+        row = (pivot_row + e) / jax.lax.dynamic_index_in_dim(pivot_row, k, -1)
+        return A - col[..., :, None] * row[..., None, :]
+
+    return jax.lax.fori_loop(0, b, eliminate, A)
 
 
 def factor(D, U) -> list:

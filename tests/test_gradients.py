@@ -14,7 +14,7 @@ from fishjax.gradients import (min_norm_combination, make_objective_jacobian,
                                scalarised_value)
 from fishjax.optimize import RunLog
 from fishjax.target import Sinusoidal
-from fishjax.population import TrackingScene, make_tracking_rollout
+from fishjax.population import TrackingScene
 from fishjax.runner import GRADIENT, OK
 from fishjax.validation.coupled_cases import small_scene
 
@@ -61,17 +61,19 @@ def test_batch_jacobian_equals_its_members_and_finite_differences_and_a_flag_sta
     assert float(jnp.min(jnp.abs(J[0, :, 0]))) > 1e-5      # k_p,position moves every objective
     # each member's Jacobian is its own: the same in another batch, at another place, with
     # healthy batch-mates instead of the diverging one
-    F2, J2, st2 = fwd(genomes[jnp.asarray([1, 0, 1])], jnp.full(3, 500.0), *REST)
+    # (re keeps the dtype and weak type of the first call's: the compiled program is reused)
+    healthy = re.at[2].set(500.0)
+    F2, J2, st2 = fwd(genomes[jnp.asarray([1, 0, 1])], healthy, *REST)
     np.testing.assert_allclose(J2[1], J[0], rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(J2[0], J[1], rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(F2[:2], F[jnp.asarray([1, 0])], rtol=1e-12)
-    # central differences in k_p,position and k_p,heading
-    run = make_tracking_rollout(scene)
-    objectives = jax.jit(jax.vmap(lambda g: run(g, jnp.asarray(500.0), *REST)[0]))
+    # central differences in k_p,position and k_p,heading, from the objectives the same
+    # program returns at the perturbed genomes
     eps = 1e-4
     for k in (0, 3):
         d = jnp.zeros(6).at[k].set(eps)
-        Fp = objectives(jnp.stack([genomes[0] + d, genomes[0] - d]))
+        Fp, _, stp = fwd(jnp.stack([genomes[0] + d, genomes[0] - d, genomes[0]]), healthy, *REST)
+        assert [int(c) for c in stp.code] == [OK, OK, OK]
         fd = (Fp[0] - Fp[1]) / (2 * eps)
         assert float(jnp.max(jnp.abs(fd))) > 1e-6
         np.testing.assert_allclose(J[0, :, k], fd, rtol=2e-4,
