@@ -120,8 +120,9 @@ def _inverse(A):
     ``A -= (A[:, k] - e_k) (A[k, :] + e_k)^T / A[k, k]``, which leaves the pivot row
     divided by the pivot, the pivot column ``-A[:, k] / p`` and the pivot ``1/p``; blocks
     above :data:`GJ_MAX_BLOCK` go to ``jnp.linalg.inv``. The b steps are one loop, not
-    unrolled: the same run time, and a program that does not grow with b (b = 18, 65
-    blocks: 7 s to compile a factorisation and solve against 17 s unrolled)."""
+    unrolled: a program that does not grow with b, at the same run time (a factorisation
+    and solve of 161 blocks of 18 in float32 compiles in 5-6 s against 16-20 s unrolled;
+    benchmarks/compile_time.py)."""
     b = A.shape[-1]
     if b > GJ_MAX_BLOCK:
         return jnp.linalg.inv(A)
