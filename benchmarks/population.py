@@ -16,6 +16,15 @@ each one vmapped call). Sequential = the same jitted single-genome rollout calle
 per genome, in this process. Writes ``benchmarks/results/population.json`` and a table in
 ``benchmarks/README.md``.
 
+``--vectorize``: a batch's genomes vmapped together (``vectorize = 0``, every run before
+the setting) or each alone in sequence (``1``, the default on a CPU), on workers with Dask's
+allocator setting or with :data:`fishjax.workers.WORKER_MALLOC` (``heap``, the default),
+side by side in one run: 8 genomes in batches of 4 at the quick preset (the calibrated body,
+h_E = 1/128, t = 0.3) and the study preset (1/192, t = 0.2), on pinned local Dask workers
+(one worker: one core; two: both), each after its compile, best of 2. ``--workers 1
+--presets quick`` runs only that part (while the other core is busy); records merge into
+``benchmarks/results/population_vectorize.json`` by (preset, workers, heap, vectorize).
+
 ``--engines``: the same 8 genomes evaluated side by side in one run by this process and by
 :class:`~fishjax.evaluation.LocalWorkers` clusters of 1 and 2 workers, pinned and
 unpinned (:func:`fishjax.evaluation.dask_evaluator`), in batches of 4 (one per worker
@@ -60,9 +69,14 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="*", default=[1, 8, 16, 64])
     ap.add_argument("--devices", type=int, default=1)
     ap.add_argument("--engines", action="store_true")
+    ap.add_argument("--vectorize", action="store_true")
+    ap.add_argument("--workers", type=int, nargs="*", default=[1, 2])
+    ap.add_argument("--presets", nargs="*", default=["quick", "study"])
     args = ap.parse_args()
     if args.engines:
         return engines(args)
+    if args.vectorize:
+        return vectorize(args)
     if args.devices > 1:
         os.environ["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={args.devices}"
     import jax
@@ -201,6 +215,70 @@ def engines(args):
         sp = f"{r['speedup_2_workers']:.2f}" if "speedup_2_workers" in r else "-"
         lines.append(f"| {r['t_end']} | {r['engine']} | {r['workers']} | {r['wall_s']:.2f} | {of} | {sp} |")
     write_readme_section("population-engines", "\n".join(lines))
+    print("\n".join(lines))
+
+
+def vectorize(args):
+    import numpy as np
+
+    from fishjax.evaluation import LocalWorkers, dask_evaluator
+    from fishjax.tracking import tracking_scene, tracking_setup
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+
+    rng = np.random.default_rng(0)
+    X = rng.uniform(0, np.array([0.5, 0.05, 2.0, 0.2, 0.02, 1.0]), (8, 6))
+    out = os.path.join(HERE, "results", "population_vectorize.json")
+    key = lambda r: (r["preset"], r["workers"], r["heap"], r["vectorize"])
+    records = {key(r): r for r in (json.load(open(out)) if os.path.exists(out) else [])}
+    for preset in args.presets:
+        t_end = {"quick": 0.3, "study": 0.2}[preset]
+        for workers, heap in ((w, h) for w in args.workers for h in (False, True)):
+            with LocalWorkers(workers, heap=heap) as cluster:
+                for vec in (0, 1):
+                    cfg = tracking_setup(preset, t_end=t_end, batch=4, vectorize=vec)
+                    scene, _ = tracking_scene(cfg)
+                    ev = dask_evaluator(cfg, cluster.client)
+                    t0 = time.time()
+                    ev(X)
+                    first = time.time() - t0
+                    walls = []
+                    for _ in range(2):
+                        t0 = time.time()
+                        ev(X)
+                        walls.append(time.time() - t0)
+                    wall = min(walls)
+                    steps = scene.n_control * scene.steps_per_control
+                    rec = {"preset": preset, "cells_per_length": cfg["cells_per_length"],
+                           "workers": workers, "heap": heap, "vectorize": vec, "batch": 4,
+                           "population": 8,
+                           "t_end": t_end, "steps": steps, "wall_s": wall,
+                           "compile_s": first - wall,
+                           "ms_per_genome_step": 1e3 * wall * workers / (8 * steps),
+                           "genome_rollouts_per_hour_at_t80": 3600 / (wall / 8 * 80 / t_end),
+                           "date": time.strftime("%Y-%m-%d")}
+                    records[key(rec)] = rec
+                    print(json.dumps(rec), flush=True)
+                    json.dump(sorted(records.values(), key=key), open(out, "w"), indent=1)
+    rows = sorted(records.values(), key=key)
+    lines = ["## A batch vmapped or each genome alone (`benchmarks/population.py --vectorize`)", "",
+             "8 genomes of the calibrated body (float32, batches of 4) on pinned local Dask "
+             "workers of this 2-core CPU, each call after its compile, best of 2; `vectorize` "
+             "0: each batch one vmapped call (every run before the setting), 1: each genome "
+             "alone, in sequence (the default on a CPU); allocator: Dask's (its nanny's "
+             "`MALLOC_TRIM_THRESHOLD_`) or `heap` (fishjax.workers.WORKER_MALLOC, the default). "
+             "ms per genome-step: wall time x workers / (genomes x steps), the cost of one "
+             "genome's step on one core.", "",
+             "| preset | h_E | workers | allocator | vectorize | t per genome | wall s | "
+             "ms per genome-step | genome-rollouts per hour at t = 80 | compile s | date |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['preset']} | 1/{r['cells_per_length']} | {r['workers']} | "
+                     f"{'heap' if r['heap'] else 'Dask'} | "
+                     f"{r['vectorize']} | {r['t_end']} | {r['wall_s']:.1f} | "
+                     f"{r['ms_per_genome_step']:.2f} | {r['genome_rollouts_per_hour_at_t80']:.1f} | "
+                     f"{r['compile_s']:.0f} | {r['date']} |")
+    write_readme_section("population-vectorize", "\n".join(lines))
     print("\n".join(lines))
 
 

@@ -412,18 +412,19 @@ HISTORY_WINDOW = 10
 
 def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
                      overrides: dict | None, **rollout_options):
-    """Replay one genome in its batch as the run made it (a vmapped batch of ``batch``
-    genomes: a lone rollout rounds differently, and a float32 closed loop carries the
-    difference to another trajectory; `overrides` as for :func:`replay`, ``t_end``
-    shortens it). `rollout_options` go to :func:`fishjax.population.make_tracking_rollout`
-    (``health``, ``keep_state``, ``record``). Returns ``(cfg, scene, args, diag, status,
+    """Replay one genome in its batch as the run made it (a batch of ``batch`` genomes as
+    its ``vectorize`` ran them, vmapped in the study's files: a lone rollout rounds
+    differently, and a float32 closed loop carries the difference to another trajectory;
+    `overrides` as for :func:`replay`, ``t_end`` shortens it). `rollout_options` go to
+    :func:`fishjax.population.make_tracking_rollout` (``health``, ``keep_state``,
+    ``record``). Returns ``(cfg, scene, args, diag, status,
     rec)``: ``args`` the rollout's (re, dt, G, K0), ``diag`` and ``status`` the genome's,
     ``rec`` the replay's record so far."""
     import jax
     import jax.numpy as jnp
 
-    from fishjax.evaluation import batches
-    from fishjax.population import make_tracking_rollout
+    from fishjax.evaluation import batches, resolve_vectorize
+    from fishjax.population import make_batch_rollout
     from fishjax.runner import jit_rollout
     from fishjax.tracking import tracking_scene
 
@@ -436,8 +437,7 @@ def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
     dtype = jnp.dtype(cfg["dtype"])
     args = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
     batch, member = divmod(genome, cfg["batch"])
-    run = jax.vmap(make_tracking_rollout(scene, **rollout_options),
-                   in_axes=(0, None, None, None, None))
+    run = make_batch_rollout(scene, resolve_vectorize(cfg["vectorize"]), **rollout_options)
     t0 = time.time()
     out = jit_rollout(run)(jnp.asarray(batches(X, cfg["batch"])[batch], dtype), *args)
     _, diag, status = jax.tree.map(lambda a: a[member], out)

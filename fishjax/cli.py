@@ -202,7 +202,8 @@ def _optimize(args, extra) -> int:
                            nargs=2, dest=name, help=what,
                            metavar=("ALONG", "WITHIN") if integer else ("X", "Y"))
         else:
-            typ = str if isinstance(value, str) else int if isinstance(value, int) else float
+            typ = (str if isinstance(value, str) else
+                   int if isinstance(value, int) or name == "vectorize" else float)
             p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name, help=what)
     ns = p.parse_args(_negative_values(extra))
     if ns.cpu_devices:

@@ -2,8 +2,9 @@
 flags (N,))``.
 
 The population is always cut the same way, into batches of ``cfg["batch"]`` genomes (the last
-holding the rest), each batch one jitted, vmapped closed-loop rollout compiled once per
-batch size. Who runs the batches is the engine: this process (:func:`local_evaluator`, each
+holding the rest), each batch one jitted closed-loop rollout compiled once per batch size,
+its genomes vmapped together or run one after another as ``cfg["vectorize"]`` says
+(:func:`resolve_vectorize`; on a CPU by default each genome alone). Who runs the batches is the engine: this process (:func:`local_evaluator`, each
 batch sharded over the devices: :func:`population_sharding`) or the workers of a Dask cluster
 (:func:`dask_evaluator`): a :class:`LocalWorkers` cluster of worker processes pinned one per
 core on this machine (what :func:`make_population_evaluator` starts on a CPU host), or any
@@ -69,19 +70,27 @@ def population_sharding():
 
 def local_evaluator(cfg: dict):
     """``evaluate(X (N, 6), done=None) -> (F (N, 3), flags (N,))`` in this process, one
-    batch after another (:func:`batches`), each batch sharded over every device
-    (:func:`population_sharding`; a batch is padded to a multiple of the device count),
-    compiled once per scene. ``evaluate.run_batch(B) -> (F, flags, failed_at)`` evaluates
+    batch after another (:func:`batches`), each batch split over every device
+    (:func:`population_sharding`; a batch is padded to a multiple of the device count; each
+    device runs its share as ``cfg["vectorize"]`` says), compiled once per scene. ``evaluate.run_batch(B) -> (F, flags, failed_at)`` evaluates
     one batch as it is."""
     import jax
     import jax.numpy as jnp
 
-    from .population import make_tracking_rollout
+    from jax.sharding import PartitionSpec
+
+    from .population import make_batch_rollout
     from .runner import jit_rollout
 
     scene, dt = tracking_scene(cfg)
-    batched = jit_rollout(jax.vmap(make_tracking_rollout(scene), in_axes=(0, None, None, None, None)))
     shard = population_sharding()
+    batched = make_batch_rollout(scene, resolve_vectorize(cfg["vectorize"]))
+    if shard.mesh.size > 1:      # each device runs its share of the batch, independently
+        shared = PartitionSpec()
+        batched = jax.shard_map(batched, mesh=shard.mesh, out_specs=shard.spec,
+                                in_specs=(shard.spec, shared, shared, shared, shared),
+                                check_vma=False)
+    batched = jit_rollout(batched)
     dtype = jnp.dtype(cfg["dtype"])
     scalars = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
 
@@ -114,9 +123,20 @@ def local_evaluator(cfg: dict):
     return evaluate
 
 
+def resolve_vectorize(vectorize: int | None) -> int:
+    """The run setting ``vectorize`` (:func:`fishjax.population.make_batch_rollout`) as this
+    backend runs it: None gives 1 on a CPU (each genome alone) and 0 elsewhere (the whole
+    batch in one vmapped call)."""
+    if vectorize is not None:
+        return vectorize
+    import jax
+
+    return 1 if jax.default_backend() == "cpu" else 0
+
+
 def default_workers() -> int:
     """Workers for a population: one per usable core on a CPU-only host with a single JAX
-    device, else 1 (one vmapped call per batch, sharded over the GPUs or forced host
+    device, else 1 (one call per batch, split over the GPUs or forced host
     devices)."""
     import jax
 
@@ -272,14 +292,17 @@ class LocalWorkers:
     (:func:`fishjax.workers.pinned_popen`), so JAX sizes its thread pool for one core
     before it starts: unpinned, every worker's XLA threads share every core (two workers
     1.49-1.78x one worker, against 1.74-2.05x pinned: benchmarks/population.py --engines).
-    Nothing is pinned on a GPU host. The workers are fresh interpreters, so a script that
-    starts them needs no ``if __name__ == "__main__"`` guard."""
+    Nothing is pinned on a GPU host. `heap`: the workers start with
+    :data:`fishjax.workers.WORKER_MALLOC` (their step's buffers kept on the heap, not
+    mapped afresh at every step: 1.4x faster; False: Dask's allocator setting). The workers are fresh interpreters, so a
+    script that starts them needs no ``if __name__ == "__main__"`` guard."""
 
-    def __init__(self, workers: int, pin: bool = True, timeout: float = 120.0):
+    def __init__(self, workers: int, pin: bool = True, timeout: float = 120.0,
+                 heap: bool = True):
         import jax
         from distributed import Client, LocalCluster
 
-        from .workers import pinned_popen, usable_cores
+        from .workers import pinned_popen, usable_cores, worker_environ
 
         if not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
@@ -293,7 +316,7 @@ class LocalWorkers:
                     self.cluster.scheduler_address, "--name", str(k), "--nthreads", "1",
                     "--no-dashboard", "--memory-limit", "0",
                     "--preload", "fishjax.workers", "--preload-nanny", "fishjax.workers"]
-            kw = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            kw = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=worker_environ() if heap else None)
             self._procs.append(pinned_popen(args, cores[k % len(cores)], **kw) if pin
                                else subprocess.Popen(args, **kw))
         try:

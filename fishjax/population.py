@@ -155,6 +155,33 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
     return run
 
 
+def make_batch_rollout(scene: TrackingScene, vectorize: int = 0, **options):
+    """``run(genomes (n, 6), re, dt, G, K0) -> (objectives (n, 3), diagnostics, status)``:
+    :func:`make_tracking_rollout`'s rollout (with its `options`) for every genome of a
+    batch, the scalars shared.
+
+    `vectorize`: how the batch's genomes share a compiled program. ``0``: one vmapped call
+    of all ``n``; ``k > 1``: ``ceil(n / k)`` vmapped calls of ``k`` genomes in sequence
+    (``jax.lax.map``); ``1``: the genomes one after another, none vmapped, so that each
+    genome's objectives are the bits of its own rollout whatever batch it is in. On a CPU
+    a vmapped batch costs more per genome once its fields outgrow the core's cache (the
+    batched FFT above all): on one pinned worker at the quick preset (h_E = 1/128), 1.43 ms
+    per genome-step alone against 2.33 ms vmapped four at a time (benchmarks/README.md, "A
+    batch vmapped or each genome alone"); an accelerator wants the whole batch in one call.
+    """
+    _require(isinstance(vectorize, int) and vectorize >= 0, "vectorize",
+             "an integer >= 0 (0: the whole batch in one vmapped call)", vectorize)
+    one = make_tracking_rollout(scene, **options)
+
+    def run(genomes, re, dt, G, K0):
+        member = lambda g: one(g, re, dt, G, K0)
+        if vectorize == 0:
+            return jax.vmap(member)(genomes)
+        return jax.lax.map(member, genomes, batch_size=vectorize if vectorize > 1 else None)
+
+    return run
+
+
 def scan_checkpointed(body, carry, n: int, checkpoint: int | None):
     """``jax.lax.scan(body, carry, jnp.arange(n))`` with what reverse mode stores chosen by
     `checkpoint` (see :func:`make_tracking_rollout`).

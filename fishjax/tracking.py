@@ -42,8 +42,9 @@ PRESETS = {
 H005_RUN = {**H005, "alpha_max": 0.25, "target_speed": 0.2}
 #: The values settings added after a run file was written had before they existed, so
 #: that :func:`run_setup` gives an older file the run it made (the reduced study's files
-#: predate `thickness` and `coupling_stride`: they ran the h = 0.05 body at every node).
-BEFORE_SETTING = {**BEFORE_FIELD, "thickness": 0.05, "activation_time": 0.0}
+#: predate `thickness` and `coupling_stride`: they ran the h = 0.05 body at every node; every
+#: file before `vectorize` ran each batch as one vmapped call).
+BEFORE_SETTING = {**BEFORE_FIELD, "thickness": 0.05, "activation_time": 0.0, "vectorize": 0}
 
 
 def tracking_setup(preset: str = "quick", **overrides) -> dict:
@@ -55,7 +56,7 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
                target="straight", target_speed=0.1, target_amplitude=2.0,
                target_offset=(1.0, 0.0), thickness=0.025, kernel="bilinear",
                solid_update="implicit", coupling_stride=(2, 2), dtype="float32", dt=None,
-               activation_time=0.0, seed=0, batch=8, preset=preset)
+               activation_time=0.0, seed=0, batch=8, vectorize=None, preset=preset)
     cfg.update(PRESETS[preset])
     check_known("optimisation settings", overrides, cfg)
     cfg.update(overrides)
@@ -108,6 +109,9 @@ SETTING_HELP = {
     "batch": "genomes per vmapped call (an integer >= 1): every engine cuts the population "
              "into such batches, so that the objectives do not depend on the number of "
              "workers; on a GPU, the population's share per GPU",
+    "vectorize": "genomes of a batch in one vmapped call (an integer >= 0; 0: the whole batch, "
+                 "1: each genome alone, its objectives the same bits in any batch; default: "
+                 "1 on a CPU, where it is faster per genome, 0 on a GPU)",
 }
 
 
@@ -124,6 +128,8 @@ def check_tracking_setup(cfg: dict) -> None:
                                       ("target_speed", 0, "[]", False),
                                       ("target_amplitude", 0, "[]", False)):
         check_number(name, cfg[name], lo, None, bounds, integer)
+    if cfg["vectorize"] is not None:
+        check_number("vectorize", cfg["vectorize"], 0, None, "[]", True)
     _require(cfg["target"] in TARGETS, "target", f"one of {tuple(TARGETS)}", cfg["target"])
     setup, swimmer, params = _swim_setup(cfg)
     with warnings.catch_warnings():

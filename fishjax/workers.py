@@ -1,17 +1,20 @@
 """How fishjax uses a CPU's cores: a single simulation runs on one core (:func:`one_core`);
 a population is evaluated by one Dask worker process pinned to each core
 (:class:`fishjax.evaluation.LocalWorkers`, started by :func:`pinned_popen`), each running
-its batches of genomes as jitted, vmapped rollouts.
+its batches of genomes as jitted rollouts, one genome after another
+(:func:`fishjax.population.make_batch_rollout`, ``vectorize = 1``).
 
 Why not one process: in JAX 0.10 the CPU FFT runs on one thread even for a batched
 transform, and XLA's forced host devices share one thread pool, so a vmapped population
 in one process keeps about one core busy (benchmarks/README.md, population table).
 Two processes pinned to one core each were measured at 2.3x the vmap(16) throughput
 of the flow step. For the quick-preset swimmer two pinned workers
-evaluate 8 genomes in 0.47x the time of one process (6.7 s against 14.2 s for t = 0.5);
-on one core, vmap beat ``lax.map`` for this scene (7.1 s against 9.0 s for 4 genomes),
-unlike the flow step alone, so each worker vmaps its share. On a GPU host none of this
-applies: the population is one vmapped call, sharded over the devices
+evaluate 8 genomes in 0.47x the time of one process (6.7 s against 14.2 s for t = 0.5).
+Within a worker the genomes of a batch run one after another rather than vmapped: a
+vmapped batch's fields outgrow the core's cache (at h_E = 1/128 a genome-step costs 2.33 ms
+vmapped four at a time against 1.43 ms alone; benchmarks/README.md, "A batch vmapped or
+each genome alone"). On a GPU host
+none of this applies: the population is one vmapped call, sharded over the devices
 (:func:`fishjax.evaluation.population_sharding`).
 
 A worker is started with its parent's thread pinned to the worker's core, so the child
@@ -120,6 +123,22 @@ def _restore(masks: dict, default: set) -> None:
             os.sched_setaffinity(tid, masks.get(tid, default))
         except OSError:
             pass
+
+
+#: glibc's allocator settings for a worker process: Dask's nanny starts its worker with
+#: ``MALLOC_TRIM_THRESHOLD_ = 65536`` (memory given back to the system early, for
+#: dataframe work), which also fixes glibc's threshold above which a buffer is a fresh
+#: ``mmap``; the buffers XLA allocates at every step (the FFT's among them) then fault in
+#: new pages each time. With these a worker keeps them on its heap: measured on one
+#: pinned worker at the quick preset (h_E = 1/128, genomes alone), 1.43 ms per genome-step
+#: against 1.94 ms with Dask's setting (benchmarks/README.md, "A batch vmapped or each
+#: genome alone"), the same bits. A value already in the environment is kept.
+WORKER_MALLOC = {"MALLOC_TRIM_THRESHOLD_": str(2**30), "MALLOC_MMAP_THRESHOLD_": str(2**25)}
+
+
+def worker_environ() -> dict[str, str]:
+    """This process's environment with :data:`WORKER_MALLOC` where it sets neither."""
+    return {**WORKER_MALLOC, **os.environ}
 
 
 def pinned_popen(args: list[str], core: int, **kwargs) -> subprocess.Popen:

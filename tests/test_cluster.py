@@ -15,6 +15,7 @@ distributed = pytest.importorskip("distributed")
 from fishjax.evaluation import LocalWorkers, dask_evaluator, local_evaluator  # noqa: E402
 from fishjax.optimize import optimize  # noqa: E402
 from fishjax.runner import WORKER  # noqa: E402
+from fishjax.workers import WORKER_MALLOC  # noqa: E402
 from fishjax.tracking import tracking_setup  # noqa: E402
 
 CFG = dict(t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64", pop_size=4,
@@ -69,6 +70,9 @@ def test_batches_per_worker_give_the_local_objectives_and_survive_a_killed_worke
     assert list(flags2) == [0, 0, 0, 0]
     np.testing.assert_array_equal(F2, local_evaluator(cfg2)(X)[0])
     assert victim not in ev2.last_workers                    # its batch ran elsewhere
+    # every worker, the restarted one too, keeps its step's buffers on the heap
+    trim = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert len(trim) == 2 and set(trim.values()) == {WORKER_MALLOC["MALLOC_TRIM_THRESHOLD_"]}
 
 
 @pytest.mark.slow

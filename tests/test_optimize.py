@@ -361,6 +361,7 @@ def test_still_error_is_the_error_of_a_swimmer_that_stays_put():
     (["--workers", "1", "--scheduler", "tcp://host:8786"], "--workers and --scheduler choose two ways"),
     (["--workers", "0"], "workers must be an integer >= 1"),
     (["--batch", "0"], "batch must be >= 1; got 0"),
+    (["--vectorize", "-1"], "vectorize must be >= 0; got -1"),
     (["--thickness", "1.5"], "thickness must be in (0, 1); got 1.5"),
     (["--coupling-stride", "0", "2"], "coupling_stride must be two integers >= 1"),
     (["--coupling-stride", "2", "2", "--solid-update", "explicit"],
@@ -441,14 +442,15 @@ def test_calibrated_tracking_config_is_a_valid_run_of_the_calibrated_body():
 
 
 def test_run_setup_gives_a_file_older_than_a_setting_the_run_it_made(tmp_path):
-    """A run file written before `thickness` and `coupling_stride` were settings (the
-    reduced study's, of the h = 0.05 body at every node) comes back from `run_setup` as
-    the run it made, not with today's defaults (the calibrated body at stride 2 x 2), as
-    the report's re-simulation and the study's table need."""
+    """A run file written before `thickness`, `coupling_stride` and `vectorize` were
+    settings (the reduced study's, of the h = 0.05 body at every node, each batch one
+    vmapped call) comes back from `run_setup` as the run it made, not with today's
+    defaults (the calibrated body at stride 2 x 2, on a CPU each genome alone), as the
+    report's re-simulation and the study's table need."""
     from fishjax.tracking import H005_RUN, run_setup, tracking_setup
 
-    cfg = tracking_setup("quick", **{**H005_RUN, "target_speed": 0.04}, t_end=2.0)
-    old = {k: v for k, v in cfg.items() if k not in ("thickness", "coupling_stride")}
+    cfg = tracking_setup("quick", **{**H005_RUN, "target_speed": 0.04}, t_end=2.0, vectorize=0)
+    old = {k: v for k, v in cfg.items() if k not in ("thickness", "coupling_stride", "vectorize")}
     out = str(tmp_path / "old.h5")
     optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=1, seed=0, progress=False,
              config=old)

@@ -10,7 +10,8 @@ import pytest
 from fishjax.controller import ControllerConfig
 from fishjax.coupling import SwimParams, make_swim_step, swim_check
 from fishjax.material import Material
-from fishjax.population import PENALTY, TrackingScene, make_tracking_rollout
+from fishjax.population import (PENALTY, TrackingScene, make_batch_rollout,
+                                make_tracking_rollout)
 from fishjax.runner import OK, step_through
 from fishjax.validation.coupled_cases import small_scene
 
@@ -114,6 +115,25 @@ def test_batched_rollout_single_trace_matches_single_and_flags_divergence():
     assert float(jnp.max(jnp.abs(diag["alpha_r"][0] - diag["alpha_r"][1]))) > 1e-3
 
 
+def test_a_batch_runs_its_genomes_vmapped_or_each_alone_as_vectorize_says():
+    """``vectorize = 1``: every genome of a batch gets the bits of its own rollout, in any
+    batch and order; 0 (one vmapped call) and 2 (two at a time) give the same objectives to
+    round-off; a bad value is refused by name."""
+    scene = _scene(t_end=0.05)
+    genomes = jnp.asarray([[0.1, 0.0, 0.0, 0.1, 0.0, 0.0], [0.3, 0.01, 0.5, 0.05, 0.0, 0.2],
+                           [0.2, 0.0, 1.0, 0.0, 0.0, 0.5]])
+    args = tuple(jnp.asarray(v) for v in (500.0, DT, 1e3, 1e4))
+    alone = jax.jit(make_tracking_rollout(scene))
+    each = np.stack([np.asarray(alone(g, *args)[0]) for g in genomes])
+    by = {v: jax.jit(make_batch_rollout(scene, v)) for v in (0, 1, 2)}
+    np.testing.assert_array_equal(by[1](genomes, *args)[0], each)
+    np.testing.assert_array_equal(by[1](genomes[::-1], *args)[0], each[::-1])
+    for v in (0, 2):
+        np.testing.assert_allclose(by[v](genomes, *args)[0], each, rtol=1e-10)
+    with pytest.raises(ValueError, match="vectorize must be an integer >= 0"):
+        make_batch_rollout(scene, -1)
+
+
 SHARD_SCRIPT = """
 import os, sys, json
 devices, workers = int(sys.argv[1]), int(sys.argv[2])
@@ -149,15 +169,15 @@ def _shard_run(tmp_path, *args):
 
 @pytest.mark.slow
 def test_population_sharded_over_two_devices_or_two_workers_matches_one(tmp_path):
-    """Two pinned worker processes run the same batches as one process: the same bits.
-    Two devices split each batch (another program): the same objectives to 1e-9."""
+    """Two pinned worker processes run the same batches as one process, and two devices
+    split each batch, each device running its genomes one after another (the default
+    `vectorize` on a CPU): the same bits."""
     one = _shard_run(tmp_path, 1, 1)
     two_devices = _shard_run(tmp_path, 2, 1)
     two_workers = _shard_run(tmp_path, 1, 2)
     assert one["devices"] == 1 and two_devices["devices"] == 2
     assert two_workers["workers"] == 2
-    assert two_workers["F"] == one["F"]
-    np.testing.assert_allclose(two_devices["F"], one["F"], rtol=1e-9)
+    assert two_workers["F"] == one["F"] == two_devices["F"]
     assert two_devices["flags"] == two_workers["flags"] == [0, 0, 0]
     for run in (one, two_devices, two_workers):          # healthy: no failure time, each engine
         assert len(run["failed_at"]) == 3 and np.isnan(run["failed_at"]).all()
