@@ -20,7 +20,9 @@ per genome, in this process. Writes ``benchmarks/results/population.json`` and a
 the setting) or each alone in sequence (``1``, the default on a CPU), on workers with Dask's
 allocator setting or with :data:`fishjax.workers.WORKER_MALLOC` (``heap``, the default),
 side by side in one run: 8 genomes in batches of 4 at the quick preset (the calibrated body,
-h_E = 1/128, t = 0.3) and the study preset (1/192, t = 0.2), on pinned local Dask workers
+h_E = 1/128, t = 0.3), the study preset (1/192, t = 0.2) and, as ``h005``, the quick preset
+with the h = 0.05 body of the earlier runs (``H005_RUN``, h_E = 1/64, t = 0.3: the body and
+grid of the population table above), on pinned local Dask workers
 (one worker: one core; two: both), each after its compile, best of 2. ``--workers 1
 --presets quick`` runs only that part (while the other core is busy); records merge into
 ``benchmarks/results/population_vectorize.json`` by (preset, workers, heap, vectorize).
@@ -71,7 +73,7 @@ def main():
     ap.add_argument("--engines", action="store_true")
     ap.add_argument("--vectorize", action="store_true")
     ap.add_argument("--workers", type=int, nargs="*", default=[1, 2])
-    ap.add_argument("--presets", nargs="*", default=["quick", "study"])
+    ap.add_argument("--presets", nargs="*", default=["quick", "study", "h005"])
     args = ap.parse_args()
     if args.engines:
         return engines(args)
@@ -222,7 +224,7 @@ def vectorize(args):
     import numpy as np
 
     from fishjax.evaluation import LocalWorkers, dask_evaluator
-    from fishjax.tracking import tracking_scene, tracking_setup
+    from fishjax.tracking import H005_RUN, tracking_scene, tracking_setup
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
 
@@ -231,12 +233,15 @@ def vectorize(args):
     out = os.path.join(HERE, "results", "population_vectorize.json")
     key = lambda r: (r["preset"], r["workers"], r["heap"], r["vectorize"])
     records = {key(r): r for r in (json.load(open(out)) if os.path.exists(out) else [])}
+    scenes = {"quick": ("quick", {"t_end": 0.3}), "study": ("study", {"t_end": 0.2}),
+              "h005": ("quick", {**H005_RUN, "t_end": 0.3})}       # the 1/64 body
     for preset in args.presets:
-        t_end = {"quick": 0.3, "study": 0.2}[preset]
+        base, settings = scenes[preset]
+        t_end = settings["t_end"]
         for workers, heap in ((w, h) for w in args.workers for h in (False, True)):
             with LocalWorkers(workers, heap=heap) as cluster:
                 for vec in (0, 1):
-                    cfg = tracking_setup(preset, t_end=t_end, batch=4, vectorize=vec)
+                    cfg = tracking_setup(base, **settings, batch=4, vectorize=vec)
                     scene, _ = tracking_scene(cfg)
                     ev = dask_evaluator(cfg, cluster.client)
                     t0 = time.time()
@@ -262,7 +267,8 @@ def vectorize(args):
                     json.dump(sorted(records.values(), key=key), open(out, "w"), indent=1)
     rows = sorted(records.values(), key=key)
     lines = ["## A batch vmapped or each genome alone (`benchmarks/population.py --vectorize`)", "",
-             "8 genomes of the calibrated body (float32, batches of 4) on pinned local Dask "
+             "8 genomes (float32, batches of 4; the calibrated body, and as `h005` the "
+             "h = 0.05 body of the earlier runs, H005_RUN) on pinned local Dask "
              "workers of this 2-core CPU, each call after its compile, best of 2; `vectorize` "
              "0: each batch one vmapped call (every run before the setting), 1: each genome "
              "alone, in sequence (the default on a CPU); allocator: Dask's (its nanny's "
