@@ -4,8 +4,9 @@ flags (N,))``.
 The population is always cut the same way, into batches of ``cfg["batch"]`` genomes (the last
 holding the rest), each batch one jitted closed-loop rollout compiled once per batch size,
 its genomes vmapped together or run one after another as ``cfg["vectorize"]`` says
-(:func:`resolve_vectorize`; on a CPU by default each genome alone). Who runs the batches is the engine: this process (:func:`local_evaluator`, each
-batch sharded over the devices: :func:`population_sharding`) or the workers of a Dask cluster
+(:func:`resolve_vectorize`; on a CPU by default each genome alone). Who runs the batches
+is the engine: this process (:func:`local_evaluator`, each batch split over the devices:
+:func:`population_sharding`) or the workers of a Dask cluster
 (:func:`dask_evaluator`): a :class:`LocalWorkers` cluster of worker processes pinned one per
 core on this machine (what :func:`make_population_evaluator` starts on a CPU host), or any
 cluster given its scheduler's address. Because every engine runs the same batches, the
@@ -72,8 +73,8 @@ def local_evaluator(cfg: dict):
     """``evaluate(X (N, 6), done=None) -> (F (N, 3), flags (N,))`` in this process, one
     batch after another (:func:`batches`), each batch split over every device
     (:func:`population_sharding`; a batch is padded to a multiple of the device count; each
-    device runs its share as ``cfg["vectorize"]`` says), compiled once per scene. ``evaluate.run_batch(B) -> (F, flags, failed_at)`` evaluates
-    one batch as it is."""
+    device runs its share as ``cfg["vectorize"]`` says), compiled once per scene.
+    ``evaluate.run_batch(B) -> (F, flags, failed_at)`` evaluates one batch as it is."""
     import jax
     import jax.numpy as jnp
 
@@ -294,8 +295,9 @@ class LocalWorkers:
     1.49-1.78x one worker, against 1.74-2.05x pinned: benchmarks/population.py --engines).
     Nothing is pinned on a GPU host. `heap`: the workers start with
     :data:`fishjax.workers.WORKER_MALLOC` (their step's buffers kept on the heap, not
-    mapped afresh at every step: 1.4x faster; False: Dask's allocator setting). The workers are fresh interpreters, so a
-    script that starts them needs no ``if __name__ == "__main__"`` guard."""
+    mapped afresh at every step: 1.4x faster; False: Dask's allocator setting). The
+    workers are fresh interpreters, so a script that starts them needs no ``if __name__ ==
+    "__main__"`` guard."""
 
     def __init__(self, workers: int, pin: bool = True, timeout: float = 120.0,
                  heap: bool = True):
@@ -316,7 +318,8 @@ class LocalWorkers:
                     self.cluster.scheduler_address, "--name", str(k), "--nthreads", "1",
                     "--no-dashboard", "--memory-limit", "0",
                     "--preload", "fishjax.workers", "--preload-nanny", "fishjax.workers"]
-            kw = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=worker_environ() if heap else None)
+            kw = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                      env=worker_environ() if heap else None)
             self._procs.append(pinned_popen(args, cores[k % len(cores)], **kw) if pin
                                else subprocess.Popen(args, **kw))
         try:

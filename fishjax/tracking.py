@@ -106,7 +106,7 @@ SETTING_HELP = {
     "activation_time": "the muscles' activation time constant (>= 0; 0: the controller's "
                        "outputs applied at once, as in the seed)",
     "target_offset": "the target's start relative to the swimmer's CoM (L)",
-    "batch": "genomes per vmapped call (an integer >= 1): every engine cuts the population "
+    "batch": "genomes per compiled call (an integer >= 1): every engine cuts the population "
              "into such batches, so that the objectives do not depend on the number of "
              "workers; on a GPU, the population's share per GPU",
     "vectorize": "genomes of a batch in one vmapped call (an integer >= 0; 0: the whole batch, "

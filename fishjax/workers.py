@@ -13,9 +13,8 @@ evaluate 8 genomes in 0.47x the time of one process (6.7 s against 14.2 s for t 
 Within a worker the genomes of a batch run one after another rather than vmapped: a
 vmapped batch's fields outgrow the core's cache (at h_E = 1/128 a genome-step costs 2.33 ms
 vmapped four at a time against 1.43 ms alone; benchmarks/README.md, "A batch vmapped or
-each genome alone"). On a GPU host
-none of this applies: the population is one vmapped call, sharded over the devices
-(:func:`fishjax.evaluation.population_sharding`).
+each genome alone"). On a GPU host none of this applies: the population is one vmapped
+call, sharded over the devices (:func:`fishjax.evaluation.population_sharding`).
 
 A worker is started with its parent's thread pinned to the worker's core, so the child
 inherits the mask before JAX sizes its thread pool (pinned later, a worker whose JAX had
@@ -137,7 +136,7 @@ WORKER_MALLOC = {"MALLOC_TRIM_THRESHOLD_": str(2**30), "MALLOC_MMAP_THRESHOLD_":
 
 
 def worker_environ() -> dict[str, str]:
-    """This process's environment with :data:`WORKER_MALLOC` where it sets neither."""
+    """This process's environment, with each entry of :data:`WORKER_MALLOC` it lacks."""
     return {**WORKER_MALLOC, **os.environ}
 
 
