@@ -3,8 +3,9 @@ closed-loop rollout, and what they say about a front (docs/gradients.md).
 
 - :func:`make_objective_jacobian`: ``(F (3,), J (3, 6), status)`` of one genome, forward
   mode (``jax.jacfwd``, six tangents carried along one forward pass) or reverse mode
-  (``jax.jacrev``, three cotangents through a checkpointed forward pass); ``vmap`` turns
-  it into a population's Jacobians in one call (:func:`jacobian_evaluator`). A member
+  (``jax.jacrev``, three cotangents through a checkpointed forward pass); a population's
+  Jacobians are one call (:func:`jacobian_evaluator`: vmapped, or on a CPU each genome
+  alone, as the run's rollouts). A member
   whose rollout failed, or whose Jacobian is not finite, is flagged
   (:data:`fishjax.runner.GRADIENT`) and its Jacobian zeroed; its batch-mates are
   untouched.
@@ -34,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .grid import _require
-from .population import TrackingScene, make_tracking_rollout
+from .population import TrackingScene, make_tracking_rollout, over_genomes
 from .runner import GRADIENT, OK, Status
 
 MODES = ("forward", "reverse")
@@ -104,16 +105,18 @@ def make_objective_jacobian(scene: TrackingScene, mode: str = "forward",
 
 def jacobian_evaluator(cfg: dict, mode: str = "forward", checkpoint: int | None = None):
     """``jacobian(X (N, 6)) -> (F (N, 3), J (N, 3, 6), flags (N,))`` for a run configuration
-    (:func:`fishjax.tracking.tracking_setup`): one jitted, vmapped call per batch,
-    compiled once per N; ``jacobian.dt``, ``.scene``, ``.mode`` say what it runs."""
-    from .evaluation import check_genomes
+    (:func:`fishjax.tracking.tracking_setup`): one jitted call per N genomes, which it
+    vmaps or runs one after another as the run's ``vectorize`` says
+    (:func:`fishjax.evaluation.resolve_vectorize`, as the run's rollouts), compiled once per
+    N; ``jacobian.dt``, ``.scene``, ``.mode`` say what it runs."""
+    from .evaluation import check_genomes, resolve_vectorize
     from .tracking import tracking_scene
     from .runner import jit_rollout
 
     scene, dt = tracking_scene(cfg)
     dtype = jnp.dtype(cfg["dtype"])
-    batched = jit_rollout(jax.vmap(make_objective_jacobian(scene, mode, checkpoint, dtype),
-                                   in_axes=(0, None, None, None, None)))
+    batched = jit_rollout(over_genomes(make_objective_jacobian(scene, mode, checkpoint, dtype),
+                                       resolve_vectorize(cfg["vectorize"])))
 
     def jacobian(X):
         check_genomes(X)

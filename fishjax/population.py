@@ -169,15 +169,21 @@ def make_batch_rollout(scene: TrackingScene, vectorize: int = 0, **options):
     per genome-step alone against 2.33 ms vmapped four at a time (benchmarks/README.md, "A
     batch vmapped or each genome alone"); an accelerator wants the whole batch in one call.
     """
+    return over_genomes(make_tracking_rollout(scene, **options), vectorize)
+
+
+def over_genomes(member, vectorize: int):
+    """``run(genomes (n, 6), *shared)`` from ``member(genome (6,), *shared)``, the genomes
+    batched as `vectorize` says (:func:`make_batch_rollout`): a batch of rollouts, or of
+    their Jacobians (:func:`fishjax.gradients.jacobian_evaluator`)."""
     _require(isinstance(vectorize, int) and vectorize >= 0, "vectorize",
              "an integer >= 0 (0: the whole batch in one vmapped call)", vectorize)
-    one = make_tracking_rollout(scene, **options)
 
-    def run(genomes, re, dt, G, K0):
-        member = lambda g: one(g, re, dt, G, K0)
+    def run(genomes, *shared):
+        one = lambda g: member(g, *shared)
         if vectorize == 0:
-            return jax.vmap(member)(genomes)
-        return jax.lax.map(member, genomes, batch_size=vectorize if vectorize > 1 else None)
+            return jax.vmap(one)(genomes)
+        return jax.lax.map(one, genomes, batch_size=vectorize if vectorize > 1 else None)
 
     return run
 
