@@ -16,9 +16,9 @@ pinned to one core, no persistent compilation cache:
   at h_E = 1/128 and bilinear at 1/192.
 
 Each program is compiled once (``lower(...).compile()``, timed alone); the run time is the
-best of 10 calls. Compile times vary by about 20% from run to run on this shared host. Appends the records to
-``benchmarks/results/compile_time.json`` (one list per label) and redraws its table in
-``benchmarks/README.md``.
+best of 10 calls. Compile times vary by about 20% from run to run on this shared host.
+Appends the records to ``benchmarks/results/compile_time.json`` (one list per label) and
+redraws its table in ``benchmarks/README.md``.
 """
 
 from __future__ import annotations

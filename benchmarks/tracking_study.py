@@ -423,7 +423,7 @@ def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
     import jax
     import jax.numpy as jnp
 
-    from fishjax.evaluation import batches, resolve_vectorize
+    from fishjax.evaluation import batches
     from fishjax.population import make_batch_rollout
     from fishjax.runner import jit_rollout
     from fishjax.tracking import tracking_scene
@@ -437,7 +437,7 @@ def _replay_in_batch(name: str, preset: str, generation: int, genome: int,
     dtype = jnp.dtype(cfg["dtype"])
     args = [jnp.asarray(v, dtype) for v in (cfg["re"], dt, cfg["G"], cfg["K0"])]
     batch, member = divmod(genome, cfg["batch"])
-    run = make_batch_rollout(scene, resolve_vectorize(cfg["vectorize"]), **rollout_options)
+    run = make_batch_rollout(scene, cfg["vectorize"], **rollout_options)
     t0 = time.time()
     out = jit_rollout(run)(jnp.asarray(batches(X, cfg["batch"])[batch], dtype), *args)
     _, diag, status = jax.tree.map(lambda a: a[member], out)

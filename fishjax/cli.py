@@ -169,7 +169,7 @@ def _swim(args, extra) -> int:
 
 
 def _optimize(args, extra) -> int:
-    from .tracking import BEFORE_SETTING, PRESETS, SETTING_HELP, tracking_setup
+    from .tracking import BEFORE_SETTING, INTEGER_SETTINGS, PRESETS, SETTING_HELP, tracking_setup
     from .evaluation import make_population_evaluator
     from .optimize import optimize
     from .scene import FIELD_HELP
@@ -203,7 +203,7 @@ def _optimize(args, extra) -> int:
                            metavar=("ALONG", "WITHIN") if integer else ("X", "Y"))
         else:
             typ = (str if isinstance(value, str) else
-                   int if isinstance(value, int) or name == "vectorize" else float)
+                   int if isinstance(value, int) or name in INTEGER_SETTINGS else float)
             p.add_argument(f"--{name.replace('_', '-')}", type=typ, dest=name, help=what)
     ns = p.parse_args(_negative_values(extra))
     if ns.cpu_devices:

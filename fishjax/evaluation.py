@@ -4,7 +4,8 @@ flags (N,))``.
 The population is always cut the same way, into batches of ``cfg["batch"]`` genomes (the last
 holding the rest), each batch one jitted closed-loop rollout compiled once per batch size,
 its genomes vmapped together or run one after another as ``cfg["vectorize"]`` says
-(:func:`resolve_vectorize`; on a CPU by default each genome alone). Who runs the batches
+(:func:`fishjax.population.make_batch_rollout`; on a CPU by default each genome alone).
+Who runs the batches
 is the engine: this process (:func:`local_evaluator`, each batch split over the devices:
 :func:`population_sharding`) or the workers of a Dask cluster
 (:func:`dask_evaluator`): a :class:`LocalWorkers` cluster of worker processes pinned one per
@@ -85,7 +86,7 @@ def local_evaluator(cfg: dict):
 
     scene, dt = tracking_scene(cfg)
     shard = population_sharding()
-    batched = make_batch_rollout(scene, resolve_vectorize(cfg["vectorize"]))
+    batched = make_batch_rollout(scene, cfg["vectorize"])
     if shard.mesh.size > 1:      # each device runs its share of the batch, independently
         shared = PartitionSpec()
         batched = jax.shard_map(batched, mesh=shard.mesh, out_specs=shard.spec,
@@ -122,17 +123,6 @@ def local_evaluator(cfg: dict):
     evaluate.workers = 1
     evaluate.close = lambda: None
     return evaluate
-
-
-def resolve_vectorize(vectorize: int | None) -> int:
-    """The run setting ``vectorize`` (:func:`fishjax.population.make_batch_rollout`) as this
-    backend runs it: None gives 1 on a CPU (each genome alone) and 0 elsewhere (the whole
-    batch in one vmapped call)."""
-    if vectorize is not None:
-        return vectorize
-    import jax
-
-    return 1 if jax.default_backend() == "cpu" else 0
 
 
 def default_workers() -> int:

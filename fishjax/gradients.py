@@ -107,16 +107,16 @@ def jacobian_evaluator(cfg: dict, mode: str = "forward", checkpoint: int | None 
     """``jacobian(X (N, 6)) -> (F (N, 3), J (N, 3, 6), flags (N,))`` for a run configuration
     (:func:`fishjax.tracking.tracking_setup`): one jitted call per N genomes, which it
     vmaps or runs one after another as the run's ``vectorize`` says
-    (:func:`fishjax.evaluation.resolve_vectorize`, as the run's rollouts), compiled once per
-    N; ``jacobian.dt``, ``.scene``, ``.mode`` say what it runs."""
-    from .evaluation import check_genomes, resolve_vectorize
+    (:func:`fishjax.population.make_batch_rollout`, as the run's rollouts), compiled once
+    per N; ``jacobian.dt``, ``.scene``, ``.mode`` say what it runs."""
+    from .evaluation import check_genomes
     from .tracking import tracking_scene
     from .runner import jit_rollout
 
     scene, dt = tracking_scene(cfg)
     dtype = jnp.dtype(cfg["dtype"])
     batched = jit_rollout(over_genomes(make_objective_jacobian(scene, mode, checkpoint, dtype),
-                                       resolve_vectorize(cfg["vectorize"])))
+                                       cfg["vectorize"]))
 
     def jacobian(X):
         check_genomes(X)

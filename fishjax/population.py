@@ -155,14 +155,14 @@ def make_tracking_rollout(scene: TrackingScene, checkpoint: int | None = None,
     return run
 
 
-def make_batch_rollout(scene: TrackingScene, vectorize: int = 0, **options):
+def make_batch_rollout(scene: TrackingScene, vectorize: int | None = None, **options):
     """``run(genomes (n, 6), re, dt, G, K0) -> (objectives (n, 3), diagnostics, status)``:
     :func:`make_tracking_rollout`'s rollout (with its `options`) for every genome of a
     batch, the scalars shared.
 
-    `vectorize`: how the batch's genomes share a compiled program. ``0``: one vmapped call
-    of all ``n``; ``k > 1``: ``ceil(n / k)`` vmapped calls of ``k`` genomes in sequence
-    (``jax.lax.map``); ``1``: the genomes one after another, none vmapped, so that each
+    `vectorize`: how the batch's genomes share a compiled program. ``None``: the backend's
+    choice, 1 on a CPU and 0 elsewhere; ``0``: one vmapped call of all ``n``; ``k > 1``:
+    ``ceil(n / k)`` vmapped calls of ``k`` genomes in sequence (``jax.lax.map``); ``1``: the genomes one after another, none vmapped, so that each
     genome's objectives are the bits of its own rollout whatever batch it is in. On a CPU
     a vmapped batch costs more per genome once its fields outgrow the core's cache (the
     batched FFT above all): on one pinned worker at the quick preset (h_E = 1/128), 1.43 ms
@@ -176,8 +176,11 @@ def over_genomes(member, vectorize: int):
     """``run(genomes (n, 6), *shared)`` from ``member(genome (6,), *shared)``, the genomes
     batched as `vectorize` says (:func:`make_batch_rollout`): a batch of rollouts, or of
     their Jacobians (:func:`fishjax.gradients.jacobian_evaluator`)."""
+    if vectorize is None:
+        vectorize = 1 if jax.default_backend() == "cpu" else 0
     _require(isinstance(vectorize, int) and vectorize >= 0, "vectorize",
-             "an integer >= 0 (0: the whole batch in one vmapped call)", vectorize)
+             "an integer >= 0 (0: the whole batch in one vmapped call) or None (the backend's "
+             "choice)", vectorize)
 
     def run(genomes, *shared):
         one = lambda g: member(g, *shared)

@@ -115,21 +115,24 @@ SETTING_HELP = {
 }
 
 
+#: The run's own numeric settings: ``(name, lower bound, bounds, integer)``; `vectorize`
+#: may also be None (the backend's choice).
+RANGES = (("pop_size", 3, "[]", True),                 # one per objective at least
+          ("n_gen", 1, "[]", True), ("seed", 0, "[]", True), ("batch", 1, "[]", True),
+          ("vectorize", 0, "[]", True), ("t_end", 0, "()", False), ("dt_c", 0, "()", False),
+          ("alpha_max", 0, "()", False), ("activation_time", 0, "[]", False),
+          ("target_speed", 0, "[]", False), ("target_amplitude", 0, "[]", False))
+#: The settings that take integers (the command line's flags are typed by it).
+INTEGER_SETTINGS = frozenset(name for name, *_, integer in RANGES if integer)
+
+
 def check_tracking_setup(cfg: dict) -> None:
     """Raise ``ValueError`` naming the first setting outside its range, before any worker
-    starts or anything compiles: the run's own settings here, the swimmer's through
-    :meth:`fishjax.scene.SwimSetup.check` and the preflight's stability bound on dt."""
-    for name, lo, bounds, integer in (("pop_size", 3, "[]", True),   # one per objective at least
-                                      ("n_gen", 1, "[]", True), ("seed", 0, "[]", True),
-                                      ("batch", 1, "[]", True),
-                                      ("t_end", 0, "()", False), ("dt_c", 0, "()", False),
-                                      ("alpha_max", 0, "()", False),
-                                      ("activation_time", 0, "[]", False),
-                                      ("target_speed", 0, "[]", False),
-                                      ("target_amplitude", 0, "[]", False)):
-        check_number(name, cfg[name], lo, None, bounds, integer)
-    if cfg["vectorize"] is not None:
-        check_number("vectorize", cfg["vectorize"], 0, None, "[]", True)
+    starts or anything compiles: the run's own settings here (:data:`RANGES`), the swimmer's
+    through :meth:`fishjax.scene.SwimSetup.check` and the preflight's stability bound on dt."""
+    for name, lo, bounds, integer in RANGES:
+        if not (name == "vectorize" and cfg[name] is None):
+            check_number(name, cfg[name], lo, None, bounds, integer)
     _require(cfg["target"] in TARGETS, "target", f"one of {tuple(TARGETS)}", cfg["target"])
     setup, swimmer, params = _swim_setup(cfg)
     with warnings.catch_warnings():
