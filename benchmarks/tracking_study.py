@@ -49,7 +49,8 @@ import numpy as np
 from fishjax.evaluation import make_population_evaluator
 from fishjax.optimize import optimize, progress
 from fishjax.params import use_dtype
-from fishjax.tracking import BEFORE_SETTING, H005_RUN, run_setup, stored_dtype, tracking_setup
+from fishjax.tracking import (BEFORE_SETTING, H005_RUN, resume_setup, run_setup, stored_dtype,
+                             tracking_setup)
 from fishjax.report import make_report, summarize
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -89,8 +90,8 @@ def run_scene(name: str, preset: str, overrides: dict) -> str:
     import h5py
 
     use_dtype(overrides.get("dtype", SCENES[name].get("dtype")))
-    cfg = tracking_setup(preset, **{**SCENES[name], **overrides})
     out = os.path.join(HERE, "results", "tracking", f"{preset}_{name}.h5")
+    cfg = resume_setup(out, tracking_setup(preset, **{**SCENES[name], **overrides}))
     if os.path.exists(out):
         with h5py.File(out, "r") as f:
             if int(f.attrs["complete"]) >= cfg["n_gen"]:

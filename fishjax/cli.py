@@ -169,7 +169,8 @@ def _swim(args, extra) -> int:
 
 
 def _optimize(args, extra) -> int:
-    from .tracking import BEFORE_SETTING, INTEGER_SETTINGS, PRESETS, SETTING_HELP, tracking_setup
+    from .tracking import (BEFORE_SETTING, INTEGER_SETTINGS, PRESETS, SETTING_HELP, resume_setup,
+                           tracking_setup)
     from .evaluation import make_population_evaluator
     from .optimize import optimize
     from .scene import FIELD_HELP
@@ -217,7 +218,7 @@ def _optimize(args, extra) -> int:
                                                     "cpu_devices", "workers",
                                                     "scheduler")})
         use_dtype(over.get("dtype"))
-        cfg = tracking_setup(ns.preset, **over)
+        cfg = resume_setup(ns.out, tracking_setup(ns.preset, **over))
         if ns.workers is not None and ns.scheduler is not None:
             raise ValueError("--workers and --scheduler choose two ways to evaluate; give one")
         if ns.scheduler is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import warnings
 
 import h5py
@@ -80,6 +81,21 @@ def run_setup(path: str, **overrides) -> dict:
     keys = set(tracking_setup(stored.get("preset", "quick"))) - {"preset"}
     return tracking_setup(stored.get("preset", "quick"),
                           **{**{k: stored[k] for k in keys if k in stored}, **overrides})
+
+
+def resume_setup(path: str, cfg: dict) -> dict:
+    """`cfg` for resuming the run file at `path` (as it is where there is no such file):
+    `vectorize` left to the backend (None) takes the file's value, so that a run resumes as
+    it ran (a file written before the setting: each batch one vmapped call) instead of being
+    refused for it. Every other difference is still refused by the run log."""
+    if cfg["vectorize"] is not None or not os.path.exists(path):
+        return cfg
+    try:
+        with h5py.File(path, "r") as f:
+            stored = {**BEFORE_SETTING, **json.loads(f.attrs["config_json"])}
+    except (OSError, KeyError, ValueError):
+        return cfg                                  # the run log says what is wrong with it
+    return {**cfg, "vectorize": stored["vectorize"]}
 
 
 def stored_dtype(path: str) -> str | None:

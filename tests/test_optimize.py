@@ -16,6 +16,7 @@ import pytest
 from fishjax.cli import main
 from fishjax.evaluation import Batch, batches
 from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, load_failures, optimize, progress
+from fishjax.tracking import BEFORE_SETTING
 
 LO, HI = np.asarray(DEFAULT_LOWER), np.asarray(DEFAULT_UPPER)
 
@@ -457,3 +458,31 @@ def test_run_setup_gives_a_file_older_than_a_setting_the_run_it_made(tmp_path):
     assert run_setup(out) == cfg
     assert tracking_setup("quick")["thickness"] == 0.025
     assert run_setup(out, thickness=0.025)["thickness"] == 0.025
+
+
+def test_a_file_older_than_vectorize_resumes_with_the_default_settings(tmp_path):
+    """Resuming a run file written before `vectorize` existed with today's defaults
+    (`vectorize` left to the backend) continues it as it ran, each batch one vmapped call,
+    where the run log refused it before; a `vectorize` asked for explicitly that differs
+    from the file's is still refused."""
+    from fishjax.tracking import resume_setup, tracking_setup
+
+    cfg = tracking_setup("quick", t_end=2.0)
+    old = {k: v for k, v in {**cfg, "vectorize": 0}.items() if k != "vectorize"}
+    out = str(tmp_path / "old.h5")
+    optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=1, seed=0, progress=False,
+             config=old)
+    assert cfg["vectorize"] is None
+    with pytest.raises(ValueError, match=r"differs in \['vectorize'\]"):
+        optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=2, seed=0, progress=False,
+                 config=cfg, before=BEFORE_SETTING)
+    resumed = resume_setup(out, cfg)
+    assert resumed["vectorize"] == 0 and {**resumed, "vectorize": None} == cfg
+    X, F, _ = optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=2, seed=0,
+                       progress=False, config=resumed, before=BEFORE_SETTING)
+    with h5py.File(out, "r") as f:
+        assert int(f.attrs["complete"]) == 2
+    with pytest.raises(ValueError, match=r"differs in \['vectorize'\]"):
+        optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=3, seed=0, progress=False,
+                 config=resume_setup(out, {**cfg, "vectorize": 1}), before=BEFORE_SETTING)
+    assert resume_setup(str(tmp_path / "new.h5"), cfg) == cfg
