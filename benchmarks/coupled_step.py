@@ -3,9 +3,12 @@
     python benchmarks/coupled_step.py timing      # ms per step, side by side, one core
     python benchmarks/coupled_step.py accuracy    # work-precision in dt (resumable)
     python benchmarks/coupled_step.py refresh     # one factorisation for R steps: error and cost (resumable)
+    python benchmarks/coupled_step.py refresh-calibrated [GRID ...]  # the default swimmer at large dt, small R
     python benchmarks/coupled_step.py stability   # stiff and extreme scenes at 1x, 2x the default dt
+    python benchmarks/coupled_step.py stability-calibrated [N [R]]  # the default swimmer (1/128) [at T / N, refresh R]
     python benchmarks/coupled_step.py parts       # where the step's time goes (1/64, one core)
     python benchmarks/coupled_step.py subset [GRID ...]  # the accuracy sweep at coupling_stride (2, 2)
+    python benchmarks/coupled_step.py calibrated [GRID ...] [--alpha A ...]  # the default swimmer
     python benchmarks/coupled_step.py table       # redraw the tables from the JSON
 
 **timing**: the h = 0.05 swimmer (fishjax.scene.H005, box 3 x 1.5, float32, one process pinned to one core) at
@@ -34,6 +37,12 @@ after each (a killed run resumes where it stopped).
 alpha0 = 0.15 swimmer at k = 160 from 1/64 to 1/256 (the grid study); ``subset 64 128``
 runs only the grids named, so two processes can share it.
 
+**calibrated**: the same sweep for fishjax's default swimmer (``SwimSetup()``: h = 0.025,
+bilinear kernel, multiplier at stride 2 x 2) in the tracking study's box 3 x 1.5,
+alpha0 = 0.15 (the seed's gait) and 0.2 (the study's alpha_max) at h_E = 1/128 (the quick
+preset's grid) and 1/192 (the study preset's), each against its own k = 320
+(dt = 6.25e-5); k = 92 and 138 are the default dt of the two grids to within 0.1%.
+
 **refresh**: the alpha0 = 0.15 and 0.25 swimmers (h = 0.05) at h_E = 1/64 and 1/128, the
 default dt, t = 8, with one factorisation of the implicit system serving R steps
 (``Implicit(refresh=R)``), U and E over t = 4-8 and the work on the fluid, each against
@@ -42,6 +51,14 @@ R = 1 (a factorisation every step) of the same scene; ``wall_s`` includes the co
 **stability**: the G x K0 map (G 1e2-1e4, K0 1e3-1e5), alpha0 = 0.4, Re = 50, Re = 5000 at
 h_E = 1/64 from rest to t = 4, at the default dt and at 2x it; stable = no health flag in
 either run and their per-period peak strain energies within 25%.
+``stability-calibrated`` runs the same map for the default swimmer at h_E = 1/128 (box
+3 x 1.5), at its default dt or (``stability-calibrated N [R]``) at ``dt = T / N`` within
+the flow's limits and one factorisation per R steps: the candidate default T / 5000 that
+was tried and not adopted (docs/method.md 3.4).
+
+**refresh-calibrated**: the default swimmer at dt = 5e-4 and 1e-3 with one factorisation
+per 1 or 4 steps (:data:`REFRESH_CALIBRATED`), t = 8 as in the accuracy sweep, beside its
+rows at the default refresh.
 """
 
 from __future__ import annotations
@@ -200,6 +217,9 @@ SUBSET_KS = {64: (160, 80, 46, 40, 20, 10, 4), 96: (160, 80), 128: (160, 92, 80,
              192: (160,), 256: (160,)}
 SUBSET_SCENES = ([(n, 0.05, a) for n in (64, 128) for a in (0.15, 0.25)]
                  + [(n, 0.05, 0.15) for n in (96, 192, 256)])
+#: The default swimmer (``SwimSetup()``'s body, kernel and stride): dt = 0.02 / k.
+CALIBRATED_KS = {128: (320, 160, 92, 80, 40, 20, 10), 192: (320, 160, 138, 80, 40, 20, 10)}
+CALIBRATED_SCENES = [(n, 0.025, a) for n in (128, 192) for a in (0.15, 0.2)]
 
 
 def _run_t8(config, params, k: int):
@@ -226,29 +246,36 @@ def _stride(r) -> tuple:
     return tuple(r.get("coupling_stride", (1, 1)))
 
 
-def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256)):
-    """The dt sweeps at every node's multiplier (``stride = (1, 1)``, :data:`ACC_SCENES`) or
-    on a coarser subset (:data:`SUBSET_SCENES`), on the grids named (two processes can share
-    the sweep by grid: each record is appended to the file as re-read just before)."""
+def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256), calibrated=False, alphas=None):
+    """The dt sweeps at every node's multiplier (``stride = (1, 1)``, :data:`ACC_SCENES`), on
+    a coarser subset (:data:`SUBSET_SCENES`) or of the default swimmer (`calibrated`,
+    :data:`CALIBRATED_SCENES`), on the grids named (two processes can share the sweep by
+    grid, or by alpha0 with `alphas`: each record is appended to the file as re-read just
+    before)."""
     import numpy as np
     from fishjax.runner import describe
     from fishjax.scene import H005, SwimSetup, build
     from fishjax.analysis import swim_metrics
 
     stride = tuple(stride)
+    body = {} if calibrated else H005               # the default swimmer, or the h = 0.05 one
     scenes = [(n, h, a, ACC_EXTRA.get((n, h, a), ()) + ACC_KS[n]) for n, h, a in ACC_SCENES]
-    if stride != (1, 1):
+    if calibrated:
+        stride = SwimSetup().coupling_stride
+        scenes = [(n, h, a, CALIBRATED_KS[n]) for n, h, a in CALIBRATED_SCENES]
+    elif stride != (1, 1):
         scenes = [(n, h, a, SUBSET_KS[n]) for n, h, a in SUBSET_SCENES]
-    done = {(r["cells_per_length"], r["thickness"], r["alpha0"], r["k"], _stride(r))
-            for r in _load()["accuracy"]}
+    kernel = SwimSetup(**body).kernel
+    done = {(r["cells_per_length"], r["thickness"], r["alpha0"], r["k"], _stride(r),
+             r.get("kernel", "peskin4")) for r in _load()["accuracy"]}
     for n, h, a, ks in scenes:
-        if n not in grids:
+        if n not in grids or (alphas and a not in alphas):
             continue
         for k in ks:
-            if (n, h, a, k, stride) in done:
+            if (n, h, a, k, stride, kernel) in done:
                 continue
             dt = 0.02 / k
-            setup = SwimSetup(**{**H005, "box": (3.0, 1.5), "cells_per_length": n, "thickness": h,
+            setup = SwimSetup(**{**body, "box": (3.0, 1.5), "cells_per_length": n, "thickness": h,
                                  "alpha0": a, "dt": dt, "coupling_stride": stride})
             config, params = build(setup)
             status, obs, wall, U, E = _run_t8(config, params, k)
@@ -259,7 +286,7 @@ def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256)):
                    "C_ot": m["C_ot"], "interface_loss": m["interface_loss"],
                    "u_peak": float(np.max(obs["cfl"])) * h_e / dt,
                    "max_residual": float(np.max(obs["solve_residual"])),
-                   "coupling_stride": list(stride)}
+                   "coupling_stride": list(stride), "kernel": setup.kernel}
             records = _load()["accuracy"] + [rec]
             _save("accuracy", records)
             print(json.dumps(rec), flush=True)
@@ -295,32 +322,80 @@ def refresh():
             print(json.dumps(recs[-1]), flush=True)
 
 
-def stability():
+#: The default swimmer at the larger time steps with fewer steps per factorisation:
+#: (h_E, alpha0, k) -> refreshes (dt = 0.02 / k; the accuracy sweep has the default
+#: refresh, round(0.005 / dt)).
+REFRESH_CALIBRATED = {(128, 0.2, 40): (1, 4), (128, 0.2, 20): (1, 4), (128, 0.15, 20): (1,),
+                      (192, 0.2, 40): (1, 4), (192, 0.2, 20): (1, 4)}
+
+
+def refresh_calibrated(grids=(128, 192)):
+    """:data:`REFRESH_CALIBRATED` on the grids named (part ``refresh_calibrated``), t = 8
+    as the accuracy sweep, each record appended as the file is re-read just before."""
+    import numpy as np
+    from fishjax.runner import describe
+    from fishjax.scene import SwimSetup, build
+
+    for (n, a, k), rs in REFRESH_CALIBRATED.items():
+        for r in rs:
+            done = {(q["cells_per_length"], q["alpha0"], q["k"], q["refresh"])
+                    for q in _load().get("refresh_calibrated", [])}
+            if n not in grids or (n, a, k, r) in done:
+                continue
+            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, alpha0=a, dt=0.02 / k,
+                              tangent_refresh=r)
+            config, params = build(setup)
+            status, obs, wall, U, E = _run_t8(config, params, k)
+            rec = {"cells_per_length": n, "thickness": setup.thickness, "alpha0": a, "k": k,
+                   "dt": 0.02 / k, "refresh": r, "status": describe(status, 0.02 / k),
+                   "U": U, "E": E, "max_residual": float(np.nanmax(obs["solve_residual"])),
+                   "wall_s": wall}
+            _save("refresh_calibrated", _load().get("refresh_calibrated", []) + [rec])
+            print(json.dumps(rec), flush=True)
+
+
+def stability(calibrated=False, per_period=None, refresh=None):
+    """The stiff and extreme scenes at the default dt and 2x it: the h = 0.05 swimmer at
+    h_E = 1/64, or (`calibrated`, part ``stability_calibrated``) the default swimmer at the
+    quick preset's h_E = 1/128 in the study's box; with `per_period` N (part
+    ``stability_calibrated_per_period``) at ``dt = T / N`` within the flow's limits instead
+    of the default (a candidate default tried and not adopted: docs/method.md 3.4), and
+    with `refresh` R one factorisation per R steps (part ``..._refresh{R}``) instead of
+    one per 0.005 time units."""
     import jax.numpy as jnp
     from fishjax.material import Material
     from fishjax.solid import max_frequency
-    from fishjax.scene import H005, SwimSetup, build
+    from fishjax.scene import H005, SwimSetup, build, stable_dt
     sys.path.insert(0, HERE)
     from stability import ENERGY_TOLERANCE, _scenes, probe
 
+    part = ("stability" if not calibrated else "stability_calibrated" if per_period is None
+            else "stability_calibrated_per_period") + (f"_refresh{refresh}" if refresh else "")
     data = _load()
-    done = {r["scene"] for r in data["stability"]}
-    base = SwimSetup(**{**H005, "box": (3.0, 1.5)})
+    recs = data.setdefault(part, [])
+    done = {r["scene"] for r in recs}
+    base = (SwimSetup(box=(3.0, 1.5), cells_per_length=128) if calibrated
+            else SwimSetup(**{**H005, "box": (3.0, 1.5)}))
     for name, kw in _scenes():
         if name in done:
             continue
         setup = dataclasses.replace(base, **kw)
         config, params = build(setup)
-        omega = float(max_frequency(config.mesh, Material(G=jnp.asarray(setup.G),
-                                                          K0=jnp.asarray(setup.K0))))
+        material = Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0))
+        omega = float(max_frequency(config.mesh, material))
         dt = float(params.dt)
+        if per_period is not None:
+            dt = min(0.8 * stable_dt(config, setup.re, setup.G, setup.K0, omega=omega),
+                     setup.period / per_period)
+        if refresh is not None:
+            setup = dataclasses.replace(setup, tangent_refresh=refresh)
         probes = [probe(setup, f * dt * omega, 4.0, omega) for f in (1.0, 2.0)]
         ratios = [y / x for x, y in zip(probes[0]["period_max_energy"], probes[1]["period_max_energy"])]
         stable = all(p["status"] == "ok" for p in probes) and all(
             abs(q - 1) <= ENERGY_TOLERANCE for q in ratios)
-        data["stability"].append({"scene": name, **kw, "omega_max": omega, "dt_default": dt,
-                                  "probes": probes, "energy_ratios": ratios, "stable": stable})
-        _save("stability", data["stability"])
+        recs.append({"scene": name, **kw, "omega_max": omega, "dt_default": dt,
+                     "probes": probes, "energy_ratios": ratios, "stable": stable})
+        _save(part, recs)
         print(name, stable, [p["status"] for p in probes], ratios, flush=True)
 
 
@@ -342,14 +417,15 @@ def table():
     for r in data["accuracy"]:                 # the smallest dt of each scene
         if scene(r) not in ref or r["dt"] < ref[scene(r)]["dt"]:
             ref[scene(r)] = r
-    acc = ["| stride | h_E | h | alpha0 | dt | U | E | C_ot | interface loss | U err | E err | C_ot err "
-           "| u_peak | max residual | status | wall s |", "|" + "---|" * 16]
+    acc = ["| stride | kernel | h_E | h | alpha0 | dt | U | E | C_ot | interface loss | U err | E err "
+           "| C_ot err | u_peak | max residual | status | wall s |", "|" + "---|" * 17]
     for r in sorted(data["accuracy"], key=lambda r: scene(r) + (-r["dt"],)):
         base = ref.get(scene(r))
         ok = r["status"] == "ok"
         err = lambda q: ("ref" if r is base else f"{100 * (r[q] / base[q] - 1):+.2f}%" if ok else "-")
         val = lambda q, f: format(r[q], f) if ok else "-"
-        acc.append(f"| {' x '.join(map(str, _stride(r)))} | 1/{r['cells_per_length']} | {r['thickness']:g} | {r['alpha0']:g} | {r['dt']:.3g} "
+        acc.append(f"| {' x '.join(map(str, _stride(r)))} | {r.get('kernel', 'peskin4')} "
+                   f"| 1/{r['cells_per_length']} | {r['thickness']:g} | {r['alpha0']:g} | {r['dt']:.3g} "
                    f"| {val('U', '.5f')} | {val('E', '.5f')} | {val('C_ot', '.4g')} | {100 * r['interface_loss']:.1f}% "
                    f"| {err('U')} | {err('E')} | {err('C_ot')} | {r['u_peak']:.3f} "
                    f"| {r['max_residual']:.1e} | {r['status']} | {r['wall_s']:.1f} |")
@@ -362,13 +438,35 @@ def table():
         lag.append(f"| 1/{r['cells_per_length']} | {r['alpha0']:g} | {r['dt']:.3g} | {r['refresh']} "
                    f"| {r['refresh'] * r['dt']:.3g} | {r['U']:.5f} | {r['E']:.5f} | {r['work_fluid']:.4f} "
                    f"| {err('U')} | {err('E')} | {err('work_fluid')} | {r['status']} | {r['wall_s']:.1f} |")
-    stab = ["| scene | default dt | 1x: status, E_max per period | 2x: status, E_max per period "
-            "| ratio 2x / 1x | verdict |", "|---|---|---|---|---|---|"]
-    for r in data["stability"]:
-        cell = lambda p: f"{p['status']}, {' / '.join(f'{e:.3g}' for e in p['period_max_energy'])}"
-        stab.append(f"| {r['scene']} | {r['dt_default']:.3g} | {cell(r['probes'][0])} "
-                    f"| {cell(r['probes'][1])} | {' / '.join(f'{q:.2f}' for q in r['energy_ratios'])} "
-                    f"| {'stable' if r['stable'] else '**UNSTABLE**'} |")
+    calib = {(r["cells_per_length"], r["alpha0"], r["k"]): r for r in data["accuracy"]
+             if r["thickness"] == 0.025 and r.get("kernel") == "bilinear"}
+    rc = ["| h_E | alpha0 | dt | refresh R | U | E | U err | E err | max residual | status |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+    for n, a, k in sorted({(r["cells_per_length"], r["alpha0"], r["k"])
+                           for r in data.get("refresh_calibrated", [])}):
+        base = calib.get((n, a, 320))
+        same = [dict(calib[(n, a, k)], refresh=round(0.005 * k / 0.02))] if (n, a, k) in calib else []
+        for r in same + sorted((q for q in data["refresh_calibrated"]
+                                if (q["cells_per_length"], q["alpha0"], q["k"]) == (n, a, k)),
+                               key=lambda q: -q["refresh"]):
+            ok = r["status"] == "ok" and base is not None
+            err = lambda q: f"{100 * (r[q] / base[q] - 1):+.2f}%" if ok else "-"
+            rc.append(f"| 1/{n} | {a:g} | {r['dt']:.3g} | {r['refresh']} | {r['U']:.5f} "
+                      f"| {r['E']:.5f} | {err('U')} | {err('E')} | {r['max_residual']:.1e} "
+                      f"| {r['status']} |")
+
+    from stability import _scenes
+    order = [name for name, _ in _scenes()]
+
+    def stab(part):
+        rows = ["| scene | dt at 1x | 1x: status, E_max per period | 2x: status, E_max per "
+                "period | ratio 2x / 1x | verdict |", "|---|---|---|---|---|---|"]
+        for r in sorted(data.get(part, []), key=lambda r: order.index(r["scene"])):
+            cell = lambda p: f"{p['status']}, {' / '.join(f'{e:.3g}' for e in p['period_max_energy'])}"
+            rows.append(f"| {r['scene']} | {r['dt_default']:.3g} | {cell(r['probes'][0])} "
+                        f"| {cell(r['probes'][1])} | {' / '.join(f'{q:.2f}' for q in r['energy_ratios'])} "
+                        f"| {'stable' if r['stable'] else '**UNSTABLE**'} |")
+        return "\n".join(rows)
     grid = {}                                  # the seed's swimmer at dt = 1.25e-4 over grids
     for r in data["accuracy"]:
         if (r["k"], r["thickness"], r["alpha0"], r["status"]) == (160, 0.05, 0.15, "ok"):
@@ -392,15 +490,35 @@ def table():
         + "\n\nGrid study of the seed's swimmer (h = 0.05, alpha0 = 0.15, dt = 1.25e-4, t = 8; "
         "U, E over t = 4-8) with every node and with the multiplier at stride 2 x 2:\n\n"
         + "\n".join(study)
+        + "\n\nThe default swimmer (h = 0.025, bilinear, stride 2 x 2) at larger dt with "
+        "fewer steps per factorisation (t = 8; U, E over t = 4-8, the last two only up to "
+        "a failure; errors against dt = 6.25e-5 of the same grid and alpha0; the first row "
+        "of each dt the default refresh, round(0.005 / dt)):\n\n" + "\n".join(rc)
         + "\n\nOne factorisation of the implicit system for R steps (default dt, t = 8; U, E over "
         "t = 4-8, the work on the fluid over the run; errors against R = 1):\n\n" + "\n".join(lag)
-        + "\n\nStability at the default dt and 2x it (h_E = 1/64, t = 0-4, one "
-        "factorisation per 0.005 time units):\n\n" + "\n".join(stab)))
+        + "\n\nStability at the default dt and 2x it (h = 0.05 swimmer, h_E = 1/64, t = 0-4, one "
+        "factorisation per 0.005 time units):\n\n" + stab("stability")
+        + "\n\nThe same for the default swimmer (h = 0.025, bilinear, stride 2 x 2) at "
+        "h_E = 1/128, at its default dt (8 / omega_max):\n\n" + stab("stability_calibrated")
+        + "\n\nThe same at dt = T / 5000 (a candidate default, not adopted), within the "
+        "flow's limits:\n\n" + stab("stability_calibrated_per_period")
+        + "\n\nThe same with one factorisation every step (refresh 1):\n\n"
+        + stab("stability_calibrated_per_period_refresh1")))
 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["subset"]:             # subset [GRID ...]: the (2, 2) sweeps
         accuracy((2, 2), tuple(int(g) for g in sys.argv[2:]) or (64, 96, 128, 192, 256))
+    elif sys.argv[1:2] == ["calibrated"]:       # calibrated [GRID ...] [--alpha A ...]
+        rest = sys.argv[2:]
+        cut = rest.index("--alpha") if "--alpha" in rest else len(rest)
+        accuracy(grids=tuple(int(g) for g in rest[:cut]) or (128, 192), calibrated=True,
+                 alphas=tuple(float(a) for a in rest[cut + 1:]) or None)
+    elif sys.argv[1:2] == ["refresh-calibrated"]:     # [GRID ...]
+        refresh_calibrated(tuple(int(g) for g in sys.argv[2:]) or (128, 192))
+    elif sys.argv[1:2] == ["stability-calibrated"]:   # [N [R]]: at dt = T / N, refresh R
+        n_r = [int(a) for a in sys.argv[2:]] + [None, None]
+        stability(calibrated=True, per_period=n_r[0] or None, refresh=n_r[1])
     else:
         for part in sys.argv[1:] or ["timing", "accuracy", "stability", "table"]:
             globals()[part]()
