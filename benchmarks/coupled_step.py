@@ -1,6 +1,7 @@
 """The coupled step against the flow step, and how large a time step its answers allow.
 
     python benchmarks/coupled_step.py timing      # ms per step, side by side, one core
+    python benchmarks/coupled_step.py timing-calibrated  # the same for the default swimmer, candidate dt
     python benchmarks/coupled_step.py accuracy    # work-precision in dt (resumable)
     python benchmarks/coupled_step.py refresh     # one factorisation for R steps: error and cost (resumable)
     python benchmarks/coupled_step.py refresh-calibrated [GRID ...]  # the default swimmer at large dt, small R
@@ -92,7 +93,17 @@ def _save(part: str, records, **extra):
 REPEATS = 7
 
 
-def timing():
+#: ``timing-calibrated``: the default swimmer at its default dt, and at the candidate
+#: dt = T / 5000 with the default refresh (12 steps) and with 4 and 1 steps per
+#: factorisation: (SwimSetup overrides) per variant.
+TIMING_CALIBRATED = ({}, {"dt": 4e-4}, {"dt": 4e-4, "tangent_refresh": 4},
+                     {"dt": 4e-4, "tangent_refresh": 1})
+
+
+def timing(calibrated=False):
+    """ms per step of each solid update beside the flow step (module docstring); with
+    `calibrated` (part ``timing_calibrated``) the default swimmer at h_E = 1/128 and 1/192
+    in the variants of :data:`TIMING_CALIBRATED`."""
     if not os.path.exists("/dev/nvidiactl"):                   # a CPU host: one core, before JAX starts
         os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     import jax
@@ -106,14 +117,17 @@ def timing():
         jax.block_until_ready(run(state))
         return lambda: jax.block_until_ready(run(state))
 
+    variants = ([{"solid_update": impl, "tangent_refresh": refresh, "coupling_stride": stride}
+                 for impl, refresh, stride in (("implicit-cg", None, (1, 1)), ("implicit", 1, (1, 1)),
+                                               ("implicit", None, (1, 1)), ("implicit", None, (2, 2)))]
+                if not calibrated else TIMING_CALIBRATED)
     recs = []
-    for n in (64, 128):
+    for n in ((128, 192) if calibrated else (64, 128)):
         rows = []
-        for impl, refresh, stride in (("implicit-cg", None, (1, 1)), ("implicit", 1, (1, 1)),
-                                      ("implicit", None, (1, 1)), ("implicit", None, (2, 2))):
-            config, params = build(SwimSetup(**{**H005, "box": (3.0, 1.5), "cells_per_length": n,
-                                                "solid_update": impl, "tangent_refresh": refresh,
-                                                "coupling_stride": stride}))
+        for variant in variants:
+            config, params = build(SwimSetup(**{**({} if calibrated else H005), "box": (3.0, 1.5),
+                                                "cells_per_length": n, **variant}))
+            impl = variant.get("solid_update", SwimSetup.solid_update)
             state = init_swim_state(config, params, dtype="float32")
             rows.append((impl, config.solid_update.refresh, config, params,
                          compiled(make_swim_step(config), state, params)))
@@ -138,6 +152,9 @@ def timing():
                          "coupled_ms": c_ms, "fluid_ms": fluid_ms, "ratio": c_ms / fluid_ms,
                          "dt": dt, "wall_s_per_time_unit": c_ms / dt / 1e3})
             print(json.dumps(recs[-1]), flush=True)
+    if calibrated:
+        _save("timing_calibrated", recs)
+        return
     _save("timing", recs, timing_measured=time.strftime("%Y-%m-%d"),
           timing_device=(f"a {os.cpu_count()}-core CPU" if jax.default_backend() == "cpu"
                          else jax.devices()[0].device_kind))
@@ -412,6 +429,12 @@ def table():
                     f"| {r['dt']:.3g} "
                     f"| {r['coupled_ms']:.3f} | {r['fluid_ms']:.3f} | {r['ratio']:.2f} "
                     f"| {r['wall_s_per_time_unit']:.3f} |")
+    tcal = ["| grid | nodes (coupled) | dt | refresh | coupled ms | flow ms | ratio "
+            "| wall s per time unit |", "|---|---|---|---|---|---|---|---|"]
+    for r in data.get("timing_calibrated", []):
+        tcal.append(f"| {r['nx']} x {r['ny']} | {r['nodes']} ({r['coupling_points']}) "
+                    f"| {r['dt']:.3g} | {r['refresh']} | {r['coupled_ms']:.3f} "
+                    f"| {r['fluid_ms']:.3f} | {r['ratio']:.2f} | {r['wall_s_per_time_unit']:.3f} |")
     ref = {}
     scene = lambda r: (_stride(r), r["cells_per_length"], -r["thickness"], r["alpha0"])
     for r in data["accuracy"]:                 # the smallest dt of each scene
@@ -494,6 +517,9 @@ def table():
         "fewer steps per factorisation (t = 8; U, E over t = 4-8, the last two only up to "
         "a failure; errors against dt = 6.25e-5 of the same grid and alpha0; the first row "
         "of each dt the default refresh, round(0.005 / dt)):\n\n" + "\n".join(rc)
+        + "\n\nIts step at the default dt and at the candidate T / 5000 with fewer steps "
+        "per factorisation (one core, float32, box 3 x 1.5, 200-step rollouts, best of 7 "
+        "interleaved rounds; `timing-calibrated`):\n\n" + "\n".join(tcal)
         + "\n\nOne factorisation of the implicit system for R steps (default dt, t = 8; U, E over "
         "t = 4-8, the work on the fluid over the run; errors against R = 1):\n\n" + "\n".join(lag)
         + "\n\nStability at the default dt and 2x it (h = 0.05 swimmer, h_E = 1/64, t = 0-4, one "
@@ -514,6 +540,8 @@ if __name__ == "__main__":
         cut = rest.index("--alpha") if "--alpha" in rest else len(rest)
         accuracy(grids=tuple(int(g) for g in rest[:cut]) or (128, 192), calibrated=True,
                  alphas=tuple(float(a) for a in rest[cut + 1:]) or None)
+    elif sys.argv[1:2] == ["timing-calibrated"]:
+        timing(calibrated=True)
     elif sys.argv[1:2] == ["refresh-calibrated"]:     # [GRID ...]
         refresh_calibrated(tuple(int(g) for g in sys.argv[2:]) or (128, 192))
     elif sys.argv[1:2] == ["stability-calibrated"]:   # [N [R]]: at dt = T / N, refresh R
