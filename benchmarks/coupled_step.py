@@ -398,8 +398,8 @@ def stability(calibrated=False, per_period=None, refresh=None):
             continue
         setup = dataclasses.replace(base, **kw)
         config, params = build(setup)
-        material = Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0))
-        omega = float(max_frequency(config.mesh, material))
+        omega = float(max_frequency(config.mesh, Material(G=jnp.asarray(setup.G),
+                                                          K0=jnp.asarray(setup.K0))))
         dt = float(params.dt)
         if per_period is not None:
             dt = min(0.8 * stable_dt(config, setup.re, setup.G, setup.K0, omega=omega),
@@ -419,6 +419,7 @@ def stability(calibrated=False, per_period=None, refresh=None):
 def table():
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
+    from fishjax.scene import refresh_for
 
     data = _load()
     rows = ["| solid update | refresh | stride | grid | nodes (coupled) | dt | coupled ms | flow ms "
@@ -468,7 +469,8 @@ def table():
     for n, a, k in sorted({(r["cells_per_length"], r["alpha0"], r["k"])
                            for r in data.get("refresh_calibrated", [])}):
         base = calib.get((n, a, 320))
-        same = [dict(calib[(n, a, k)], refresh=round(0.005 * k / 0.02))] if (n, a, k) in calib else []
+        same = ([dict(calib[(n, a, k)], refresh=refresh_for(0.02 / k))]    # the default refresh
+                if (n, a, k) in calib else [])
         for r in same + sorted((q for q in data["refresh_calibrated"]
                                 if (q["cells_per_length"], q["alpha0"], q["k"]) == (n, a, k)),
                                key=lambda q: -q["refresh"]):

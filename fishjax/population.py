@@ -172,7 +172,7 @@ def make_batch_rollout(scene: TrackingScene, vectorize: int | None = None, **opt
     return over_genomes(make_tracking_rollout(scene, **options), vectorize)
 
 
-def over_genomes(member, vectorize: int):
+def over_genomes(member, vectorize: int | None):
     """``run(genomes (n, 6), *shared)`` from ``member(genome (6,), *shared)``, the genomes
     batched as `vectorize` says (:func:`make_batch_rollout`): a batch of rollouts, or of
     their Jacobians (:func:`fishjax.gradients.jacobian_evaluator`)."""

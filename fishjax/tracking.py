@@ -67,17 +67,22 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     return cfg
 
 
+def _stored(path: str) -> dict:
+    """The settings stored in a run file as written; ``ValueError`` for a file that is not
+    a run file."""
+    try:
+        with h5py.File(path, "r") as f:
+            return json.loads(f.attrs["config_json"])
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"{path} is not a readable fishjax run file ({e})") from None
+
+
 def run_setup(path: str, **overrides) -> dict:
     """The run configuration stored in a run file (its preset's settings as the run used
     them, dt included; a setting the file predates takes its value of then,
     :data:`BEFORE_SETTING`), with overrides; ``ValueError`` for a file that is not a run
     file."""
-    try:
-        with h5py.File(path, "r") as f:
-            stored = json.loads(f.attrs["config_json"])
-    except (OSError, KeyError) as e:
-        raise ValueError(f"{path} is not a readable fishjax run file ({e})") from None
-    stored = {**BEFORE_SETTING, **stored}
+    stored = {**BEFORE_SETTING, **_stored(path)}
     keys = set(tracking_setup(stored.get("preset", "quick"))) - {"preset"}
     return tracking_setup(stored.get("preset", "quick"),
                           **{**{k: stored[k] for k in keys if k in stored}, **overrides})
@@ -91,9 +96,8 @@ def resume_setup(path: str, cfg: dict) -> dict:
     if cfg["vectorize"] is not None or not os.path.exists(path):
         return cfg
     try:
-        with h5py.File(path, "r") as f:
-            stored = {**BEFORE_SETTING, **json.loads(f.attrs["config_json"])}
-    except (OSError, KeyError, ValueError):
+        stored = {**BEFORE_SETTING, **_stored(path)}
+    except ValueError:
         return cfg                                  # the run log says what is wrong with it
     return {**cfg, "vectorize": stored["vectorize"]}
 
@@ -102,9 +106,8 @@ def stored_dtype(path: str) -> str | None:
     """The dtype a run file's run used; None where the file cannot say (whoever reads it
     next reports why)."""
     try:
-        with h5py.File(path, "r") as f:
-            return json.loads(f.attrs["config_json"]).get("dtype")
-    except (OSError, KeyError, ValueError):
+        return _stored(path).get("dtype")
+    except ValueError:
         return None
 
 
