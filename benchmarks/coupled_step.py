@@ -1,7 +1,7 @@
 """The coupled step against the flow step, and how large a time step its answers allow.
 
     python benchmarks/coupled_step.py timing      # ms per step, side by side, one core
-    python benchmarks/coupled_step.py timing-calibrated  # the same for the default swimmer, candidate dt
+    python benchmarks/coupled_step.py timing-calibrated  # the default swimmer: its step, and the previous one
     python benchmarks/coupled_step.py accuracy    # work-precision in dt (resumable)
     python benchmarks/coupled_step.py refresh     # one factorisation for R steps: error and cost (resumable)
     python benchmarks/coupled_step.py refresh-calibrated [GRID ...]  # the default swimmer at large dt, small R
@@ -19,7 +19,7 @@ serves ``refresh`` steps as in any rollout), compiled first, then timed in 7 int
 rounds (each variant once per round, the best kept). ``implicit-cg`` is the matrix-free
 CG update (24 iterations), ``implicit`` the assembled tangent with the exact
 block-tridiagonal solve, factorised every step (refresh 1) or at the default refresh
-(``fishjax.scene.refresh_for`` the dt: 12 at 1/64, 23 at 1/128), all at the default
+(one factorisation per 0.005 time units, the rule when they ran: 12 at 1/64, 23 at 1/128), all at the default
 dt = 8 / omega_max. Records ``{impl, refresh, nx, ny, nodes,
 coupled_ms, fluid_ms, ratio, dt, wall_s_per_time_unit}`` with ``wall_s_per_time_unit =
 coupled_ms / dt / 1000``.
@@ -42,7 +42,10 @@ runs only the grids named, so two processes can share it.
 bilinear kernel, multiplier at stride 2 x 2) in the tracking study's box 3 x 1.5,
 alpha0 = 0.15 (the seed's gait) and 0.2 (the study's alpha_max) at h_E = 1/128 (the quick
 preset's grid) and 1/192 (the study preset's), each against its own k = 320
-(dt = 6.25e-5); k = 92 and 138 are the default dt of the two grids to within 0.1%.
+(dt = 6.25e-5); k = 50 is the default dt T / 5000 (with its refresh and refinement; the
+records say which), k = 92 and 138 the previous default 8 / omega_max of the two grids to
+within 0.1%. The records without ``refresh`` ran with one factorisation per 0.005 time
+units and no refinement (the defaults before T / 5000).
 
 **refresh**: the alpha0 = 0.15 and 0.25 swimmers (h = 0.05) at h_E = 1/64 and 1/128, the
 default dt, t = 8, with one factorisation of the implicit system serving R steps
@@ -53,9 +56,10 @@ R = 1 (a factorisation every step) of the same scene; ``wall_s`` includes the co
 h_E = 1/64 from rest to t = 4, at the default dt and at 2x it; stable = no health flag in
 either run and their per-period peak strain energies within 25%.
 ``stability-calibrated`` runs the same map for the default swimmer at h_E = 1/128 (box
-3 x 1.5), at its default dt or (``stability-calibrated N [R]``) at ``dt = T / N`` within
-the flow's limits and one factorisation per R steps: the candidate default T / 5000 that
-was tried and not adopted (docs/method.md 3.4).
+3 x 1.5), at its default step; ``stability-calibrated N [R]`` at ``dt = T / N`` within
+the flow's limits, uncapped, with one factorisation per R steps (the candidate T / 5000
+before its cap and refinement, kept as parts ``stability_calibrated_per_period*``; the
+previous default's map is part ``stability_calibrated_8_omega``; docs/method.md 3.4).
 
 **refresh-calibrated**: the default swimmer at dt = 5e-4 and 1e-3 with one factorisation
 per 1 or 4 steps (:data:`REFRESH_CALIBRATED`), t = 8 as in the accuracy sweep, beside its
@@ -93,11 +97,29 @@ def _save(part: str, records, **extra):
 REPEATS = 7
 
 
-#: ``timing-calibrated``: the default swimmer at its default dt, and at the candidate
-#: dt = T / 5000 with the default refresh (12 steps) and with 4 and 1 steps per
-#: factorisation: (SwimSetup overrides) per variant.
-TIMING_CALIBRATED = ({}, {"dt": 4e-4}, {"dt": 4e-4, "tangent_refresh": 4},
-                     {"dt": 4e-4, "tangent_refresh": 1})
+#: ``timing-calibrated``: the default swimmer at its default step (dt = T / 5000, one
+#: factorisation per ``refresh_for`` steps, one refinement of each solve) and at the
+#: previous default (dt = 8 / omega_max, one factorisation per 0.005 time units, no
+#: refinement); ``unrefined`` is the default without its refinement.
+TIMING_CALIBRATED = ("default", "unrefined", "previous")
+
+
+def _unrefined(config):
+    return dataclasses.replace(config, solid_update=dataclasses.replace(
+        config.solid_update, refinements=0))
+
+
+def _previous_default(setup):
+    """``(config, params)`` of `setup` at the default step before dt = T / 5000."""
+    import jax.numpy as jnp
+    from fishjax.material import Material
+    from fishjax.scene import IMPLICIT_DT_OMEGA, build
+    from fishjax.solid import max_frequency
+    config, _ = build(setup)
+    dt = IMPLICIT_DT_OMEGA / float(max_frequency(config.mesh, Material(
+        G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0))))
+    config, params = build(dataclasses.replace(setup, dt=dt, tangent_refresh=_time_refresh(dt)))
+    return _unrefined(config), params
 
 
 def timing(calibrated=False):
@@ -125,9 +147,15 @@ def timing(calibrated=False):
     for n in ((128, 192) if calibrated else (64, 128)):
         rows = []
         for variant in variants:
-            config, params = build(SwimSetup(**{**({} if calibrated else H005), "box": (3.0, 1.5),
-                                                "cells_per_length": n, **variant}))
-            impl = variant.get("solid_update", SwimSetup.solid_update)
+            if calibrated:
+                setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n)
+                config, params = build(setup) if variant != "previous" else _previous_default(setup)
+                config = _unrefined(config) if variant == "unrefined" else config
+                impl = variant
+            else:
+                config, params = build(SwimSetup(**{**H005, "box": (3.0, 1.5),
+                                                    "cells_per_length": n, **variant}))
+                impl = variant.get("solid_update", SwimSetup.solid_update)
             state = init_swim_state(config, params, dtype="float32")
             rows.append((impl, config.solid_update.refresh, config, params,
                          compiled(make_swim_step(config), state, params)))
@@ -145,7 +173,9 @@ def timing(calibrated=False):
             grid = config.flow.grid
             dt = float(params.dt)
             c_ms = 1e3 * b / 200
-            recs.append({"impl": impl, "refresh": refresh, "nx": grid.nx, "ny": grid.ny,
+            recs.append({"impl": impl, "refresh": refresh,
+                         "refinements": getattr(config.solid_update, "refinements", None),
+                         "nx": grid.nx, "ny": grid.ny,
                          "nodes": config.mesh.n_nodes,
                          "coupling_stride": list(config.coupling_stride),
                          "coupling_points": len(config.coupling_points()[1]),
@@ -235,7 +265,7 @@ SUBSET_KS = {64: (160, 80, 46, 40, 20, 10, 4), 96: (160, 80), 128: (160, 92, 80,
 SUBSET_SCENES = ([(n, 0.05, a) for n in (64, 128) for a in (0.15, 0.25)]
                  + [(n, 0.05, 0.15) for n in (96, 192, 256)])
 #: The default swimmer (``SwimSetup()``'s body, kernel and stride): dt = 0.02 / k.
-CALIBRATED_KS = {128: (320, 160, 92, 80, 40, 20, 10), 192: (320, 160, 138, 80, 40, 20, 10)}
+CALIBRATED_KS = {128: (320, 160, 92, 80, 50, 40, 20, 10), 192: (320, 160, 138, 80, 50, 40, 20, 10)}
 CALIBRATED_SCENES = [(n, 0.025, a) for n in (128, 192) for a in (0.15, 0.2)]
 
 
@@ -257,6 +287,13 @@ def _run_t8(config, params, k: int):
     i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
     return (status, obs, wall, float(np.linalg.norm(com[j] - com[i]) / (t[j] - t[i])),
             float((strain[j] - strain[i]) / (t[j] - t[i])))
+
+
+def _time_refresh(dt: float) -> int:
+    """The refresh every record without a ``refresh`` field ran at: one factorisation per
+    ``IMPLICIT_REFRESH_TIME``, the default before :data:`fishjax.scene.REFRESH_DT_OMEGA`."""
+    from fishjax.scene import IMPLICIT_REFRESH_TIME
+    return max(1, int(round(IMPLICIT_REFRESH_TIME / dt)))
 
 
 def _stride(r) -> tuple:
@@ -303,7 +340,9 @@ def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256), calibrated=False, alp
                    "C_ot": m["C_ot"], "interface_loss": m["interface_loss"],
                    "u_peak": float(np.max(obs["cfl"])) * h_e / dt,
                    "max_residual": float(np.max(obs["solve_residual"])),
-                   "coupling_stride": list(stride), "kernel": setup.kernel}
+                   "coupling_stride": list(stride), "kernel": setup.kernel,
+                   "refresh": config.solid_update.refresh,
+                   "refinements": getattr(config.solid_update, "refinements", None)}
             records = _load()["accuracy"] + [rec]
             _save("accuracy", records)
             print(json.dumps(rec), flush=True)
@@ -419,8 +458,6 @@ def stability(calibrated=False, per_period=None, refresh=None):
 def table():
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
-    from fishjax.scene import refresh_for
-
     data = _load()
     rows = ["| solid update | refresh | stride | grid | nodes (coupled) | dt | coupled ms | flow ms "
             "| ratio | wall s per time unit |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -430,11 +467,11 @@ def table():
                     f"| {r['dt']:.3g} "
                     f"| {r['coupled_ms']:.3f} | {r['fluid_ms']:.3f} | {r['ratio']:.2f} "
                     f"| {r['wall_s_per_time_unit']:.3f} |")
-    tcal = ["| grid | nodes (coupled) | dt | refresh | coupled ms | flow ms | ratio "
-            "| wall s per time unit |", "|---|---|---|---|---|---|---|---|"]
+    tcal = ["| step | grid | nodes (coupled) | dt | refresh | refinements | coupled ms | flow ms "
+            "| ratio | wall s per time unit |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in data.get("timing_calibrated", []):
-        tcal.append(f"| {r['nx']} x {r['ny']} | {r['nodes']} ({r['coupling_points']}) "
-                    f"| {r['dt']:.3g} | {r['refresh']} | {r['coupled_ms']:.3f} "
+        tcal.append(f"| {r['impl']} | {r['nx']} x {r['ny']} | {r['nodes']} ({r['coupling_points']}) "
+                    f"| {r['dt']:.3g} | {r['refresh']} | {r['refinements']} | {r['coupled_ms']:.3f} "
                     f"| {r['fluid_ms']:.3f} | {r['ratio']:.2f} | {r['wall_s_per_time_unit']:.3f} |")
     ref = {}
     scene = lambda r: (_stride(r), r["cells_per_length"], -r["thickness"], r["alpha0"])
@@ -469,7 +506,7 @@ def table():
     for n, a, k in sorted({(r["cells_per_length"], r["alpha0"], r["k"])
                            for r in data.get("refresh_calibrated", [])}):
         base = calib.get((n, a, 320))
-        same = ([dict(calib[(n, a, k)], refresh=refresh_for(0.02 / k))]    # the default refresh
+        same = ([dict(calib[(n, a, k)], refresh=_time_refresh(0.02 / k))]   # as they ran
                 if (n, a, k) in calib else [])
         for r in same + sorted((q for q in data["refresh_calibrated"]
                                 if (q["cells_per_length"], q["alpha0"], q["k"]) == (n, a, k)),
@@ -519,18 +556,23 @@ def table():
         "fewer steps per factorisation (t = 8; U, E over t = 4-8, the last two only up to "
         "a failure; errors against dt = 6.25e-5 of the same grid and alpha0; the first row "
         "of each dt the default refresh, round(0.005 / dt)):\n\n" + "\n".join(rc)
-        + "\n\nIts step at the default dt and at the candidate T / 5000 with fewer steps "
-        "per factorisation (one core, float32, box 3 x 1.5, 200-step rollouts, best of 7 "
-        "interleaved rounds; `timing-calibrated`):\n\n" + "\n".join(tcal)
+        + "\n\nIts step at the default (dt = T / 5000, `refresh_for` steps per factorisation, "
+        "one refinement) and at the previous default (8 / omega_max, one factorisation per "
+        "0.005 time units, no refinement): one core, float32, box 3 x 1.5, 200-step rollouts, "
+        "best of 7 interleaved rounds; `timing-calibrated`:\n\n" + "\n".join(tcal)
         + "\n\nOne factorisation of the implicit system for R steps (default dt, t = 8; U, E over "
         "t = 4-8, the work on the fluid over the run; errors against R = 1):\n\n" + "\n".join(lag)
         + "\n\nStability at the default dt and 2x it (h = 0.05 swimmer, h_E = 1/64, t = 0-4, one "
         "factorisation per 0.005 time units):\n\n" + stab("stability")
         + "\n\nThe same for the default swimmer (h = 0.025, bilinear, stride 2 x 2) at "
-        "h_E = 1/128, at its default dt (8 / omega_max):\n\n" + stab("stability_calibrated")
-        + "\n\nThe same at dt = T / 5000 (a candidate default, not adopted), within the "
-        "flow's limits:\n\n" + stab("stability_calibrated_per_period")
-        + "\n\nThe same with one factorisation every step (refresh 1):\n\n"
+        "h_E = 1/128, at its default step (dt = T / 5000 within the flow's limits and at most "
+        "30 / omega_max, `refresh_for` steps per factorisation, one refinement of each "
+        "solve):\n\n" + stab("stability_calibrated")
+        + "\n\nBefore: at the previous default dt (8 / omega_max, one factorisation per 0.005 "
+        "time units, no refinement):\n\n" + stab("stability_calibrated_8_omega")
+        + "\n\nBefore: at dt = T / 5000 within the flow's limits, uncapped, one factorisation "
+        "per 0.005 time units, no refinement:\n\n" + stab("stability_calibrated_per_period")
+        + "\n\nBefore: the same with one factorisation every step (refresh 1):\n\n"
         + stab("stability_calibrated_per_period_refresh1")))
 
 

@@ -25,7 +25,8 @@ with the h = 0.05 body of the earlier runs (``H005_RUN``, h_E = 1/64, t = 0.3: t
 grid of the population table above), on pinned local Dask workers
 (one worker: one core; two: both), each after its compile, best of 2. ``--workers 1
 --presets quick`` runs only that part (while the other core is busy); records merge into
-``benchmarks/results/population_vectorize.json`` by (preset, workers, heap, vectorize).
+``benchmarks/results/population_vectorize.json`` by (preset, workers, heap, vectorize);
+``--vectorize --workers`` (no count) only redraws the table.
 
 ``--engines``: the same 8 genomes evaluated side by side in one run by this process and by
 :class:`~fishjax.evaluation.LocalWorkers` clusters of 1 and 2 workers, pinned and
@@ -275,12 +276,12 @@ def vectorize(args):
              "`MALLOC_TRIM_THRESHOLD_`) or `heap` (fishjax.workers.WORKER_MALLOC, the default). "
              "ms per genome-step: wall time x workers / (genomes x steps), the cost of one "
              "genome's step on one core.", "",
-             "| preset | h_E | workers | allocator | vectorize | t per genome | wall s | "
+             "| preset | h_E | dt | workers | allocator | vectorize | t per genome | wall s | "
              "ms per genome-step | genome-rollouts per hour at t = 80 | compile s | date |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['preset']} | 1/{r['cells_per_length']} | {r['workers']} | "
-                     f"{'heap' if r['heap'] else 'Dask'} | "
+        lines.append(f"| {r['preset']} | 1/{r['cells_per_length']} | {r['t_end'] / r['steps']:.3g} "
+                     f"| {r['workers']} | {'heap' if r['heap'] else 'Dask'} | "
                      f"{r['vectorize']} | {r['t_end']} | {r['wall_s']:.1f} | "
                      f"{r['ms_per_genome_step']:.2f} | {r['genome_rollouts_per_hour_at_t80']:.1f} | "
                      f"{r['compile_s']:.0f} | {r['date']} |")

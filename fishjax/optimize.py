@@ -102,6 +102,13 @@ RUN_DATASETS = {
 }
 
 
+#: How far (a fraction of each gain's range) a resumed run's regenerated genomes may lie
+#: from the logged ones: the last bits of pymoo's arithmetic move with the NumPy build (a
+#: file logged before the NumPy of 2026-12-21 replays to 7e-18), anything larger is a
+#: different run. The logged genomes are then the ones the run continues from.
+REPLAY_ATOL = 1e-12
+
+
 class RunLog:
     """The HDF5 run file: attrs ``config_json`` and ``complete`` (generations logged);
     datasets ``X`` (gen, pop, 6), ``F`` (gen, pop, 3), ``flags`` (gen, pop), ``seconds``
@@ -310,9 +317,11 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
     for k, (X_log, F_log, flags_log) in enumerate(done):
         pop = algo.ask()
         X = pop.get("X")
-        if X.shape[0] > pop_size or not np.array_equal(X, X_log[: X.shape[0]]):
+        if X.shape[0] > pop_size or not np.allclose(X, X_log[: X.shape[0]], rtol=0,
+                                                    atol=REPLAY_ATOL * (upper - lower)):
             raise ValueError(f"{out}: generation {k} does not replay (pymoo version or settings "
                              f"changed); the file was left untouched")
+        pop.set("X", X_log[: X.shape[0]])           # the genomes as logged, to the last bit
         tell(pop, F_log[: X.shape[0]], flags_log)
     bar = tqdm(total=n_gen * pop_size, initial=len(done) * pop_size, unit="genome",
                disable=not progress)

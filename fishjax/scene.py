@@ -47,7 +47,7 @@ class SwimSetup:
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
     `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `tangent_refresh`
     (steps one factorisation of the implicit system serves, ``None``: :func:`refresh_for`
-    the time step; :class:`~fishjax.solid_update.Implicit`), `coupling_stride` (the
+    the time step and omega_max; :class:`~fishjax.solid_update.Implicit`), `coupling_stride` (the
     multiplier on every (stations, nodes)-th node, ``(2, 2)`` [R]; ``(1, 1)``: every node;
     :class:`~fishjax.coupling.SwimmerConfig`), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
@@ -157,7 +157,7 @@ FIELD_HELP = {
     "kernel": "Eulerian-Lagrangian transfer kernel",
     "solid_update": "solid sub-problem of the coupled step",
     "cg_iterations": "CG iterations of implicit-cg, by default from dt",
-    "tangent_refresh": "steps one factorisation of the implicit solid system serves, by default from dt",
+    "tangent_refresh": "steps one factorisation of the implicit solid system serves, by default from dt and the body's stiffest mode",
     "coupling_stride": "the multiplier on every ALONG-th station and WITHIN-th node of a station (1 1: every node)",
     "dt": "time step, by default from the solid's highest frequency within the flow's limits",
     "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",
@@ -222,7 +222,7 @@ def build(setup: SwimSetup):
     omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
     dt = setup.dt
     if dt is None:
-        dt = default_dt(config, setup.re, setup.G, setup.K0, omega)
+        dt = default_dt(config, setup.re, setup.G, setup.K0, omega, setup.period)
     if isinstance(update, ImplicitCG):
         n_cg = setup.cg_iterations
         config = dataclasses.replace(config, solid_update=ImplicitCG(
@@ -230,7 +230,7 @@ def build(setup: SwimSetup):
     if update.refresh is not None:
         refresh = setup.tangent_refresh
         config = dataclasses.replace(config, solid_update=dataclasses.replace(
-            update, refresh=refresh_for(dt) if refresh is None else refresh))
+            update, refresh=refresh_for(dt, omega) if refresh is None else refresh))
     al, ar = setup.alphas()
     params = SwimParams(re=jnp.asarray(setup.re), dt=jnp.asarray(dt),
                         material=Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)),
@@ -274,6 +274,27 @@ IMPLICIT_MIN_DT_OMEGA = 4.0
 #: swimmer at h_E = 1/64, alpha0 = 0.25 (t = 8, against a factorisation every step): U
 #: -0.3% at 0.0052, -0.6% at 0.010, -1.0% at 0.021 (docs/method.md 3.4).
 IMPLICIT_REFRESH_TIME = 0.005
+#: Steps per factorisation at most ``REFRESH_DT_OMEGA / (dt omega_max)`` by default
+#: (:func:`refresh_for`): in the subset scheme the uncoupled nodes have no mass, and the
+#: lagged tangent's error there is damped less as ``dt omega_max`` grows. Measured (the
+#: default swimmer, benchmarks/coupled_step.py refresh-calibrated and the stability maps,
+#: docs/method.md 3.4): runs blew up at ``refresh x dt omega_max`` = 148, 222 (G = 1e4,
+#: K0 = 1e3 at dt = 8e-4) and 276 (alpha0 = 0.2, h_E = 1/192, dt = 5e-4) and were clean at
+#: 111 and 74 (the first) and 110 (the second).
+REFRESH_DT_OMEGA = 100.0
+#: The default dt with the multiplier on a subset of the nodes is ``T / STEPS_PER_PERIOD``
+#: (:func:`default_dt`; 4e-4 at the seed's T = 2). Measured on the default swimmer
+#: (benchmarks/coupled_step.py calibrated, t = 8, U and E over t = 4-8 against dt = 6.25e-5
+#: on the same grid): U +1.3% and +1.7% (alpha0 = 0.15, 0.2) at h_E = 1/128, +0.3% and
+#: +0.4% at 1/192, E within 0.2%; U +2.2% and +2.6% at dt = 5e-4 at 1/128.
+STEPS_PER_PERIOD = 5000
+#: The largest ``dt * omega_max`` of that default, for stiff bodies. With one refinement
+#: per solve (h_E = 1/128, t = 0-4; benchmarks/coupled_step.py stability-calibrated and
+#: docs/method.md 3.4) the nearly incompressible bodies (K0 = 1e5) at G = 100 and 1e3 ran
+#: clean up to 87.6, while G = 1e4, K0 = 1e5 is on its edge at 80 (non-finite by t = 0.1
+#: in two runs of three, with 1 or 7 steps per factorisation; clean with 2) and clean at
+#: 60, so the default and twice it stay at or below 60.
+MAX_DT_OMEGA = 30.0
 #: Conjugate-gradient iterations per unit of ``dt * omega_max`` (the system
 #: ``I + dt^2 K`` has condition number ``1 + (dt omega_max)^2``). Measured: at 7.4, 12
 #: iterations agree with 25 to 0.2% in E and 6 are 45% off; at 14.7, 25 agree with 50 to
@@ -281,10 +302,11 @@ IMPLICIT_REFRESH_TIME = 0.005
 CG_PER_DT_OMEGA = 3.0
 
 
-def refresh_for(dt: float) -> int:
+def refresh_for(dt: float, omega: float) -> int:
     """Steps one factorisation of the implicit system serves by default:
-    ``max(1, round(IMPLICIT_REFRESH_TIME / dt))``."""
-    return max(1, int(round(IMPLICIT_REFRESH_TIME / dt)))
+    ``max(1, min(round(IMPLICIT_REFRESH_TIME / dt), floor(REFRESH_DT_OMEGA / (dt omega_max))))``."""
+    return max(1, min(int(round(IMPLICIT_REFRESH_TIME / dt)),
+                      int(np.floor(REFRESH_DT_OMEGA / (dt * omega) + 1e-9))))
 
 
 def cg_iterations_for(dt_omega: float) -> int:
@@ -309,15 +331,27 @@ def stable_dt(config: SwimmerConfig, re: float, G: float, K0: float, u_max: floa
     return dt
 
 
-def default_dt(config: SwimmerConfig, re: float, G: float, K0: float, omega: float) -> float:
-    """The time step a run gets when none is given: ``0.8 x`` :func:`stable_dt` for the
-    explicit solid update; for the implicit ones ``IMPLICIT_DT_OMEGA / omega_max``, at
-    most ``0.8 x`` the flow's limits. The implicit updates are stable far above it (up to
-    the flow's limits), but the coupling's splitting error in U grows with dt
-    (benchmarks/coupled_step.py: at h_E = 1/64, U -24% at dt = 1e-3, -62% at 2e-3 against
-    dt = 2.5e-4), and below it the body's sub-kernel modes are no longer damped."""
+def default_dt(config: SwimmerConfig, re: float, G: float, K0: float, omega: float,
+               period: float) -> float:
+    """The time step a run gets when none is given, at most ``0.8 x`` :func:`stable_dt`
+    (the flow's advective and viscous limits, and the elastic one of the explicit update):
+
+    - the explicit solid update: ``0.8 x`` :func:`stable_dt`;
+    - the implicit ones with the multiplier at every node: ``IMPLICIT_DT_OMEGA /
+      omega_max``. The coupling's splitting error in U grows fast with dt there
+      (benchmarks/coupled_step.py, the h = 0.05 body at h_E = 1/64: U -24% at dt = 1e-3,
+      -62% at 2e-3 against dt = 2.5e-4);
+    - the implicit ones with the multiplier on a subset of the nodes (the default swimmer):
+      the swimming period's ``T / STEPS_PER_PERIOD``, at most ``MAX_DT_OMEGA / omega_max``
+      (stiff bodies) and at least ``IMPLICIT_MIN_DT_OMEGA / omega_max`` (below it the
+      body's sub-kernel modes are no longer damped)."""
     limit = 0.8 * stable_dt(config, re, G, K0, omega=omega)
-    return limit if isinstance(config.solid_update, Explicit) else min(limit, IMPLICIT_DT_OMEGA / omega)
+    if isinstance(config.solid_update, Explicit):
+        return limit
+    if tuple(config.coupling_stride) == (1, 1):
+        return min(limit, IMPLICIT_DT_OMEGA / omega)
+    return min(limit, max(IMPLICIT_MIN_DT_OMEGA / omega,
+                          min(period / STEPS_PER_PERIOD, MAX_DT_OMEGA / omega)))
 
 
 #: Fewest grid cells across the thickness at which the coupled body reaches its solid-only
@@ -348,12 +382,12 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
                           f"(+7% at 3.7, docs/method.md 3.4); dt >= {IMPLICIT_MIN_DT_OMEGA / omega:.3g} "
                           f"is better")
     refresh = config.solid_update.refresh
-    if refresh is not None and refresh > max(1, 2 * refresh_for(dt)):
-        warnings.warn(f"tangent_refresh = {refresh} steps of dt = {dt:.3g} lets one factorisation "
-                      f"of the implicit system serve {refresh * dt:.3g} time units, over twice the "
-                      f"default {IMPLICIT_REFRESH_TIME:g}: the lagged tangent's error in U grows "
-                      f"with it (-1% at 0.021, docs/method.md 3.4); tangent_refresh = "
-                      f"{refresh_for(dt)} is the default")
+    if refresh is not None and refresh > max(1, 2 * refresh_for(dt, omega)):
+        warnings.warn(f"tangent_refresh = {refresh} steps of dt = {dt:.3g} is over twice the "
+                      f"default {refresh_for(dt, omega)} for this dt and body: the lagged "
+                      f"tangent's error in U grows with the time one factorisation serves (-1% "
+                      f"at 0.021 time units) and with refresh x dt omega_max (the subset "
+                      f"coupling blew up at 276: docs/method.md 3.4)")
     if isinstance(config.solid_update, ImplicitCG):
         need = cg_iterations_for(dt * omega)
         if config.solid_update.iterations < need:

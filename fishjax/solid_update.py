@@ -12,10 +12,12 @@ rollout (:func:`fishjax.coupling.swim_check`).
 
 - :class:`Implicit` (the default): linearised backward Euler on the elastic force, the
   tangent assembled from element matrices and the block-tridiagonal system solved exactly
-  by cyclic reduction. Its cost does not depend on the time step and it is stable for any
-  dt; its default dt is still ``8 / omega_max``, for accuracy (the coupling's splitting
-  error in U grows with dt: docs/method.md 3.4). In a rollout one factorisation serves
-  ``refresh`` steps (:meth:`Implicit.factorise`, made at the start of each chunk).
+  by cyclic reduction, refined once where its residual asks for it. Its cost does not
+  depend on the time step; its default dt is the period's ``T / 5000`` with the
+  multiplier on a subset of the nodes and ``8 / omega_max`` on every node, for accuracy
+  (the coupling's splitting error in U grows with dt: :func:`fishjax.scene.default_dt`,
+  docs/method.md 3.4). In a rollout one factorisation serves ``refresh`` steps
+  (:meth:`Implicit.factorise`, made at the start of each chunk).
   With the multiplier on a subset of the nodes
   (:attr:`~fishjax.coupling.SwimmerConfig.coupling_stride`) only those carry the fluid's
   mass; the others are held in elastic equilibrium with them (:meth:`Implicit._coupled`).
@@ -147,15 +149,24 @@ class Implicit(eqx.Module):
       alpha0 = 0.25, R = 12) U within 0.3% and E within 0.03% of a factorisation every
       step (docs/method.md 3.4). A step called on its own (no factorisation passed) factorises
       the current tangent, as ``refresh = 1``.
+    - `refinements`: steps of iterative refinement of a solve whose residual is above a
+      tenth of `tolerance` (:func:`_solve`). **[R]** 1: the cyclic reduction without
+      pivoting loses accuracy in float32 on stiff, nearly incompressible bodies with
+      massless uncoupled nodes (G = 100, K0 = 1e5 at dt omega_max = 40, h_E = 1/128:
+      residual 1.9e-3 alone, 3.6e-5 after one; test). The default swimmer's residuals
+      (4e-6 to 1e-5) never ask for it.
     """
 
     tolerance: float = 1e-3
     refresh: int = 11
+    refinements: int = 1
     neutral_only = False
 
     def __check_init__(self):
         _require(isinstance(self.refresh, int) and self.refresh >= 1, "tangent_refresh",
                  "an integer >= 1 (steps per factorisation)", self.refresh)
+        _require(isinstance(self.refinements, int) and self.refinements >= 0, "refinements",
+                 "an integer >= 0 (iterative refinements of each solve)", self.refinements)
 
     def factorise(self, mesh, material, stretch, x, dt, dv, inertia=None,
                   free=None, coupled=None) -> Factorised:
@@ -191,7 +202,8 @@ class Implicit(eqx.Module):
             rhs = rhs + (rho - 1) * (v + dt * inertia.froude * inertia.gravity)
         if free is not None:
             rhs = rhs * free
-        vb, av, res = _solve(factorised, mass * rhs.reshape(mass.shape))
+        vb, av, res = _solve(factorised, mass * rhs.reshape(mass.shape), self.refinements,
+                             self.tolerance / 10)
         v_new = vb.reshape(x.shape)
         if inertia is None:      # dt M^-1 K V = (A V - M V) / (dt M), from the residual's product
             lam_new = f_e - ((av - mass * vb) / (dt * mass)).reshape(x.shape)
@@ -218,7 +230,8 @@ class Implicit(eqx.Module):
             r = r + (rho - 1) * dv[:, None] * (v + dt * inertia.froude * inertia.gravity)
         if free is not None:
             r = r * free
-        vb, _, res = _solve(factorised, r.reshape(pattern.n, pattern.b))
+        vb, _, res = _solve(factorised, r.reshape(pattern.n, pattern.b), self.refinements,
+                            self.tolerance / 10)
         v_new = vb.reshape(x.shape)
         lam_new = lam + (v_new[index] - us) / dt
         if free is not None:
@@ -227,14 +240,27 @@ class Implicit(eqx.Module):
         return v_new, lam_new, x + dt * v_new, res
 
 
-def _solve(factorised: Factorised, r):
+def _solve(factorised: Factorised, r, refinements: int, above: float):
     """``V = A^-1 r`` by the factorisation, with ``A V`` and the relative residual
-    ``|A V - r| / |r|`` (the rollout's health value)."""
+    ``|A V - r| / |r|`` (the rollout's health value); where that residual is above `above`,
+    `refinements` steps of iterative refinement ``V += A^-1 (r - A V)`` first (a
+    ``lax.cond``: a step that does not need them does not run them, unless vmapped)."""
     D, U = factorised.D, factorised.U
+    tiny = jnp.finfo(r.dtype).tiny
+    residual = lambda av: jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), tiny))
+
+    def refine(carry):
+        vb, av = carry
+        for _ in range(refinements):
+            vb = vb + blocktri.solve(D, U, r - av, factorised.levels)
+            av = blocktri.matvec(D, U, vb)
+        return vb, av
+
     vb = blocktri.solve(D, U, r, factorised.levels)
     av = blocktri.matvec(D, U, vb)
-    res = jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), jnp.finfo(r.dtype).tiny))
-    return vb, av, res
+    if refinements:
+        vb, av = jax.lax.cond(residual(av) > above, refine, lambda carry: carry, (vb, av))
+    return vb, av, residual(av)
 
 
 def _coupled_mass(coupled, dv, inertia, free):

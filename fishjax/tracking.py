@@ -88,18 +88,24 @@ def run_setup(path: str, **overrides) -> dict:
                           **{**{k: stored[k] for k in keys if k in stored}, **overrides})
 
 
+#: Settings whose ``None`` means "the default": resuming a run file, they take its value.
+RESUME_AS_STORED = ("vectorize", "dt")
+
+
 def resume_setup(path: str, cfg: dict) -> dict:
     """`cfg` for resuming the run file at `path` (as it is where there is no such file):
-    `vectorize` left to the backend (None) takes the file's value, so that a run resumes as
-    it ran (a file written before the setting: each batch one vmapped call) instead of being
-    refused for it. Every other difference is still refused by the run log."""
-    if cfg["vectorize"] is not None or not os.path.exists(path):
+    a setting of :data:`RESUME_AS_STORED` left to its default (None) takes the file's value,
+    so that a run resumes as it ran instead of being refused for it: `vectorize` (a file
+    written before the setting: each batch one vmapped call) and `dt` (the file's, also
+    after the default time step changed). Every other difference is still refused by the
+    run log."""
+    if not os.path.exists(path):
         return cfg
     try:
         stored = {**BEFORE_SETTING, **_stored(path)}
     except ValueError:
         return cfg                                  # the run log says what is wrong with it
-    return {**cfg, "vectorize": stored["vectorize"]}
+    return {**cfg, **{k: stored[k] for k in RESUME_AS_STORED if cfg[k] is None and k in stored}}
 
 
 def stored_dtype(path: str) -> str | None:

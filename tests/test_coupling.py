@@ -381,6 +381,32 @@ def test_direct_implicit_update_equals_converged_cg_and_flags_a_failed_solve():
 
 
 @pytest.mark.slow
+def test_one_refinement_brings_a_stiff_bodys_float32_solve_within_its_tolerance():
+    """A nearly incompressible body (G = 100, K0 = 1e5) with the multiplier at stride 2 x 2
+    at dt omega_max = 40 (within twice the default dt's cap), h_E = 1/128, float32: the
+    cyclic reduction's residual is above the update's tolerance (1e-3) on its own (measured
+    1.9e-3: what failed the stability map at T / 5000) and far below it after one
+    refinement."""
+    from fishjax.material import Material
+    from fishjax.scene import SwimSetup, build
+    from fishjax.solid import max_frequency
+    from fishjax.solid_update import _solve
+
+    base = SwimSetup(box=(3.0, 1.5), cells_per_length=128, G=100.0, K0=1e5)
+    config, _ = build(base)
+    omega = float(max_frequency(config.mesh, Material(G=base.G, K0=base.K0)))
+    config, p = build(dataclasses.replace(base, dt=40.0 / omega))
+    state = init_swim_state(config, p, dtype="float32")
+    factorised = make_swim_step(config).prepare(state, p)
+    r = jax.random.normal(jax.random.PRNGKey(0), factorised.D.shape[:2], jnp.float32)
+    tolerance = config.solid_update.tolerance
+    assert config.solid_update.refinements == 1
+    assert float(_solve(factorised, r, 0, 0.1 * tolerance)[2]) > tolerance
+    assert float(_solve(factorised, r, 1, 0.1 * tolerance)[2]) < 0.1 * tolerance
+    assert float(_solve(factorised, r, 1, 1.0)[2]) > tolerance       # not asked for: not run
+
+
+@pytest.mark.slow
 def test_frame_choice_is_within_discretisation_error():
     """Fixed frame vs a frame that follows the CoM (tau = T/10, so the box really moves):
     the CoM and tail paths differ by less than a change of resolution does."""

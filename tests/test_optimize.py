@@ -193,6 +193,33 @@ def test_resume_after_sigkill_loses_and_repeats_nothing(tmp_path):
     assert sorted(set(evaluated)) == sorted(set(firsts))
 
 
+def test_a_run_logged_by_another_numpy_resumes_from_its_logged_genomes(tmp_path):
+    """The genomes pymoo regenerates on resume may differ from the logged ones in their
+    last bits (another NumPy build: 7e-18 measured on a study file): such a file resumes,
+    and continues from the logged genomes exactly (the same run as one never stopped
+    from those genomes); a file whose genomes differ by more is refused, untouched."""
+    from fishjax.optimize import DEFAULT_LOWER, DEFAULT_UPPER, REPLAY_ATOL
+
+    out = str(tmp_path / "run.h5")
+    optimize(surrogate, out, pop_size=12, n_gen=2, seed=3, progress=False)
+    with h5py.File(out, "a") as f:
+        X = f["X"][...]
+        f["X"][1] = np.nextafter(X[1], np.inf)               # one ulp off, generation 1
+        nudged = f["X"][...]
+    optimize(surrogate, out, pop_size=12, n_gen=3, seed=3, progress=False)
+    with h5py.File(out) as f:
+        np.testing.assert_array_equal(f["X"][:2], nudged)
+        assert int(f.attrs["complete"]) == 3
+    with h5py.File(out, "a") as f:
+        f["X"][1, 0, 0] += 1e3 * REPLAY_ATOL * (DEFAULT_UPPER[0] - DEFAULT_LOWER[0])
+        before = f["X"][...]
+    with pytest.raises(ValueError, match="generation 1 does not replay"):
+        optimize(surrogate, out, pop_size=12, n_gen=4, seed=3, progress=False)
+    with h5py.File(out) as f:
+        np.testing.assert_array_equal(f["X"][...], before)
+        assert int(f.attrs["complete"]) == 3
+
+
 def test_a_run_file_older_than_a_setting_resumes_only_at_the_value_it_had_then(tmp_path):
     out = str(tmp_path / "run.h5")
     optimize(surrogate, out, pop_size=12, n_gen=1, seed=1, config={"target": "straight"},
@@ -486,3 +513,23 @@ def test_a_file_older_than_vectorize_resumes_with_the_default_settings(tmp_path)
         optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=3, seed=0, progress=False,
                  config=resume_setup(out, {**cfg, "vectorize": 1}), before=BEFORE_SETTING)
     assert resume_setup(str(tmp_path / "new.h5"), cfg) == cfg
+
+
+def test_a_run_at_the_default_dt_resumes_at_its_own_after_the_default_changed(tmp_path):
+    """A run file stores the dt its run used; resumed with dt left to the default (None),
+    the run takes the file's dt instead of today's default (and is not refused for the
+    difference); a dt given explicitly that differs is refused."""
+    from fishjax.tracking import resume_setup, tracking_setup
+
+    cfg = tracking_setup("quick", t_end=2.0, vectorize=1)
+    out = str(tmp_path / "run.h5")
+    optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=1, seed=0, progress=False,
+             config={**cfg, "dt": 2.5e-4})
+    assert cfg["dt"] is None
+    resumed = resume_setup(out, cfg)
+    assert resumed == {**cfg, "dt": 2.5e-4}
+    optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=2, seed=0, progress=False,
+             config=resumed)
+    with pytest.raises(ValueError, match=r"differs in \['dt'\]"):
+        optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=3, seed=0, progress=False,
+                 config=resume_setup(out, {**cfg, "dt": 4e-4}))

@@ -74,19 +74,24 @@ def test_implicit_default_dt_and_its_preflight_warnings():
     from fishjax.material import Material
     from fishjax.solid import max_frequency
     from fishjax.solid_update import Implicit, ImplicitCG
-    from fishjax.scene import IMPLICIT_DT_OMEGA, IMPLICIT_REFRESH_TIME, default_dt, refresh_for
+    from fishjax.scene import (IMPLICIT_DT_OMEGA, IMPLICIT_REFRESH_TIME, REFRESH_DT_OMEGA,
+                               default_dt, refresh_for)
 
     for name, update in (("implicit", Implicit), ("implicit-cg", ImplicitCG)):
         setup = SwimSetup(**TINY_EVERY_NODE, solid_update=name)
         config, params = build(setup)
         omega = max_frequency(config.mesh, Material(G=1e3, K0=1e4))
+        dt = float(params.dt)
         assert isinstance(config.solid_update, update)
-        assert abs(float(params.dt) * omega - IMPLICIT_DT_OMEGA) < 1e-9
-        assert float(params.dt) == default_dt(config, setup.re, setup.G, setup.K0, omega)
-        if name == "implicit":            # one factorisation per IMPLICIT_REFRESH_TIME
-            assert config.solid_update.refresh == refresh_for(float(params.dt))
-            assert abs(refresh_for(float(params.dt)) * float(params.dt) - IMPLICIT_REFRESH_TIME) \
-                <= 0.5 * float(params.dt)
+        assert abs(dt * omega - IMPLICIT_DT_OMEGA) < 1e-9
+        assert dt == default_dt(config, setup.re, setup.G, setup.K0, omega, setup.period)
+        if name == "implicit":   # one factorisation per IMPLICIT_REFRESH_TIME, R dt omega <= 100
+            refresh = config.solid_update.refresh
+            assert refresh == refresh_for(dt, omega) >= 1
+            assert refresh * dt <= IMPLICIT_REFRESH_TIME + 0.5 * dt
+            assert refresh * dt * omega <= REFRESH_DT_OMEGA
+            assert (refresh + 1) * dt * omega > REFRESH_DT_OMEGA or \
+                abs(refresh * dt - IMPLICIT_REFRESH_TIME) <= 0.5 * dt
     assert config.solid_update.iterations == 24                 # 3 per unit of dt omega_max
     for kwargs, match in ((dict(dt=1e-5), "no longer damps"),
                           (dict(dt=1e-5, solid_update="implicit-cg"), "no longer damps"),
@@ -95,6 +100,34 @@ def test_implicit_default_dt_and_its_preflight_warnings():
         setup = SwimSetup(**TINY_EVERY_NODE, **kwargs)
         with pytest.warns(UserWarning, match=match):
             preflight(setup, *build(setup))
+
+
+def test_the_subset_scheme_steps_at_a_fraction_of_the_period_capped_for_stiff_bodies():
+    """With the multiplier on a subset of the nodes the default dt is T / STEPS_PER_PERIOD
+    (the default swimmer at h_E = 1/128), at most MAX_DT_OMEGA / omega_max (a nearly
+    incompressible body), at least IMPLICIT_MIN_DT_OMEGA / omega_max (a coarse, soft one) and
+    never above 0.8x the flow's limits (Re = 1 at h_E = 1/128: the viscous one)."""
+    from fishjax.material import Material
+    from fishjax.solid import max_frequency
+    from fishjax.scene import (IMPLICIT_MIN_DT_OMEGA, MAX_DT_OMEGA, STEPS_PER_PERIOD,
+                               stable_dt)
+
+    def step(**kw):
+        setup = SwimSetup(**{"box": (3.0, 1.5), "cells_per_length": 128, **kw})
+        config, params = build(setup)
+        omega = float(max_frequency(config.mesh, Material(G=setup.G, K0=setup.K0)))
+        return float(params.dt), omega, config, setup
+
+    dt, omega, _, setup = step()
+    assert dt == pytest.approx(setup.period / STEPS_PER_PERIOD, rel=1e-6)
+    assert 10 < dt * omega < MAX_DT_OMEGA                       # 14.7: the period sets it
+    dt, omega, _, _ = step(G=100.0, K0=1e5)
+    assert dt * omega == pytest.approx(MAX_DT_OMEGA, rel=1e-6)  # 43.5 at T / 5000: capped
+    dt, omega, _, _ = step(cells_per_length=16, G=100.0, K0=1e3)
+    assert dt * omega == pytest.approx(IMPLICIT_MIN_DT_OMEGA, rel=1e-6)
+    dt, omega, config, setup = step(re=1.0)
+    assert dt == pytest.approx(0.8 * stable_dt(config, 1.0, setup.G, setup.K0), rel=1e-6)
+    assert dt < setup.period / STEPS_PER_PERIOD
 
 
 @pytest.mark.parametrize("kwargs,name", [(dict(re=0.0), "re"), (dict(G=-1.0), "G"),
@@ -300,7 +333,7 @@ def test_benchmark_configs_are_valid_scenes_the_preflight_accepts_without_advice
 def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
     """SwimSetup's defaults are the body and discretisation of
     benchmarks/configs/seed_calibrated_converged.toml (h = 0.025, bilinear, stride 2 x 2,
-    h_E = 1/192; its dt is the default's within 15%), which the preflight accepts without
+    h_E = 1/192; its dt is the grid study's, below the default T / 5000), which the preflight accepts without
     advice; benchmarks/configs/h005.toml is fishjax.scene.H005, a valid setting of both
     `fishjax swim` and `fishjax optimize`; a run file written before coupling_stride
     existed comes back coupled at every node, as it ran."""
@@ -308,7 +341,7 @@ def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
     import tomllib
     import warnings
 
-    from fishjax.scene import H005, setup_from_dict
+    from fishjax.scene import H005, STEPS_PER_PERIOD, setup_from_dict
     from fishjax.tracking import tracking_setup
 
     folder = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "configs")
@@ -323,7 +356,8 @@ def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         preflight(default, config, params)
-    assert float(params.dt) == pytest.approx(converged["dt"], rel=0.15)
+    assert float(params.dt) == pytest.approx(default.period / STEPS_PER_PERIOD)
+    assert converged["dt"] < float(params.dt)       # the grid study's dt / h_E = 0.032
     with open(os.path.join(folder, "h005.toml"), "rb") as f:
         h005 = tomllib.load(f)
     assert setup_from_dict(h005) == SwimSetup(**H005)

@@ -1,0 +1,57 @@
+"""`fishjax swim` with no flags, the default swimmer from rest to t = 10 (h = 0.025, h_E =
+1/192, bilinear kernel at stride 2 x 2, box 4 x 2, float32, the default dt), timed, and its
+U, E and C_ot against the grid-converged limits of the calibration's grid study.
+
+    python benchmarks/default_swim.py        # about 4 minutes of one core
+
+Writes ``benchmarks/results/default_swim.json``: the command, the setup as run, the run's
+summary, its wall time and host, and the errors against :data:`LIMITS`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+OUT = os.path.join(HERE, "results", "default_swim.json")
+
+#: The calibrated body's grid-converged U, E and C_ot (docs/free_swimming.md, "Calibrating
+#: the thickness": bilinear at stride 2 x 2, Richardson over h_E = 1/128-1/256, box 3 x 1.5).
+LIMITS = {"U": 0.1773, "E": 0.0223, "C_ot": 0.335,
+          "source": "free_swimming.py thickness --calibration, bilinear at stride 2 x 2, "
+                    "Richardson over 1/128-1/256, box 3 x 1.5"}
+
+
+def main():
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = ["fishjax", "swim", "--out", os.path.join(tmp, "swim.h5"), "--no-plots"]
+        t0 = time.time()
+        done = subprocess.run([os.path.join(os.path.dirname(sys.executable), cmd[0])] + cmd[1:],
+                              capture_output=True, text=True, check=True)
+        wall = time.time() - t0
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    from fishjax.scene import SwimSetup
+    setup = SwimSetup()
+    rec = {"command": "fishjax swim (the defaults)",
+           "setup": {"thickness": setup.thickness, "cells_per_length": setup.cells_per_length,
+                     "kernel": setup.kernel, "coupling_stride": list(setup.coupling_stride),
+                     "box": list(setup.box), "alpha0": setup.alpha0, "t_end": setup.t_end,
+                     "dtype": setup.dtype, "dt": summary["dt"]},
+           "summary": {k: v for k, v in summary.items() if k not in ("h5", "plots")},
+           "wall_s": round(wall, 1),
+           "host": f"this {os.cpu_count()}-core machine, the command pinned to one core "
+                   "(fishjax.workers.one_core)",
+           "date": time.strftime("%Y-%m-%d"), "limits": LIMITS,
+           "error": {"U": summary["U"] / LIMITS["U"] - 1, "E": summary["E_mean"] / LIMITS["E"] - 1,
+                     "C_ot": summary["C_ot"] / LIMITS["C_ot"] - 1}}
+    json.dump(rec, open(OUT, "w"), indent=1)
+    print(json.dumps(rec))
+
+
+if __name__ == "__main__":
+    main()
