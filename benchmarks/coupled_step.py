@@ -545,7 +545,8 @@ def table():
                      f"| {value(a, 'E')} | {value(b, 'E')} | {loss} | {wall} |")
     write_readme_section("coupled_step", (
         "## Coupled step (`benchmarks/coupled_step.py`)\n\n"
-        f"Default swimmer, box 3 x 1.5, float32, one core, each solid update at its default dt; "
+        "The h = 0.05 swimmer (fishjax.scene.H005), box 3 x 1.5, float32, one core, each "
+        "solid update at its default dt (8 / omega_max); "
         f"measured {data.get('timing_measured', '?')} on {data.get('timing_device', '?')}.\n\n" + "\n".join(rows)
         + "\n\nWork-precision in dt (t = 8; U, E over t = 4-8; errors against the smallest dt "
         "of the same scene and grid):\n\n" + "\n".join(acc)
