@@ -1,7 +1,7 @@
 """The coupled step against the flow step, and how large a time step its answers allow.
 
     python benchmarks/coupled_step.py timing      # ms per step, side by side, one core
-    python benchmarks/coupled_step.py timing-calibrated  # the default swimmer: its step, and the previous one
+    python benchmarks/coupled_step.py timing-calibrated  # the default swimmer's step, and the previous
     python benchmarks/coupled_step.py accuracy    # work-precision in dt (resumable)
     python benchmarks/coupled_step.py refresh     # one factorisation for R steps: error and cost (resumable)
     python benchmarks/coupled_step.py refresh-calibrated [GRID ...]  # the default swimmer at large dt, small R
@@ -19,8 +19,8 @@ serves ``refresh`` steps as in any rollout), compiled first, then timed in 7 int
 rounds (each variant once per round, the best kept). ``implicit-cg`` is the matrix-free
 CG update (24 iterations), ``implicit`` the assembled tangent with the exact
 block-tridiagonal solve, factorised every step (refresh 1) or at the default refresh
-(one factorisation per 0.005 time units, the rule when they ran: 12 at 1/64, 23 at 1/128), all at the default
-dt = 8 / omega_max. Records ``{impl, refresh, nx, ny, nodes,
+(one factorisation per 0.005 time units, the rule when they ran: 12 at 1/64, 23 at 1/128),
+all at the default dt = 8 / omega_max. Records ``{impl, refresh, nx, ny, nodes,
 coupled_ms, fluid_ms, ratio, dt, wall_s_per_time_unit}`` with ``wall_s_per_time_unit =
 coupled_ms / dt / 1000``.
 
@@ -470,8 +470,9 @@ def table():
     tcal = ["| step | grid | nodes (coupled) | dt | refresh | refinements | coupled ms | flow ms "
             "| ratio | wall s per time unit |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in data.get("timing_calibrated", []):
-        tcal.append(f"| {r['impl']} | {r['nx']} x {r['ny']} | {r['nodes']} ({r['coupling_points']}) "
-                    f"| {r['dt']:.3g} | {r['refresh']} | {r['refinements']} | {r['coupled_ms']:.3f} "
+        tcal.append(f"| {r['impl']} | {r['nx']} x {r['ny']} "
+                    f"| {r['nodes']} ({r['coupling_points']}) | {r['dt']:.3g} | {r['refresh']} "
+                    f"| {r['refinements']} | {r['coupled_ms']:.3f} "
                     f"| {r['fluid_ms']:.3f} | {r['ratio']:.2f} | {r['wall_s_per_time_unit']:.3f} |")
     ref = {}
     scene = lambda r: (_stride(r), r["cells_per_length"], -r["thickness"], r["alpha0"])

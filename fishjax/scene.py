@@ -157,7 +157,8 @@ FIELD_HELP = {
     "kernel": "Eulerian-Lagrangian transfer kernel",
     "solid_update": "solid sub-problem of the coupled step",
     "cg_iterations": "CG iterations of implicit-cg, by default from dt",
-    "tangent_refresh": "steps one factorisation of the implicit solid system serves, by default from dt and the body's stiffest mode",
+    "tangent_refresh": "steps one factorisation of the implicit solid system serves, by "
+                       "default from dt and the body's stiffest mode",
     "coupling_stride": "the multiplier on every ALONG-th station and WITHIN-th node of a station (1 1: every node)",
     "dt": "time step, by default from the solid's highest frequency within the flow's limits",
     "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",

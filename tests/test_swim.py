@@ -333,8 +333,8 @@ def test_benchmark_configs_are_valid_scenes_the_preflight_accepts_without_advice
 def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
     """SwimSetup's defaults are the body and discretisation of
     benchmarks/configs/seed_calibrated_converged.toml (h = 0.025, bilinear, stride 2 x 2,
-    h_E = 1/192; its dt is the grid study's, below the default T / 5000), which the preflight accepts without
-    advice; benchmarks/configs/h005.toml is fishjax.scene.H005, a valid setting of both
+    h_E = 1/192; its dt is the grid study's, below the default T / 5000), which the
+    preflight accepts without advice; benchmarks/configs/h005.toml is fishjax.scene.H005, a valid setting of both
     `fishjax swim` and `fishjax optimize`; a run file written before coupling_stride
     existed comes back coupled at every node, as it ran."""
     import os
