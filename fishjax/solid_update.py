@@ -250,17 +250,18 @@ def _solve(factorised: Factorised, r, refinements: int, above: float):
     residual = lambda av: jnp.sqrt(jnp.sum((av - r) ** 2) / jnp.maximum(jnp.sum(r**2), tiny))
 
     def refine(carry):
-        vb, av = carry
+        vb, av, _ = carry
         for _ in range(refinements):
             vb = vb + blocktri.solve(D, U, r - av, factorised.levels)
             av = blocktri.matvec(D, U, vb)
-        return vb, av
+        return vb, av, residual(av)
 
     vb = blocktri.solve(D, U, r, factorised.levels)
     av = blocktri.matvec(D, U, vb)
+    carry = (vb, av, residual(av))
     if refinements:
-        vb, av = jax.lax.cond(residual(av) > above, refine, lambda carry: carry, (vb, av))
-    return vb, av, residual(av)
+        carry = jax.lax.cond(carry[2] > above, refine, lambda c: c, carry)
+    return carry
 
 
 def _coupled_mass(coupled, dv, inertia, free):
