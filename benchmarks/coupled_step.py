@@ -8,8 +8,10 @@
     python benchmarks/coupled_step.py stability   # stiff and extreme scenes at 1x, 2x the default dt
     python benchmarks/coupled_step.py stability-calibrated [N [R]]  # the default swimmer (1/128) [at T / N, refresh R]
     python benchmarks/coupled_step.py parts       # where the step's time goes (1/64, one core)
+    python benchmarks/coupled_step.py parts-calibrated  # the same for the default swimmer (1/128)
     python benchmarks/coupled_step.py subset [GRID ...]  # the accuracy sweep at coupling_stride (2, 2)
     python benchmarks/coupled_step.py calibrated [GRID ...] [--alpha A ...]  # the default swimmer
+    python benchmarks/coupled_step.py turning-calibrated [GRID ...]  # its yaw over dt, open loop
     python benchmarks/coupled_step.py table       # redraw the tables from the JSON
 
 **timing**: the h = 0.05 swimmer (fishjax.scene.H005, box 3 x 1.5, float32, one process pinned to one core) at
@@ -190,13 +192,15 @@ def timing(calibrated=False):
                          else jax.devices()[0].device_kind))
 
 
-def parts():
-    """Where the default step's time goes at h_E = 1/64 (one core, best of 7 interleaved
-    rounds, 220 steps from a state at t = 0.19): the step, and the step with pieces
-    replaced by stand-ins of the same shapes: no strain energy, no solid update (the body
-    moves with the fluid, no factorisation), then also no spreading, then no transfer at
-    all (the plumbing of a coupled step around the flow step), against the flow step
-    alone. Each variant is its own compiled program."""
+def parts(calibrated=False):
+    """Where the step's time goes (one core, best of 7 interleaved rounds, 220 steps from a
+    state at t = 0.19): the h = 0.05 swimmer at h_E = 1/64 (part ``parts``) or
+    (`calibrated`, part ``parts_calibrated``) the default swimmer at h_E = 1/128 at its
+    default step. The step, and the step with pieces replaced by stand-ins of the same
+    shapes: no strain energy, no solid update (the body moves with the fluid, no
+    factorisation), then also no spreading, then no transfer at all (the plumbing of a
+    coupled step around the flow step), against the flow step alone. Each variant is its
+    own compiled program."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     import jax
     import jax.numpy as jnp
@@ -206,9 +210,12 @@ def parts():
     from fishjax.scene import H005, SwimSetup, build
     from fishjax.solid_update import Implicit
 
-    config, params = build(SwimSetup(**{**H005, "box": (3.0, 1.5)}))
+    setup = (SwimSetup(box=(3.0, 1.5), cells_per_length=128) if calibrated
+             else SwimSetup(**{**H005, "box": (3.0, 1.5)}))
+    config, params = build(setup)
     state = init_swim_state(config, params, dtype="float32")
-    state = jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, 440)[0])(state)
+    warm = int(round(0.19 / float(params.dt)))
+    state = jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, warm)[0])(state)
 
     def compiled(step, st, n=220):
         run = jit_rollout(lambda s: rollout(step, s, params, 1, n)[0])
@@ -220,6 +227,10 @@ def parts():
             return None
 
         def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None, **k):
+            if "coupled" in k:
+                index = k["coupled"][0]
+                v = jnp.zeros_like(x).at[index].set(us)
+                return v, lam, x + dt * v, jnp.zeros((), x.dtype)
             return us, lam, x + dt * us, jnp.zeros((), x.dtype)
 
     fstep = fluid.make_flow_step(config.flow)
@@ -248,7 +259,8 @@ def parts():
             for k, b in best.items()]
     for r in recs:
         print(json.dumps(r), flush=True)
-    _save("parts", recs, parts_measured=time.strftime("%Y-%m-%d"))
+    part = "parts_calibrated" if calibrated else "parts"
+    _save(part, recs, **{f"{part}_measured": time.strftime("%Y-%m-%d")})
 
 
 ACC_KS = {64: (80, 40, 20, 10, 4), 96: (160,), 128: (80, 40, 20, 10), 192: (160,)}
@@ -345,6 +357,54 @@ def accuracy(stride=(1, 1), grids=(64, 96, 128, 192, 256), calibrated=False, alp
                    "refinements": getattr(config.solid_update, "refinements", None)}
             records = _load()["accuracy"] + [rec]
             _save("accuracy", records)
+            print(json.dumps(rec), flush=True)
+
+
+#: ``turning-calibrated``: the default swimmer turning under a fixed bias, and swimming
+#: unbiased, over dt: (h_E, alpha0, beta) -> k (dt = 0.02 / k, k = 320 the reference).
+TURNING_CALIBRATED = {(128, 0.15, 0.1): (320, 200, 100, 50), (128, 0.15, 0.0): (320, 200, 100, 50),
+                      (192, 0.15, 0.1): (320, 200, 100, 50)}
+
+
+def turning_calibrated(grids=(128, 192)):
+    """The closed loop's dt error is in its heading (docs/method.md 3.4), so: the default
+    swimmer's yaw over dt, open loop (part ``turning_calibrated``, resumable). t = 8 from
+    rest as in the accuracy sweep; over t = 4-8, with the beat averaged out over a period
+    (:func:`fishjax.gait.turning`): the turn rate d(heading)/dt and the path curvature 1/R
+    under a bias beta, and for beta = 0 the mean heading of the period-averaged chord and
+    the CoM's lateral drift ``y(8) - y(4)`` (from the start-up, the symmetric gait's only
+    asymmetry), with U and E."""
+    import numpy as np
+    from fishjax.gait import turning
+    from fishjax.runner import describe
+    from fishjax.scene import SwimSetup, build
+
+    recs = _load().get("turning_calibrated", [])
+    done = {(r["cells_per_length"], r["alpha0"], r["beta"], r["k"]) for r in recs}
+    for (n, a, b), ks in TURNING_CALIBRATED.items():
+        for k in ks:
+            if n not in grids or (n, a, b, k) in done:
+                continue
+            setup = SwimSetup(box=(3.0, 1.5), cells_per_length=n, alpha0=a, beta=b, dt=0.02 / k)
+            config, params = build(setup)
+            status, obs, wall, U, E = _run_t8(config, params, k)
+            t, com = obs["t"], obs["com"]
+            turn = turning(t, com, obs["head"], obs["tail"], setup.period, t_from=4.0)
+            w = int(round(setup.period / 0.02))
+            chord = obs["head"] - obs["tail"]
+            avg = np.stack([np.convolve(chord[:, i], np.ones(w) / w, "valid") for i in (0, 1)], 1)
+            tc = np.convolve(t, np.ones(w) / w, "valid")
+            late = tc >= 4.0
+            i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
+            rec = {"cells_per_length": n, "alpha0": a, "beta": b, "k": k, "dt": 0.02 / k,
+                   "status": describe(status, 0.02 / k), "wall_s": wall, "U": U, "E": E,
+                   "turn_rate": turn["turn_rate"], "curvature": turn["curvature"],
+                   "heading_deg": float(np.degrees(np.mean(np.arctan2(avg[late, 1],
+                                                                      avg[late, 0])))),
+                   "drift_y": float(com[j, 1] - com[i, 1]),
+                   "refresh": config.solid_update.refresh}
+            recs = _load().get("turning_calibrated", []) + [rec]
+            _save("turning_calibrated", recs)
             print(json.dumps(rec), flush=True)
 
 
@@ -544,6 +604,25 @@ def table():
         wall = " / ".join(f"{r['wall_s']:.0f}" if r else "-" for r in (a, b))
         study.append(f"| 1/{n} | {0.05 * n:.1f} | {value(a, 'U')} | {value(b, 'U')} "
                      f"| {value(a, 'E')} | {value(b, 'E')} | {loss} | {wall} |")
+    turn = ["| grid | beta | dt | U | turn rate (rad per time unit) | its error | 1/R "
+            "| mean heading (deg) |",
+            "|---|---|---|---|---|---|---|---|"]
+    ref = {(r["cells_per_length"], r["beta"]): r for r in data.get("turning_calibrated", [])
+           if r["k"] == 320}
+    for r in sorted(data.get("turning_calibrated", []),
+                    key=lambda r: (r["cells_per_length"], -r["beta"], -r["k"])):
+        q = ref.get((r["cells_per_length"], r["beta"]))
+        err = "-" if q is None or r is q else f"{r['turn_rate'] - q['turn_rate']:+.4f}"
+        turn.append(f"| 1/{r['cells_per_length']} | {r['beta']:g} | {r['dt']:.3g} | {r['U']:.4f} "
+                    f"| {r['turn_rate']:.4f} | {err} | {r['curvature']:.3f} "
+                    f"| {r['heading_deg']:+.2f} |")
+    where = ["| variant | h = 0.05 body, 1/64: ms | ratio | default swimmer, 1/128: ms | ratio |",
+             "|---|---|---|---|---|"]
+    cal = {r["variant"]: r for r in data.get("parts_calibrated", [])}
+    for r in data.get("parts", []):
+        c = cal.get(r["variant"])
+        where.append(f"| {r['variant']} | {r['ms']:.3f} | {r['ratio_to_flow']:.2f}x | "
+                     + (f"{c['ms']:.3f} | {c['ratio_to_flow']:.2f}x |" if c else "- | - |"))
     write_readme_section("coupled_step", (
         "## Coupled step (`benchmarks/coupled_step.py`)\n\n"
         "The h = 0.05 swimmer (fishjax.scene.H005), box 3 x 1.5, float32, one core, each "
@@ -562,6 +641,16 @@ def table():
         "one refinement) and at the previous default (8 / omega_max, one factorisation per "
         "0.005 time units, no refinement): one core, float32, box 3 x 1.5, 200-step rollouts, "
         "best of 7 interleaved rounds; `timing-calibrated`:\n\n" + "\n".join(tcal)
+        + "\n\nWhere the step's time goes (`parts`, measured "
+        f"{data.get('parts_measured', '?')}; `parts-calibrated`, measured "
+        f"{data.get('parts_calibrated_measured', '?')}): the step, then with pieces replaced "
+        "by stand-ins of the same shapes, each its own compiled program (indicative: two runs "
+        "differ by up to 20%):\n\n" + "\n".join(where)
+        + "\n\nThe default swimmer's yaw over dt, open loop (`turning-calibrated`: alpha0 = "
+        "0.15 under a fixed bias beta, t = 8 from rest; over t = 4-8 with the beat averaged "
+        "out, turn rate and path curvature positive to the right, mean heading of the chord "
+        "counter-clockwise from +x; errors against dt = 6.25e-5 of the same grid):\n\n"
+        + "\n".join(turn)
         + "\n\nOne factorisation of the implicit system for R steps (default dt, t = 8; U, E over "
         "t = 4-8, the work on the fluid over the run; errors against R = 1):\n\n" + "\n".join(lag)
         + "\n\nStability at the default dt and 2x it (h = 0.05 swimmer, h_E = 1/64, t = 0-4, one "
@@ -586,6 +675,10 @@ if __name__ == "__main__":
         cut = rest.index("--alpha") if "--alpha" in rest else len(rest)
         accuracy(grids=tuple(int(g) for g in rest[:cut]) or (128, 192), calibrated=True,
                  alphas=tuple(float(a) for a in rest[cut + 1:]) or None)
+    elif sys.argv[1:2] == ["turning-calibrated"]:     # [GRID ...]
+        turning_calibrated(tuple(int(g) for g in sys.argv[2:]) or (128, 192))
+    elif sys.argv[1:2] == ["parts-calibrated"]:
+        parts(calibrated=True)
     elif sys.argv[1:2] == ["timing-calibrated"]:
         timing(calibrated=True)
     elif sys.argv[1:2] == ["refresh-calibrated"]:     # [GRID ...]

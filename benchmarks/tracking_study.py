@@ -10,6 +10,10 @@ reduced scale, resumable.
     python benchmarks/tracking_study.py --replay calibrated-v0.1 0 --alone 7 --around 31.46
     python benchmarks/tracking_study.py --replay converged-v0.1 0 --alone 7 --around 27.72 \
         --set 'dtype="float64"' t_end=30     # a float32 failure again in float64
+    python benchmarks/tracking_study.py --replay calibrated-v0.1-lag 1 --alone 3 --set dt=4e-4
+                                 # one genome at another dt: e and its terms e1, e2
+    python benchmarks/tracking_study.py --replay calibrated-v0.1-lag 2 --set dt=4e-4
+                                 # a generation at another dt: its ranking against the log's
     python benchmarks/tracking_study.py --cost converged-v0.1   # a genome's cost, float32 and 64
     python benchmarks/tracking_study.py --locate converged-v0.1 0 3 --substeps 2 4 \
         --set t_end=34           # where genome 3 fails; its failing interval at dt / 2, dt / 4
@@ -259,10 +263,11 @@ def _append(name: str, rec: dict) -> dict:
     return rec
 
 
-def regrid(name: str, preset: str, count: int) -> dict:
+def regrid(name: str, preset: str, count: int, overrides: dict | None = None) -> dict:
     """Re-evaluate `count` members of a scene's non-dominated set (the lowest e, C_ot and
-    E first, then by e) at :data:`REGRID`, one vmapped batch in this process: how far the
-    study's objectives sit from those of the converged setting. Appends to
+    E first, then by e) at :data:`REGRID` with `overrides` (``dt``, say: the tracking
+    error's dt error, docs/method.md 3.4), one batch in this process: how far the study's
+    objectives sit from those of the converged setting. Appends to
     ``results/tracking_regrid.json``."""
     from fishjax.evaluation import local_evaluator
     from fishjax.optimize import load_run, non_dominated
@@ -273,11 +278,12 @@ def regrid(name: str, preset: str, count: int) -> dict:
     nd = np.where(non_dominated(F))[0]
     picks = list(dict.fromkeys([int(nd[np.argmin(F[nd, i])]) for i in range(3)]
                                + [int(k) for k in nd[np.argsort(F[nd, 0])]]))[:count]
-    cfg = run_setup(path, **REGRID, batch=len(picks))
+    setting = {**REGRID, **(overrides or {})}
+    cfg = run_setup(path, **setting, batch=len(picks))
     evaluate = local_evaluator(cfg)
     t0 = time.time()
     F_new, flags_new, when = evaluate.run_batch(X[picks])
-    rec = {"scene": name, "file": os.path.relpath(path, HERE), "setting": REGRID,
+    rec = {"scene": name, "file": os.path.relpath(path, HERE), "setting": setting,
            "dt": evaluate.dt, "wall_s": time.time() - t0, "genomes": X[picks].tolist(),
            "F_study": F[picks].tolist(), "F_regrid": F_new.tolist(),
            "flags": flags_new.tolist(),
@@ -317,9 +323,12 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     genomes have logged objectives. With `alone`, only that genome, unbatched, with what
     the health check watches at every control interval
     (``make_tracking_rollout(health=True)``): its extremes over the run and within 1.5 of
-    time `around`. `overrides`: settings changed for the replay (``dtype="float64"`` asks
-    whether a float32 failure is the arithmetic's; ``t_end`` shortens the run, whose
-    trajectory up to then is the same). Appends to ``results/tracking_replay.json``."""
+    time `around`, and its tracking error split into its position and heading terms
+    (``tracking_split``: the means of ``|e1|`` and ``|e2|``, which sum to e); a whole
+    generation gets its :func:`agreement` with the logged objectives. `overrides`: settings
+    changed for the replay (``dtype="float64"`` asks whether a float32 failure is the
+    arithmetic's; ``t_end`` shortens the run, whose trajectory up to then is the same;
+    ``dt``). Appends to ``results/tracking_replay.json``."""
     import jax.numpy as jnp
 
     from fishjax.evaluation import batches, local_evaluator
@@ -342,23 +351,51 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
                           for a in zip(*map(evaluate.run_batch, batches(X, cfg["batch"]))))
         rec.update(batch=cfg["batch"], dt=evaluate.dt, flags=flags.tolist(),
                    failed_at=[None if np.isnan(w) else float(w) for w in when],
-                   same_bits=bool(np.array_equal(F, F0)), F=F.tolist())
+                   same_bits=bool(np.array_equal(F, F0)), F=F.tolist(),
+                   against_logged=agreement(F0, flags0, F, flags))
     else:
         scene, dt = tracking_scene(cfg)
         dtype = jnp.dtype(cfg["dtype"])
         args = [jnp.asarray(v, dtype) for v in (X[alone], cfg["re"], dt, cfg["G"], cfg["K0"])]
-        F, seen, status = jit_rollout(make_tracking_rollout(scene, health=True))(*args)
+        F, seen, status = jit_rollout(make_tracking_rollout(scene, health=True,
+                                                             keep_state=True))(*args)
+        t_end = scene.n_control * cfg["dt_c"]
+        split = {"e1": float(seen["controller"].abs_e1) / t_end,
+                 "e2": float(seen["controller"].abs_e2) / t_end}
         seen = {k: np.asarray(v, float) for k, v in seen.items()
                 if k in ("j_min", "cfl", "solve_residual", "node_speed", "multiplier")}
         t = (np.arange(scene.n_control) + 1) * cfg["dt_c"]
         near = np.abs(t - around) <= 1.5
         rec.update(alone=alone, dt=dt, flags=[int(status.code)], F=np.asarray(F).tolist(),
+                   tracking_split=split,
                    failed_at=float(status.step) * dt if int(status.code) else None,
                    run={k: [float(v.min()), float(v.max())] for k, v in seen.items()},
                    around=around,
                    near={k: [float(v[near].min()), float(v[near].max())] for k, v in seen.items()})
     rec["wall_s"] = time.time() - t0
     return _append("tracking_replay.json", rec)
+
+
+def agreement(F0, flags0, F, flags) -> dict:
+    """How a generation's objectives re-evaluated (``F``, ``flags``: at another dt, say)
+    agree with the logged ones (``F0``, ``flags0``), over the genomes healthy in both: each
+    objective's median ratio (new / logged) and Spearman rank correlation, and the
+    non-dominated sets of the two (their sizes and how many genomes they share): whether
+    an optimiser would have kept the same genomes."""
+    from fishjax.optimize import non_dominated
+
+    both = (np.asarray(flags0) == 0) & (np.asarray(flags) == 0)
+    if both.sum() < 3:
+        return {"healthy_in_both": int(both.sum())}      # too few to rank
+    a, b = np.asarray(F0, float)[both], np.asarray(F, float)[both]
+    rank = lambda v: np.argsort(np.argsort(v))
+    spearman = [float(np.corrcoef(rank(a[:, j]), rank(b[:, j]))[0, 1]) for j in range(3)]
+    fa, fb = non_dominated(a), non_dominated(b)
+    names = ("e", "C_ot", "E")
+    return {"healthy_in_both": int(both.sum()),
+            "median_ratio": dict(zip(names, np.median(b / a, axis=0).tolist())),
+            "spearman": dict(zip(names, spearman)),
+            "front_sizes": [int(fa.sum()), int(fb.sum())], "front_shared": int(np.sum(fa & fb))}
 
 
 def _logged(run: dict, k: int) -> dict:
@@ -698,7 +735,8 @@ def main():
     ap.add_argument("--only", nargs="*", choices=sorted(SCENES))
     ap.add_argument("--table", action="store_true")
     ap.add_argument("--regrid", metavar="SCENE", choices=sorted(SCENES),
-                    help="re-evaluate that scene's front at the converged setting (REGRID)")
+                    help="re-evaluate that scene's front at the converged setting (REGRID; "
+                         "--set changes it, e.g. dt=1.25e-4)")
     ap.add_argument("--count", type=int, default=4, help="front members --regrid evaluates")
     ap.add_argument("--replay", nargs=2, metavar=("SCENE", "GENERATION"),
                     help="re-evaluate a logged generation as it ran: same bits? when do its "
@@ -727,7 +765,7 @@ def main():
         k, _, v = item.partition("=")
         overrides[k] = json.loads(v)
     if args.regrid:
-        regrid(args.regrid, args.preset, args.count)
+        regrid(args.regrid, args.preset, args.count, overrides)
         return
     if args.locate:
         scene, gen, genome = args.locate

@@ -101,10 +101,15 @@ def check_kernel(kernel) -> None:
              "Roma3() or Peskin4() (by name: kernel_from_name)", kernel)
 
 
-_GATHER = jax.lax.GatherDimensionNumbers(offset_dims=(1, 2, 3), collapsed_slice_dims=(),
-                                         start_index_map=(1, 2))
 _SCATTER = jax.lax.ScatterDimensionNumbers(update_window_dims=(1, 2, 3), inserted_window_dims=(),
                                            scatter_dims_to_operand_dims=(1, 2))
+#: Kernels of at most this many nodes per axis spread node by node into the flat field;
+#: wider ones scatter whole windows into a field extended by ``W - 1`` and fold it back.
+#: Measured in the coupled step on one CPU core (float32): with node-by-node gathers, the
+#: default swimmer's step (bilinear, 243 points, h_E = 1/128) is 8% faster than with both
+#: transfers windowed, and the h = 0.05 body's (Peskin-4, 405 points, 1/64) unchanged but
+#: 20-30% slower when its 16-node windows are also spread node by node.
+NODEWISE_MAX_WIDTH = 2
 
 
 class Stencil(eqx.Module):
@@ -120,6 +125,13 @@ class Stencil(eqx.Module):
     def width(self) -> int:
         return self.wx.shape[-1]
 
+    def flat_index(self, nx: int, ny: int):
+        """(Nl, W, W) the flat index ``i ny + j`` of every window node on the periodic
+        (nx, ny) grid."""
+        k = jnp.arange(self.width, dtype=jnp.int32)
+        ix, iy = (self.base[:, 0:1] + k) % nx, (self.base[:, 1:2] + k) % ny      # (Nl, W)
+        return ix[:, :, None] * ny + iy[:, None, :]
+
 
 def stencil(kernel: Kernel, grid: Grid, points, x0) -> Stencil:
     """`kernel`'s weights of the Lagrangian ``points`` (Nl, 2), in absolute coordinates, on
@@ -133,28 +145,25 @@ def stencil(kernel: Kernel, grid: Grid, points, x0) -> Stencil:
     return Stencil(base=base, wx=w[..., 0], wy=w[..., 1])
 
 
-def _extend(u, e: int):
-    """``u`` (2, nx, ny) with its first ``e`` rows and columns repeated after the last."""
-    u = jnp.concatenate([u, u[:, :e]], axis=1)
-    return jnp.concatenate([u, u[:, :, :e]], axis=2)
-
-
 def interpolate(weights: Stencil, u):
     """``I[u]`` at the points: node field (2, nx, ny) -> (Nl, 2)."""
-    w = weights.width
-    windows = jax.lax.gather(_extend(u, w - 1), weights.base, _GATHER, (2, w, w),
-                             mode="promise_in_bounds")                   # (Nl, 2, W, W)
-    return jnp.einsum("lcuv,lu,lv->lc", windows, weights.wx, weights.wy)
+    windows = u.reshape(2, -1)[:, weights.flat_index(*u.shape[1:])]          # (2, Nl, W, W)
+    return jnp.einsum("cluv,lu,lv->lc", windows, weights.wx, weights.wy)
 
 
 def spread(weights: Stencil, grid: Grid, lam, dv):
     """``S[lam]``: point force densities (Nl, 2) with quadrature weights ``dv`` (Nl,) ->
     node force density (2, nx, ny)."""
     w, nx, ny = weights.width, grid.nx, grid.ny
-    amp = lam * (dv / grid.cell_area)[:, None]
-    upd = amp[:, :, None, None] * weights.wx[:, None, :, None] * weights.wy[:, None, None, :]
+    amp = (lam * (dv / grid.cell_area)[:, None]).T                             # (2, Nl)
+    upd = amp[:, :, None, None] * weights.wx[None, :, :, None] * weights.wy[None, :, None, :]
+    if w <= NODEWISE_MAX_WIDTH:
+        z = jnp.zeros((2, nx * ny), lam.dtype)
+        return z.at[:, weights.flat_index(nx, ny)].add(upd, mode="promise_in_bounds").reshape(
+            2, nx, ny)
     z = jnp.zeros((2, nx + w - 1, ny + w - 1), lam.dtype)
-    z = jax.lax.scatter_add(z, weights.base, upd, _SCATTER, mode="promise_in_bounds")
+    z = jax.lax.scatter_add(z, weights.base, jnp.moveaxis(upd, 0, 1), _SCATTER,
+                            mode="promise_in_bounds")
     # fold the extension back: slices and zero pads that XLA fuses into one pass
     pad = lambda a, px, py: jnp.pad(a, ((0, 0), (0, px), (0, py)))
     e = w - 1

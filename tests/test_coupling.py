@@ -58,9 +58,10 @@ def test_kernel_moments():
 
 
 @pytest.mark.parametrize("kind", ["bilinear", "roma3", "peskin4"])
-def test_windowed_transfer_matches_the_kernel_sum(kind):
+def test_transfers_match_the_kernel_sum(kind):
     """Interpolation and spreading against the kernel sums written out with numpy over
-    every node, periodic images included (points across the box edges)."""
+    every node, periodic images included (points across the box edges): the bilinear
+    kernel's node-by-node spreading and the wider kernels' windowed one."""
     kernel = KERNELS[kind]()
     grid = Grid(12, 10, 1.2, 1.0)
     rng = np.random.default_rng(3)
