@@ -390,17 +390,11 @@ def turning_calibrated(grids=(128, 192)):
             status, obs, wall, U, E = _run_t8(config, params, k)
             t, com = obs["t"], obs["com"]
             turn = turning(t, com, obs["head"], obs["tail"], setup.period, t_from=4.0)
-            w = int(round(setup.period / 0.02))
-            chord = obs["head"] - obs["tail"]
-            avg = np.stack([np.convolve(chord[:, i], np.ones(w) / w, "valid") for i in (0, 1)], 1)
-            tc = np.convolve(t, np.ones(w) / w, "valid")
-            late = tc >= 4.0
             i, j = int(np.argmin(np.abs(t - 4.0))), int(np.argmin(np.abs(t - 8.0)))
             rec = {"cells_per_length": n, "alpha0": a, "beta": b, "k": k, "dt": 0.02 / k,
                    "status": describe(status, 0.02 / k), "wall_s": wall, "U": U, "E": E,
                    "turn_rate": turn["turn_rate"], "curvature": turn["curvature"],
-                   "heading_deg": float(np.degrees(np.mean(np.arctan2(avg[late, 1],
-                                                                      avg[late, 0])))),
+                   "heading_deg": -float(np.degrees(turn["heading"])),
                    "drift_y": float(com[j, 1] - com[i, 1]),
                    "refresh": config.solid_update.refresh}
             recs = _load().get("turning_calibrated", []) + [rec]

@@ -194,7 +194,8 @@ def turning(t, com, head, tail, period: float, t_from: float | None = None) -> d
     - `curvature`: d(heading)/ds along the averaged CoM path (s its arc length), i.e. the
       signed path curvature 1/R; `curvature_circle`: 1/R of a least-squares circle through
       the averaged CoM, with the same sign;
-    - `speed`: mean speed of the averaged CoM.
+    - `speed`: mean speed of the averaged CoM;
+    - `heading`: the averaged chord's mean heading (rad, clockwise from +x, unwrapped).
 
     Sign: **positive means a right (clockwise) turn**, so that the seed's "beta > 0 turns
     right" reads as 1/R > 0 for beta > 0.
@@ -217,6 +218,6 @@ def turning(t, com, head, tail, period: float, t_from: float | None = None) -> d
     rate = float(np.polyfit(tc, heading, 1)[0])
     curv = float(np.polyfit(s, heading, 1)[0]) if s[-1] > 0 else float("nan")
     k_circ, _ = fit_circle(c) if len(c) >= 3 else (float("nan"), None)
-    return {"turn_rate": rate, "curvature": curv,
+    return {"turn_rate": rate, "curvature": curv, "heading": float(np.mean(heading)),
             "curvature_circle": float(np.sign(rate) * k_circ),
             "speed": float(s[-1] / (tc[-1] - tc[0]))}
