@@ -112,8 +112,8 @@ THRESHOLD_RUNS = ([(20, "bilinear", re, 0.0) for re in (200.0, 210.0, 220.0, 230
 RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30)), ("peskin4", 1.0, (30,)))
 #: ``fsi3-retracted``'s: the same, the bilinear one also at 40-60 cells (its retracted CFD3
 #: wake sheds from 30 cells, and the flutter's deficit falls with it; 50 and 60 test
-#: whether the first order fitted to 20-40 is asymptotic: 60 was run first and says it is
-#: not; 50 is not run yet).
+#: whether the first order fitted to 20-40 is asymptotic: neither bears it out, and 50
+#: gives the same amplitude as 40, so the five grids follow no order).
 FSI3_RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30, 40, 50, 60)), ("peskin4", 1.0, (30,)))
 #: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
 #: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.

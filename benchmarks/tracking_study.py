@@ -56,6 +56,7 @@ from fishjax.params import use_dtype
 from fishjax.tracking import (BEFORE_SETTING, H005_RUN, resume_setup, run_setup, stored_dtype,
                              tracking_setup)
 from fishjax.report import make_report, summarize
+from fishjax.verification import agreement, pick_members
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 #: The target's path scaled by 1/5 (speed, the sinusoid's amplitude, the start distance):
@@ -276,8 +277,7 @@ def regrid(name: str, preset: str, count: int, overrides: dict | None = None) ->
     _, X, F, flags = load_run(path)
     X, F = X[flags == 0], F[flags == 0]
     nd = np.where(non_dominated(F))[0]
-    picks = list(dict.fromkeys([int(nd[np.argmin(F[nd, i])]) for i in range(3)]
-                               + [int(k) for k in nd[np.argsort(F[nd, 0])]]))[:count]
+    picks = nd[pick_members(F[nd], count)]
     setting = {**REGRID, **(overrides or {})}
     cfg = run_setup(path, **setting, batch=len(picks))
     evaluate = local_evaluator(cfg)
@@ -325,7 +325,7 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     (``make_tracking_rollout(health=True)``): its extremes over the run and within 1.5 of
     time `around`, and its tracking error split into its position and heading terms
     (``tracking_split``: the means of ``|e1|`` and ``|e2|``, which sum to e); a whole
-    generation gets its :func:`agreement` with the logged objectives. `overrides`: settings
+    generation gets its :func:`~fishjax.verification.agreement` with the logged objectives. `overrides`: settings
     changed for the replay (``dtype="float64"`` asks whether a float32 failure is the
     arithmetic's; ``t_end`` shortens the run, whose trajectory up to then is the same;
     ``dt``). Appends to ``results/tracking_replay.json``."""
@@ -374,28 +374,6 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
                    near={k: [float(v[near].min()), float(v[near].max())] for k, v in seen.items()})
     rec["wall_s"] = time.time() - t0
     return _append("tracking_replay.json", rec)
-
-
-def agreement(F0, flags0, F, flags) -> dict:
-    """How a generation's objectives re-evaluated (``F``, ``flags``: at another dt, say)
-    agree with the logged ones (``F0``, ``flags0``), over the genomes healthy in both: each
-    objective's median ratio (new / logged) and Spearman rank correlation, and the
-    non-dominated sets of the two (their sizes and how many genomes they share): whether
-    an optimiser would have kept the same genomes."""
-    from fishjax.optimize import non_dominated
-
-    both = (np.asarray(flags0) == 0) & (np.asarray(flags) == 0)
-    if both.sum() < 3:
-        return {"healthy_in_both": int(both.sum())}      # too few to rank
-    a, b = np.asarray(F0, float)[both], np.asarray(F, float)[both]
-    rank = lambda v: np.argsort(np.argsort(v))
-    spearman = [float(np.corrcoef(rank(a[:, j]), rank(b[:, j]))[0, 1]) for j in range(3)]
-    fa, fb = non_dominated(a), non_dominated(b)
-    names = ("e", "C_ot", "E")
-    return {"healthy_in_both": int(both.sum()),
-            "median_ratio": dict(zip(names, np.median(b / a, axis=0).tolist())),
-            "spearman": dict(zip(names, spearman)),
-            "front_sizes": [int(fa.sum()), int(fb.sum())], "front_shared": int(np.sum(fa & fb))}
 
 
 def _logged(run: dict, k: int) -> dict:

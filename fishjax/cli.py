@@ -288,6 +288,49 @@ def _refine(args, extra) -> int:
     return 0
 
 
+def _verify(args, extra) -> int:
+    from .tracking import stored_dtype
+    from .verification import verify_run
+
+    p = argparse.ArgumentParser(prog="fishjax verify", description="Re-evaluate the front of "
+                                "a run file at a smaller time step (and optionally another grid): "
+                                "how far its objectives are from converged; appended to the file "
+                                "(resumable).")
+    p.add_argument("run", help="HDF5 run file written by fishjax optimize")
+    p.add_argument("--dt-factor", type=float, default=4.0, dest="dt_factor",
+                   help="the run's dt over the verification's (default 4; > 0)")
+    p.add_argument("--count", type=int, default=None,
+                   help="members to re-evaluate: the lowest e, C_ot and E first, then by e "
+                        "(default: the whole front; >= 1)")
+    p.add_argument("--cells-per-length", type=int, default=None, dest="cells_per_length",
+                   help="another grid for the verification (default: the run's)")
+    p.add_argument("--dtype", default=None, choices=("float32", "float64"),
+                   help="another dtype for the verification (default: the run's)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="worker processes (default 1: this process; as fishjax optimize's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--all-cores", action="store_true", help=ALL_CORES_HELP)
+    ns = p.parse_args(_negative_values(extra))
+    overrides = {k: getattr(ns, k) for k in ("cells_per_length", "dtype")
+                 if getattr(ns, k) is not None}
+    use_dtype(ns.dtype or stored_dtype(ns.run))
+    try:
+        with _cores(ns.all_cores or ns.workers > 1):
+            summary = verify_run(ns.run, ns.dt_factor, overrides, ns.count, ns.workers,
+                                 progress=not ns.no_progress)
+    except (OSError, KeyError, ValueError) as e:
+        print(f"fishjax verify: {e}", file=sys.stderr)
+        return 2
+    print(f"{'member':>7} " + " ".join(f"{n + ' run':>10} {n:>10} {'change':>8}"
+                                       for n in ("e", "C_ot", "E")), file=sys.stderr)
+    for k, a, b, c in zip(summary["members"], summary["F_run"], summary["F"],
+                          summary["change"]):
+        print(f"{k:>7} " + " ".join(f"{x:10.4g} {y:10.4g} {100 * z:+7.2f}%"
+                                   for x, y, z in zip(a, b, c)), file=sys.stderr)
+    print(json.dumps(summary))
+    return 0
+
+
 def _report(args, extra) -> int:
     from .report import make_report
     from .tracking import stored_dtype
@@ -328,6 +371,9 @@ def main(argv=None) -> int:
     f = sub.add_parser("refine", help="gradient refinement of a run file's front (appended)",
                        add_help=False)
     f.set_defaults(func=_refine)
+    c = sub.add_parser("verify", help="a run file's front at a smaller dt (appended)",
+                       add_help=False)
+    c.set_defaults(func=_verify)
     o = sub.add_parser("optimize", help="U-NSGA-III over the PID gains -> HDF5 run file",
                        add_help=False)
     o.set_defaults(func=_optimize)
@@ -344,7 +390,7 @@ def main(argv=None) -> int:
     if args.command == "validate" and ("-h" in extra or "--help" in extra) and not args.case:
         v.print_help()
         return 0
-    if args.command in ("swim", "optimize", "refine", "report"):
+    if args.command in ("swim", "optimize", "refine", "report", "verify"):
         rest = list(argv if argv is not None else sys.argv[1:])
         rest.remove(args.command)
         return args.func(args, rest)

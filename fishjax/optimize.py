@@ -265,6 +265,40 @@ class RunLog:
             if "partial" in node:
                 del node["partial"]
 
+    def evaluate(self, evaluate, X, bar):
+        """Evaluate and log the next generation, genomes `X` (pop, 6), with `evaluate` (as
+        :func:`optimize`'s): the batches an interrupted evaluation of it kept are not run
+        again, each batch that finishes is kept at once (:meth:`save_batch`), and the whole
+        generation is then logged (:meth:`append`) with its failure times and workers where
+        the evaluator gives them. `bar`: a tqdm bar counting genomes (``disable=True`` to
+        show none). Returns ``(F, flags)``."""
+        kept = self.partial(X)
+        todo = np.flatnonzero(~kept["finished"])
+        bar.update(self.pop - len(todo))
+        t0 = time.time() - kept["seconds"]
+
+        def report(batch):
+            rows = todo[batch.rows]
+            self.save_batch(X, rows, batch.F, batch.flags, batch.failed_at, batch.worker,
+                            time.time() - t0)
+            bar.update(len(rows))
+
+        F, flags, when, workers = kept["F"], kept["flags"], kept["failed_at"], kept["worker"]
+        timed = len(todo) < self.pop        # the kept batches came with their failure times
+        if len(todo):
+            streams = "done" in inspect.signature(evaluate).parameters
+            F[todo], flags[todo] = (evaluate(X[todo], done=report) if streams
+                                    else evaluate(X[todo]))
+            if getattr(evaluate, "last_failed_at", None) is not None:
+                when[todo], timed = evaluate.last_failed_at, True
+            for k, w in zip(todo, getattr(evaluate, "last_workers", None) or ()):
+                workers[k] = w
+        named = any(w is not None for w in workers)     # "": evaluated in this process
+        self.append(X, F, flags, time.time() - t0,
+                    workers=[w or "" for w in workers] if named else None,
+                    failed_at=when if timed else None)
+        return F, flags
+
 
 def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int = 0,
              lower=DEFAULT_LOWER, upper=DEFAULT_UPPER, config: dict | None = None,
@@ -325,7 +359,6 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
         tell(pop, F_log[: X.shape[0]], flags_log)
     bar = tqdm(total=n_gen * pop_size, initial=len(done) * pop_size, unit="genome",
                disable=not progress)
-    streams = "done" in inspect.signature(evaluate).parameters
     gen = len(done)
     while algo.has_next():
         bar.set_description(f"U-NSGA-III generation {gen + 1}/{n_gen}")
@@ -333,30 +366,7 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
         X = pop.get("X")
         n = X.shape[0]
         Xp = np.concatenate([X, np.repeat(X[-1:], pop_size - n, 0)]) if n < pop_size else X
-        kept = log.partial(Xp)
-        todo = np.flatnonzero(~kept["finished"])
-        bar.update(pop_size - len(todo))
-        t0 = time.time() - kept["seconds"]
-
-        def report(batch):
-            rows = todo[batch.rows]
-            log.save_batch(Xp, rows, batch.F, batch.flags, batch.failed_at, batch.worker,
-                           time.time() - t0)
-            bar.update(len(rows))
-
-        F, flags, when, workers = kept["F"], kept["flags"], kept["failed_at"], kept["worker"]
-        timed = len(todo) < pop_size        # the kept batches came with their failure times
-        if len(todo):
-            F[todo], flags[todo] = (evaluate(Xp[todo], done=report) if streams
-                                    else evaluate(Xp[todo]))
-            if getattr(evaluate, "last_failed_at", None) is not None:
-                when[todo], timed = evaluate.last_failed_at, True
-            for k, w in zip(todo, getattr(evaluate, "last_workers", None) or ()):
-                workers[k] = w
-        named = any(w is not None for w in workers)     # "": evaluated in this process
-        log.append(Xp, F, flags, time.time() - t0,
-                   workers=[w or "" for w in workers] if named else None,
-                   failed_at=when if timed else None)
+        F, flags = log.evaluate(evaluate, Xp, bar)
         tell(pop, F[:n], flags)
         gen += 1
         bar.update(gen * pop_size - bar.n)      # exact at each generation's end

@@ -22,6 +22,7 @@ import os
 import numpy as np
 
 from .optimize import OBJECTIVE_LABELS, load_failures, load_run, non_dominated, progress
+from .verification import load_verifications
 
 
 def still_error(cfg: dict) -> float | None:
@@ -54,7 +55,8 @@ def summarize(path) -> dict:
     and over every feasible evaluated genome (``pearson_all``, steadier on small runs),
     each with its 95% interval (``pearson_ci``, ``pearson_all_ci``:
     :func:`correlation_interval`); ``failures``, every flagged genome with why and when
-    (:func:`fishjax.optimize.load_failures`).
+    (:func:`fishjax.optimize.load_failures`); ``verified``, the front's re-evaluations at
+    smaller time steps (``fishjax verify``, :func:`fishjax.verification.load_verifications`).
 
     Trivial (non-swimmers, [S] 4.2.3): an error above half the front's largest, as the
     seed cuts, *and* not below :func:`still_error`; the second condition keeps the
@@ -83,7 +85,7 @@ def summarize(path) -> dict:
             "pearson": rho, "pearson_all": rho_all, "pearson_n": int(len(sel)),
             "pearson_ci": {k: correlation_interval(r, len(sel)) for k, r in rho.items()},
             "pearson_all_ci": {k: correlation_interval(r, len(F)) for k, r in rho_all.items()},
-            "failures": load_failures(path), "X": Xn, "F": Fn, "trivial_mask": trivial}
+            "failures": load_failures(path), "verified": load_verifications(path), "X": Xn, "F": Fn, "trivial_mask": trivial}
 
 
 #: The standard normal quantile of a two-sided 95% interval.

@@ -314,6 +314,51 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
     assert main(["report", out]) == 0
     rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rep["refined"]["members"] == ref["members"] and rep["refined"]["steps_logged"] == 1
+    # the front re-evaluated at the run's own dt gives the logged objectives; at dt / 2 it is
+    # logged in its own group, read back on a rerun, and summarised in the report
+    assert main(["verify", out, "--dt-factor", "0"]) == 2              # refused before running
+    assert "dt_factor must be a finite number > 0" in capsys.readouterr().err
+    assert main(["verify", out, "--dt-factor", "1", "--no-progress"]) == 0
+    same = json.loads(capsys.readouterr().out)
+    assert same["dt"] == same["run_dt"] and len(same["members"]) == ref["members"]
+    np.testing.assert_allclose(same["F"], same["F_run"], rtol=1e-12)
+    assert same["agreement"]["median_ratio"]["e"] == pytest.approx(1.0, rel=1e-12)
+    half = ["verify", out, "--dt-factor", "2", "--count", "2", "--no-progress"]
+    assert main(half) == 0
+    ver = json.loads(capsys.readouterr().out)
+    assert ver["dt"] == pytest.approx(ver["run_dt"] / 2, rel=1e-12) and len(ver["members"]) == 2
+    assert ver["flagged"] == 0 and np.all(np.isfinite(ver["F"]))
+    with h5py.File(out) as f:
+        assert f[ver["group"]].attrs["complete"] == 1 and f[ver["group"]]["F"].shape == (1, 2, 3)
+    assert main(half) == 0                       # read back, not run again: the same numbers
+    again = json.loads(capsys.readouterr().out)
+    assert again["F"] == ver["F"] and again["wall_s"] == ver["wall_s"]
+    assert main(half[:-2] + ["3", "--no-progress"]) == 2     # other members, same group
+    assert "holds a verification of other members" in capsys.readouterr().err
+    assert main(["report", out]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [v["group"] for v in rep["verified"]] == sorted([same["group"], ver["group"]])
+
+
+def test_agreement_ranks_and_fronts_of_a_re_evaluation():
+    from fishjax.verification import agreement, pick_members
+
+    F0 = np.array([[1.0, 3.0, 2.0], [2.0, 1.0, 3.0], [3.0, 2.0, 1.0], [4.0, 4.0, 4.0]])
+    # e doubled and its two smallest swapped, C_ot and E unchanged; the fourth dominated
+    F = F0 * [2.0, 1.0, 1.0]
+    F[[0, 1], 0] = F[[1, 0], 0]
+    a = agreement(F0, np.zeros(4), F, np.zeros(4))
+    assert a["healthy_in_both"] == 4 and a["front_sizes"] == [3, 3] and a["front_shared"] == 3
+    assert a["median_ratio"] == {"e": 2.0, "C_ot": 1.0, "E": 1.0}    # ratios 4, 1, 2, 2
+    assert a["spearman"]["e"] == pytest.approx(0.8) and a["spearman"]["E"] == 1.0
+    # a member flagged in either is left out; below 3 left, only the count
+    b = agreement(F0, [0, 0, 0, 1], F, [0, 0, 0, 0])
+    assert b["healthy_in_both"] == 3 and b["spearman"]["C_ot"] == 1.0
+    assert agreement(F0, [0, 0, 1, 1], F, np.zeros(4)) == {"healthy_in_both": 2}
+    # the lowest e, C_ot and E first, then by e
+    assert pick_members(F0).tolist() == [0, 1, 2, 3]
+    assert pick_members(F0[::-1]).tolist() == [3, 2, 1, 0]
+    assert pick_members(F0[[3, 1, 0, 2]], 2).tolist() == [2, 1]
 
 
 def test_report_figures_and_correlations(tmp_path, capsys):
