@@ -178,8 +178,9 @@ def _optimize(args, extra) -> int:
     p = argparse.ArgumentParser(prog="fishjax optimize", description="U-NSGA-III over the six "
                                 "PID gains; the whole population is one batched rollout.")
     p.add_argument("--preset", default="quick", choices=sorted(PRESETS),
-                   help="quick: a smoke run of minutes; study: the reduced tracking study of "
-                        "docs/tracking_study.md; paper: the seed's scale (a GPU's work)")
+                   help="quick: the study's scene at h_E = 1/128, about 8 minutes on 2 CPU "
+                        "cores; study: the reduced tracking study of docs/tracking_study.md; "
+                        "paper: the seed's scale (a GPU's work)")
     p.add_argument("--out", default="fishjax-out/run.h5", help="HDF5 run file (resumed if it exists)")
     p.add_argument("--config", help="TOML file of settings (keys as the flags below)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

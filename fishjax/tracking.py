@@ -22,11 +22,12 @@ from .target import TARGETS, target_from_config
 
 
 PRESETS = {
-    # end to end on 2 CPU cores in minutes: a smoke-scale optimisation at the coarsest grid
-    # on which the calibrated body passes the quasi-static bending check (h_E = 1/128: its
-    # free-swimming U 9% low and E 8% high against the grid-converged values), short runs
-    # with the start-up gates scaled down, a small box
-    "quick": dict(pop_size=8, n_gen=3, t_end=3.0, t_forward=1.0, t_heading=2.0,
+    # end to end on 2 CPU cores in a quarter of an hour: the study's scene (the seed's gates
+    # at 2 and 4, five periods of control) at the coarsest grid on which the calibrated body
+    # passes the quasi-static bending check (h_E = 1/128: its free-swimming U 9% low and E
+    # 8% high against the grid-converged values), long enough for its best controllers to
+    # close on the target (e about half the still swimmer's 1.60), a small box
+    "quick": dict(pop_size=8, n_gen=3, t_end=12.0, t_forward=2.0, t_heading=4.0,
                   box=(3.0, 1.5), cells_per_length=128, batch=4),
     # the reduced study (benchmarks/tracking_study.py) at the converged setting
     # (h_E = 1/192: U and E within 5%): the seed's gates at 2 and 4, five periods of control
