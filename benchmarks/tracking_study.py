@@ -325,10 +325,10 @@ def replay(name: str, preset: str, generation: int, alone: int | None = None,
     (``make_tracking_rollout(health=True)``): its extremes over the run and within 1.5 of
     time `around`, and its tracking error split into its position and heading terms
     (``tracking_split``: the means of ``|e1|`` and ``|e2|``, which sum to e); a whole
-    generation gets its :func:`~fishjax.verification.agreement` with the logged objectives. `overrides`: settings
-    changed for the replay (``dtype="float64"`` asks whether a float32 failure is the
-    arithmetic's; ``t_end`` shortens the run, whose trajectory up to then is the same;
-    ``dt``). Appends to ``results/tracking_replay.json``."""
+    generation gets its :func:`~fishjax.verification.agreement` with the logged
+    objectives. `overrides`: settings changed for the replay (``dtype="float64"`` asks
+    whether a float32 failure is the arithmetic's; ``t_end`` shortens the run, whose
+    trajectory up to then is the same; ``dt``). Appends to ``results/tracking_replay.json``."""
     import jax.numpy as jnp
 
     from fishjax.evaluation import batches, local_evaluator

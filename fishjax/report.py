@@ -85,7 +85,8 @@ def summarize(path) -> dict:
             "pearson": rho, "pearson_all": rho_all, "pearson_n": int(len(sel)),
             "pearson_ci": {k: correlation_interval(r, len(sel)) for k, r in rho.items()},
             "pearson_all_ci": {k: correlation_interval(r, len(F)) for k, r in rho_all.items()},
-            "failures": load_failures(path), "verified": load_verifications(path), "X": Xn, "F": Fn, "trivial_mask": trivial}
+            "failures": load_failures(path), "verified": load_verifications(path), "X": Xn,
+            "F": Fn, "trivial_mask": trivial}
 
 
 #: The standard normal quantile of a two-sided 95% interval.

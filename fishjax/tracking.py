@@ -22,7 +22,7 @@ from .target import TARGETS, target_from_config
 
 
 PRESETS = {
-    # end to end on 2 CPU cores in a quarter of an hour: the study's scene (the seed's gates
+    # end to end on 2 CPU cores in about 8 minutes: the study's scene (the seed's gates
     # at 2 and 4, five periods of control) at the coarsest grid on which the calibrated body
     # passes the quasi-static bending check (h_E = 1/128: its free-swimming U 9% low and E
     # 8% high against the grid-converged values), long enough for its best controllers to
