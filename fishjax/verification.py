@@ -62,7 +62,9 @@ def verify_run(path: str, dt_factor: float = 4.0, overrides: dict | None = None,
     (:func:`fishjax.gradients.front`; the first `count` of :func:`pick_members`, None: all)
     with the run's own settings but the time step divided by `dt_factor` (> 0; 1 repeats the
     run's setting) and `overrides` (other settings, e.g. ``{"cells_per_length": 192}``),
-    on `workers` processes (:func:`fishjax.evaluation.make_population_evaluator`).
+    on `workers` processes (:func:`fishjax.evaluation.make_population_evaluator`; None: one
+    per core), the members cut into at most the run's batch size and at least one batch per
+    worker.
 
     Logged in the group ``verify/<setting>`` of the file (a :class:`~fishjax.optimize.RunLog`
     of one generation: the members' ``X``, ``F``, ``flags``, ``failed_at``), so an
@@ -75,7 +77,7 @@ def verify_run(path: str, dt_factor: float = 4.0, overrides: dict | None = None,
     """
     import h5py
 
-    from .evaluation import make_population_evaluator
+    from .evaluation import default_workers, make_population_evaluator
     from .gradients import front
     from .optimize import RunLog
     from .tracking import run_setup, tracking_scene
@@ -95,7 +97,8 @@ def verify_run(path: str, dt_factor: float = 4.0, overrides: dict | None = None,
         raise ValueError(f"{path} has no feasible evaluated genome to verify")
     pick = pick_members(F_run, count)
     idx, X, F_run = idx[pick], X[pick], F_run[pick]
-    cfg["batch"] = min(cfg["batch"], len(idx))
+    n_workers = default_workers() if workers is None else workers
+    cfg["batch"] = min(cfg["batch"], -(-len(idx) // max(1, n_workers)))   # a batch per worker
     setting = {"dt": cfg["dt"], **overrides}
     group = "verify/" + ",".join(f"{k}={json.dumps(v)}" for k, v in sorted(setting.items()))
     with h5py.File(path, "r") as f:
