@@ -113,24 +113,19 @@ NODEWISE_MAX_WIDTH = 2
 
 
 class Stencil(eqx.Module):
-    """Kernel weights of a set of points, shared by interpolation and spreading.
-    `base`: (Nl, 2) int32 wrapped index of each window's first node; `wx`, `wy`: (Nl, W)
-    the 1D weights along x and y."""
+    """Kernel weights of a set of points, shared by interpolation and spreading, built once
+    per step by :func:`stencil`. `base`: (Nl, 2) int32 wrapped index of each window's first
+    node; `wx`, `wy`: (Nl, W) the 1D weights along x and y; `flat`: (Nl, W, W) int32 the
+    flat index ``i ny + j`` of every window node on the periodic (nx, ny) grid."""
 
     base: jax.Array
     wx: jax.Array
     wy: jax.Array
+    flat: jax.Array
 
     @property
     def width(self) -> int:
         return self.wx.shape[-1]
-
-    def flat_index(self, nx: int, ny: int):
-        """(Nl, W, W) the flat index ``i ny + j`` of every window node on the periodic
-        (nx, ny) grid."""
-        k = jnp.arange(self.width, dtype=jnp.int32)
-        ix, iy = (self.base[:, 0:1] + k) % nx, (self.base[:, 1:2] + k) % ny      # (Nl, W)
-        return ix[:, :, None] * ny + iy[:, None, :]
 
 
 def stencil(kernel: Kernel, grid: Grid, points, x0) -> Stencil:
@@ -142,12 +137,14 @@ def stencil(kernel: Kernel, grid: Grid, points, x0) -> Stencil:
     k = jnp.arange(width, dtype=jnp.int32)
     w = kernel.phi(xi[:, None, :] - (base[:, None, :] + k[None, :, None]).astype(points.dtype))
     base = base % jnp.asarray([grid.nx, grid.ny], jnp.int32)
-    return Stencil(base=base, wx=w[..., 0], wy=w[..., 1])
+    ix, iy = (base[:, 0:1] + k) % grid.nx, (base[:, 1:2] + k) % grid.ny         # (Nl, W)
+    return Stencil(base=base, wx=w[..., 0], wy=w[..., 1],
+                   flat=ix[:, :, None] * grid.ny + iy[:, None, :])
 
 
 def interpolate(weights: Stencil, u):
     """``I[u]`` at the points: node field (2, nx, ny) -> (Nl, 2)."""
-    windows = u.reshape(2, -1)[:, weights.flat_index(*u.shape[1:])]          # (2, Nl, W, W)
+    windows = u.reshape(2, -1)[:, weights.flat]                              # (2, Nl, W, W)
     return jnp.einsum("cluv,lu,lv->lc", windows, weights.wx, weights.wy)
 
 
@@ -159,8 +156,7 @@ def spread(weights: Stencil, grid: Grid, lam, dv):
     upd = amp[:, :, None, None] * weights.wx[None, :, :, None] * weights.wy[None, :, None, :]
     if w <= NODEWISE_MAX_WIDTH:
         z = jnp.zeros((2, nx * ny), lam.dtype)
-        return z.at[:, weights.flat_index(nx, ny)].add(upd, mode="promise_in_bounds").reshape(
-            2, nx, ny)
+        return z.at[:, weights.flat].add(upd, mode="promise_in_bounds").reshape(2, nx, ny)
     z = jnp.zeros((2, nx + w - 1, ny + w - 1), lam.dtype)
     z = jax.lax.scatter_add(z, weights.base, jnp.moveaxis(upd, 0, 1), _SCATTER,
                             mode="promise_in_bounds")
