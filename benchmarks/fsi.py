@@ -15,6 +15,7 @@
     python benchmarks/fsi.py fsi3-fringe # FSI3 at 20 cells with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
     python benchmarks/fsi.py fsi3-retracted  # FSI3 with every face retracted (resumable)
+    python benchmarks/fsi.py fsi3-placement [P ...]  # FSI3 retracted, the scene moved up
     python benchmarks/fsi.py table       # redraw the tables from the JSON
 
 **slab**: ``fishjax validate slab-shear`` (exact time-periodic solution) for the four
@@ -45,6 +46,12 @@ from a decaying one.
 kernel's widening (:data:`RETRACTIONS`: bilinear a third of a cell, Peskin-4 one cell at 30
 cells: the corrections with which CFD3's wake sheds), records as ``cfd2``'s with
 ``retraction``.
+
+**fsi3-placement**: FSI3 with faces retracted (:data:`FSI3_PLACEMENTS`: the bilinear
+kernel at 40 and 50 cells, Peskin-4 at 40), the whole scene moved up against the grid by a
+fraction of a cell (``placement``): how the answer depends on where the faces sit in their
+cells (on the grids of fsi3-retracted they sit alike, a third of a cell inside a grid
+line). ``fsi3-placement P ...``: only the runs at those placements.
 
 **fsi3-retracted**: FSI3 with the same corrections (:data:`FSI3_RETRACTIONS`), the bar
 thinned by them on each face with its bending stiffness and mass per length kept
@@ -115,6 +122,10 @@ RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30)), ("peskin4", 1.0, (30,)))
 #: whether the first order fitted to 20-40 is asymptotic: neither bears it out, and 50
 #: gives the same amplitude as 40, so the five grids follow no order).
 FSI3_RETRACTIONS = (("bilinear", 1.0 / 3.0, (20, 30, 40, 50, 60)), ("peskin4", 1.0, (30,)))
+#: ``fsi3-placement``'s runs: (kernel, retraction in cells, cells per D, placements in
+#: cells); Peskin-4's retraction as in :data:`FSI3_RETRACTIONS`.
+FSI3_PLACEMENTS = (("bilinear", 1.0 / 3.0, (40, 50), (0.25, 0.5)),
+                   ("peskin4", 1.0, (40,), (0.0, 0.5)))
 #: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
 #: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.
 FSI3_RE = 250.0
@@ -156,8 +167,9 @@ FRINGE_BEFORE = 200.0
 
 def _setting(r) -> tuple:
     """A channel record's (multiplier stride, fringe rate, Reynolds number if not the
-    test's, face retraction in cells)."""
-    return _stride(r), r.get("fringe_strength", FRINGE_BEFORE), r.get("re_d"), r.get("retraction", 0.0)
+    test's, face retraction in cells, placement in cells)."""
+    return (_stride(r), r.get("fringe_strength", FRINGE_BEFORE), r.get("re_d"),
+            r.get("retraction", 0.0), r.get("placement", 0.0))
 
 
 def slab(stride=(1, 1)):
@@ -198,9 +210,9 @@ def slab(stride=(1, 1)):
 
 
 def _channel(case: str, cells_list, kernels, run, reference, default_kernel, stride=(1, 1),
-             fringe=FRINGE_BEFORE, re_d=None, retraction=0.0):
+             fringe=FRINGE_BEFORE, re_d=None, retraction=0.0, placement=0.0):
     """Run `run(cells, kernel) -> result` (at multiplier `stride`, fringe rate `fringe`,
-    Reynolds number `re_d`, None for the test's, and face `retraction`) over grids and
+    Reynolds number `re_d`, None for the test's, face `retraction` and `placement`) over grids and
     kernels, one record per metric of `reference` (metric -> published value); resumes
     where a killed run stopped."""
     from fishjax.validation.channel_cases import FRINGE_STRENGTH
@@ -210,7 +222,7 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
     for kernel in kernels:
         for cells in cells_list:
             h = 0.1 / cells
-            if (case, kernel, h, (stride, fringe, re_d, retraction)) in done:
+            if (case, kernel, h, (stride, fringe, re_d, retraction, placement)) in done:
                 continue
             r = run(cells, kernel)
             m, update = r["metrics"], r["parameters"].get("solid_update")
@@ -219,13 +231,14 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
                     "wall_s": m["wall_s"],
                     "default": (kernel == default_kernel and stride == (1, 1)
                                 and fringe == FRINGE_STRENGTH and re_d is None
-                                and retraction == 0.0),
+                                and retraction == 0.0 and placement == 0.0),
                     "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
                     "status": m["status"], "cells_per_diameter": cells,
                     "fringe_strength": r["parameters"]["fringe_strength"],
                     **({} if update is None else {"solid_update": update}),
                     **({} if re_d is None else {"re_d": re_d}),
-                    **({} if retraction == 0.0 else {"retraction": retraction})}
+                    **({} if retraction == 0.0 else {"retraction": retraction}),
+                    **({} if placement == 0.0 else {"placement": placement})}
                    for metric, ref in reference.items()]
             # re-read: another process may have added its runs since this one started
             _save("records", _load()["records"] + new)
@@ -318,7 +331,7 @@ def _fsi(test: str, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None):
 
 
 def _fsi_runs(test: str, cells, kernels, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None,
-              retraction=0.0):
+              retraction=0.0, placement=0.0):
     """One FSI test over `cells` and `kernels` at one setting, recorded by :func:`_channel`."""
     from fishjax.validation.channel_cases import FSI_TESTS, turek_hron_fsi
 
@@ -326,14 +339,22 @@ def _fsi_runs(test: str, cells, kernels, stride=(1, 1), fringe=FRINGE_BEFORE, re
     _channel(f"turek-hron-{test}", cells, kernels,
              lambda c, k: turek_hron_fsi(test, c, k, coupling_stride=stride,
                                          fringe_strength=fringe, re_d=re_d,
-                                         retraction=retraction),
+                                         retraction=retraction, placement=placement),
              {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, "peskin4", stride,
-             fringe, re_d, retraction)
+             fringe, re_d, retraction, placement)
 
 
 def fsi3_retracted():
     for kernel, retraction, cells in FSI3_RETRACTIONS:
         _fsi_runs("fsi3", cells, (kernel,), retraction=retraction)
+
+
+def fsi3_placement(only=None):
+    """The :data:`FSI3_PLACEMENTS` runs, or those at the placements `only` (a list)."""
+    for kernel, retraction, cells, placements in FSI3_PLACEMENTS:
+        for placement in placements:
+            if not only or placement in only:
+                _fsi_runs("fsi3", cells, (kernel,), retraction=retraction, placement=placement)
 
 
 def profile():
@@ -462,7 +483,7 @@ def _channel_table():
                 "|---|---|" + "---|" * (len(metrics) + 1)]
         rows = {(r["kernel"], _setting(r), r["cells_per_diameter"]) for r in sel}
         for kernel, setting, cells in sorted(rows, key=lambda k: (k[0], k[1][:2], k[1][2] or 0,
-                                                                  k[1][3], k[2])):
+                                                                  k[1][3], k[1][4], k[2])):
             row = {r["metric"]: r for r in sel
                    if (r["kernel"], _setting(r), r["cells_per_diameter"]) == (kernel, setting, cells)}
             first = next(iter(row.values()))
@@ -470,11 +491,13 @@ def _channel_table():
                               if m in row else "-")
             cells_text = (" | ".join(cell(m) for m in metrics) if first["status"] == "ok" else
                           " | ".join([first["status"]] + [""] * (len(metrics) - 1)))
-            stride, fringe, re_d, retraction = setting
-            label = ("" if stride == (1, 1) else f", multiplier stride {stride[0]} x {stride[1]}"
-                     ) + ("" if fringe == FRINGE_BEFORE else f", fringe {fringe:g}/s"
-                          ) + ("" if re_d is None else f", Re {re_d:g}"
-                               ) + ("" if not retraction else f", faces retracted {retraction:.3g} h")
+            stride, fringe, re_d, retraction, placement = setting
+            label = "".join((
+                f", multiplier stride {stride[0]} x {stride[1]}" if stride != (1, 1) else "",
+                f", fringe {fringe:g}/s" if fringe != FRINGE_BEFORE else "",
+                f", Re {re_d:g}" if re_d is not None else "",
+                f", faces retracted {retraction:.3g} h" if retraction else "",
+                f", moved up {placement:g} cells" if placement else ""))
             out.append(f"| {kernel}{label}{' (default)' if first['default'] else ''} "
                        f"| {cells} | {cells_text} | {first['wall_s']:.0f} |")
         out.append("")
@@ -487,4 +510,5 @@ if __name__ == "__main__":
      "fsi2-subset": lambda: _fsi("fsi2", (2, 2)),
      "fsi3-fringe": lambda: _fsi("fsi3", fringe=5000.0),
      "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE), "fsi3-retracted": fsi3_retracted,
+     "fsi3-placement": lambda: fsi3_placement([float(p) for p in sys.argv[2:]]),
      "profile": profile, "table": table}[sys.argv[1] if len(sys.argv) > 1 else "table"]()

@@ -262,7 +262,8 @@ def test_retracted_channel_bodies_cover_the_retracted_geometry():
     """`retraction` moves every rigid face inward: the obstacle's weights sum to the area
     of the cylinder of radius r - d with its bar of half-thickness 0.01 - d ending at
     0.6 - d (up to the lens between circle and bar, below 2e-7 m^2), the wall band loses
-    2 d of its height, and no point lies outside the retracted shapes."""
+    2 d of its height, and no point lies outside the retracted shapes; `placement` moves
+    every point, and the inflow's channel, up by that many cells."""
     from fishjax.validation.channel_cases import (BAR_END, CHANNEL, CYLINDER_CENTRE,
                                                   CYLINDER_RADIUS, channel_scene)
 
@@ -282,6 +283,40 @@ def test_retracted_channel_bodies_cover_the_retracted_geometry():
         assert inside.all()
         band = cfg.flow.grid.ly - CHANNEL[1] - 2 * d
         np.testing.assert_allclose(w[body == 1].sum(), band * cfg.flow.grid.lx, rtol=1e-12)
+        moved = channel_scene(20, retraction=d_cells, placement=0.5)      # every point up h/2
+        np.testing.assert_allclose(moved.body.points - pts, np.broadcast_to([0, h / 2], pts.shape),
+                                   atol=1e-12)
+        np.testing.assert_array_equal(moved.body.weights, w)
+        assert moved.flow.fringe.channel == (h / 2, h / 2 + CHANNEL[1])
+
+
+def test_a_whole_cell_of_placement_moves_the_fsi_scene_with_the_grid():
+    """`placement` moves the channel, its bodies and its inflow up against the grid: by a
+    whole cell the scene is the same discrete problem one grid row up (after 60 coupled
+    steps the fluid is the unmoved run's rolled by one row to round-off, the bar and the
+    loads the same), by half a cell the bilinear kernel sees other faces (the loads move)."""
+    from fishjax.coupling import obstacle_loads
+    from fishjax.runner import jit_rollout, rollout
+    from fishjax.validation.channel_cases import fsi_scene
+
+    def run(placement):
+        # float64: in float32 the stiff bar's round-off strain at rest (an ulp of its
+        # absolute coordinates) drives the early, weak flow as much as the inflow does
+        config, params, state, _ = fsi_scene("fsi3", 8, "bilinear", placement=placement,
+                                             dtype="float64")
+        params = dataclasses.replace(params, dt=jnp.asarray(2e-3))
+        end, _, _ = jit_rollout(lambda s: rollout(make_swim_step(config), s, params, 1, 60))(state)
+        return end, obstacle_loads(config, end)[0], config.flow.grid.hy
+
+    (s0, f0, h), (s1, f1, _), (_, f_half, _) = run(0.0), run(1.0), run(0.5)
+    scale = float(jnp.max(jnp.abs(s0.flow.u)))
+    assert scale > 0.01                                   # the inflow is ramping up
+    np.testing.assert_allclose(jnp.roll(s0.flow.u, 1, axis=2), s1.flow.u, atol=1e-10 * scale)
+    np.testing.assert_allclose(s1.x - s0.x, np.broadcast_to([0.0, h], s0.x.shape), atol=1e-12)
+    np.testing.assert_allclose(f1, f0, rtol=1e-8, atol=1e-9 * float(jnp.max(jnp.abs(f0))))
+    assert float(jnp.max(jnp.abs(f_half - f0))) > 1e-2 * float(jnp.max(jnp.abs(f0)))
+    with pytest.raises(ValueError, match="placement"):
+        fsi_scene("fsi3", 8, placement=1.5)
 
 
 def test_turek_hron_fsi_input_is_checked_before_anything_runs():

@@ -100,44 +100,60 @@ _RIGID_OPTIONS = {
     "kernel": (str, "bilinear (default), peskin4 or roma3"),
     "t_end": (float, "final time in s (the inflow ramps up over the first 2 s)"),
     "fringe_strength": _FRINGE_OPTION,
-    "retraction": (float, "every rigid face moved into its body by this many cells (default 0)")}
+    "retraction": (float, "every rigid face moved into its body by this many cells (default 0)"),
+    "placement": (float, "the whole scene moved up by this many cells against the grid, in "
+                         "[0, 1] (default 0)")}
+
+
+def _check_placement(placement: float) -> None:
+    """Refuse a placement (cells) outside [0, 1]."""
+    _require(0 <= placement <= 1, "placement",
+             "in [0, 1] cells (a whole cell moves the scene with the grid)", placement)
 
 
 def channel_box(cells_per_diameter: int, mean_velocity: float, ramp_time: float = 2.0,
                 inlet: float = 0.1, outflow_ramp: float = 0.5, wall_cells: int = 5,
-                strength: float = FRINGE_STRENGTH, retraction: float = 0.0):
+                strength: float = FRINGE_STRENGTH, retraction: float = 0.0,
+                placement: float = 0.0):
     """The box of the Turek-Hron scenes at ``h = 0.1 / cells_per_diameter``: ``(grid,
     fringe, walls, h)`` with the channel from ``x = inlet``, the
     :class:`~fishjax.fluid.InflowFringe` of rate `strength` (1/s) ahead of it and behind
     it, and the wall band ``(points, dV)`` of cell-centred points about ``h`` apart above
-    ``y = 0.41``, its two faces moved into the band by `retraction` cells (``h`` each)."""
+    ``y = 0.41``, its two faces moved into the band by `retraction` cells (``h`` each).
+    `placement` (cells): the channel moved up by ``placement h`` against the grid, from
+    ``y = placement h`` (the wall band's points above ``ly`` wrap round the periodic box),
+    to test how a result depends on where the faces sit in their cells; the bodies in it
+    move with it (:func:`channel_scene`, :func:`fsi_scene`)."""
     _require(isinstance(cells_per_diameter, int) and cells_per_diameter >= 4,
              "cells_per_diameter", "an integer >= 4", cells_per_diameter)
     _require(wall_cells >= 2, "wall_cells", ">= 2", wall_cells)
     _require(strength > 0, "fringe_strength", "> 0 (1/s)", strength)
+    _check_placement(placement)
     h = 2 * CYLINDER_RADIUS / cells_per_diameter
     length, height = CHANNEL
     even = lambda x: 2 * int(np.ceil(x / (2 * h) - 1e-9))
     nx, ny = even(inlet + length + outflow_ramp), even(height + wall_cells * h)
     grid = Grid(nx, ny, nx * h, ny * h)
+    lift = placement * h
     fringe = fluid.InflowFringe(inlet=inlet, outlet=inlet + length,
-                                ramp_length=grid.lx - inlet - length, channel=(0.0, height),
+                                ramp_length=grid.lx - inlet - length, channel=(lift, lift + height),
                                 mean_velocity=mean_velocity, ramp_time=ramp_time,
                                 strength=strength)
-    band = rectangle_points((0.0, height + retraction * h), (grid.lx, grid.ly - retraction * h), h)
+    band = rectangle_points((0.0, lift + height + retraction * h),
+                            (grid.lx, lift + grid.ly - retraction * h), h)
     return grid, fringe, band, h
 
 
 def channel_scene(cells_per_diameter: int = 20, kernel: str = "bilinear",
                   mean_velocity: float = 1.0, bar: bool = True, retraction: float = 0.0,
-                  **box) -> RigidConfig:
+                  placement: float = 0.0, **box) -> RigidConfig:
     """The rigid Turek-Hron scene (module docstring): cylinder and bar (or, ``bar=False``,
     the cylinder alone) as body 0, the walls as body 1, Lagrangian points about ``h``
-    apart, every face moved into its body by `retraction` in units of ``h``; `box`:
-    :func:`channel_box`'s options."""
+    apart, every face moved into its body by `retraction` in units of ``h``, the whole
+    scene up by `placement` cells; `box`: :func:`channel_box`'s options."""
     grid, fringe, walls, h = channel_box(cells_per_diameter, mean_velocity,
-                                         retraction=retraction, **box)
-    body = PointCloud.join(obstacle_points(h, offset=(fringe.inlet, 0.0), bar=bar,
+                                         retraction=retraction, placement=placement, **box)
+    body = PointCloud.join(obstacle_points(h, offset=(fringe.inlet, fringe.channel[0]), bar=bar,
                                            retraction=retraction * h), walls)
     return RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                        body=body, kernel=kernel_from_name(kernel))
@@ -168,15 +184,17 @@ def run_channel(config: RigidConfig, t_end: float, cfl: float = 0.25, sample_eve
       "lift on the cylinder with its bar, walls and parabolic inflow in the periodic box",
       _RIGID_OPTIONS)
 def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 8.0,
-                    fringe_strength: float = FRINGE_STRENGTH, retraction: float = 0.0):
+                    fringe_strength: float = FRINGE_STRENGTH, retraction: float = 0.0,
+                    placement: float = 0.0):
     """Drag and lift averaged over the last second against Turek & Hron's 136.7 and
     10.53 N/m; ``drift``: the largest relative change of the two between the means over
     the second-last and the last second (the run is long enough when it is small). Bands:
     drag and lift within 5%. `retraction`: every rigid face moved inward by that many
-    cells (:func:`channel_scene`)."""
+    cells; `placement`: the scene moved up by that many cells (:func:`channel_scene`)."""
     ref = CFD2_REFERENCE
     config = channel_scene(cells_per_diameter, kernel, mean_velocity=ref["mean_velocity"],
-                           strength=fringe_strength, retraction=retraction)
+                           strength=fringe_strength, retraction=retraction,
+                           placement=placement)
     times, forces, status, dt, wall = run_channel(config, t_end)
     last, before = times > t_end - 1.0, (times > t_end - 2.0) & (times <= t_end - 1.0)
     drag, lift = forces[last].mean(0)
@@ -192,8 +210,9 @@ def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
                   {"re_d": ref["mean_velocity"] * 2 * CYLINDER_RADIUS / VISCOSITY,
                    "cells_per_diameter": cells_per_diameter, "h": config.flow.grid.hx,
                    "kernel": kernel, "fringe_strength": fringe_strength,
-                   "retraction": retraction, "t_end": t_end, "dt": dt, "grid": [grid.nx, grid.ny],
-                   "box": [grid.lx, grid.ly], "points": len(config.body.weights),
+                   "retraction": retraction, "placement": placement, "t_end": t_end, "dt": dt,
+                   "grid": [grid.nx, grid.ny], "box": [grid.lx, grid.ly],
+                   "points": len(config.body.weights),
                    "reference": {"drag": ref["drag"], "lift": ref["lift"]}})
 
 
@@ -225,7 +244,7 @@ def oscillation(t, y):
        "re_d": _RE_OPTION})
 def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 20.0,
                     window: float = 2.0, fringe_strength: float = FRINGE_STRENGTH,
-                    re_d: float = 200.0, retraction: float = 0.0):
+                    re_d: float = 200.0, retraction: float = 0.0, placement: float = 0.0):
     """Drag and lift over the last `window` seconds (mean, amplitude as half the
     peak-to-peak, frequency from whole cycles) against :data:`CFD3_REFERENCE`; ``drift``:
     the relative change of the lift amplitude from the window before (the shedding is
@@ -233,12 +252,14 @@ def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
     10%, the drag mean within 5% (FSI3's bands, so that a miss there can be told apart
     from one in the flow that drives the bar). `re_d` and `retraction` (cells) are the
     knobs of the shedding-threshold sweep (docs/validation.md, CFD3): the viscosity
-    ``U D / re_d``, and the faces of cylinder, bar and walls moved inward."""
+    ``U D / re_d``, and the faces of cylinder, bar and walls moved inward; `placement`: the
+    scene moved up by that many cells (:func:`channel_scene`)."""
     _require(t_end > 2 * window > 0, "t_end, window", "t_end > 2 window > 0 (s)", (t_end, window))
     _require(re_d > 0, "re_d", "> 0", re_d)
     ref = CFD3_REFERENCE
     config = channel_scene(cells_per_diameter, kernel, mean_velocity=ref["mean_velocity"],
-                           strength=fringe_strength, retraction=retraction)
+                           strength=fringe_strength, retraction=retraction,
+                           placement=placement)
     nu = ref["mean_velocity"] * 2 * CYLINDER_RADIUS / re_d
     times, forces, status, dt, wall = run_channel(config, t_end, sample_every=1e-3, viscosity=nu)
     last = times > t_end - window
@@ -258,7 +279,7 @@ def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
              "drag_mean_error": [-0.05, 0.05]}
     grid = config.flow.grid
     return result("turek-hron-cfd3", metrics, bands,
-                  {"re_d": re_d, "retraction": retraction,
+                  {"re_d": re_d, "retraction": retraction, "placement": placement,
                    "cells_per_diameter": cells_per_diameter, "h": grid.hx, "kernel": kernel,
                    "fringe_strength": fringe_strength, "t_end": t_end, "window": window,
                    "dt": dt, "grid": [grid.nx, grid.ny],
@@ -358,7 +379,8 @@ def turek_hron_csm(test: str = "csm2", across=(4, 8, 16)):
 def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "peskin4",
               solid_update: str = "implicit", spacing: float = 0.8, dt: float | None = None,
               refresh: int | None = None, coupling_stride: tuple = (1, 1),
-              viscosity: float = VISCOSITY, retraction: float = 0.0, **box):
+              viscosity: float = VISCOSITY, retraction: float = 0.0, placement: float = 0.0,
+              dtype: str = "float32", **box):
     """An FSI test of Turek & Hron in the box: ``(config, params, state, dt)``. The bar is
     a passive neo-Hookean :class:`~fishjax.beam.BeamMesh` (nodes about ``spacing h``
     apart, its free end the beam's head face at x = 0.6, its other end face clamped) of
@@ -373,7 +395,9 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     much on each face, to ``t' = 0.02 - 2 retraction h``, with its bending stiffness and its
     mass per length kept: its moduli times ``(0.02 / t')^3`` and its excess density
     ``rho_r - 1`` times ``0.02 / t'`` (at ``rho_r = 1`` the fluid that fills the rest has
-    the bar's own density). Its free end stays at x = 0.6, where the tip is measured."""
+    the bar's own density). Its free end stays at x = 0.6, where the tip is measured.
+    `placement` (cells): the whole scene moved up by ``placement h`` against the grid
+    (:func:`channel_box`); `dtype`: the state's."""
     from ..coupling import SwimmerConfig, SwimParams, init_swim_state, place_body
     from ..frame import Fixed
     from ..solid import max_frequency
@@ -381,7 +405,8 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
 
     spec = _spec(FSI_TESTS, test)
     grid, fringe, walls, h = channel_box(cells_per_diameter, spec["mean_velocity"],
-                                         retraction=retraction, **box)
+                                         retraction=retraction, placement=placement, **box)
+    corner = np.array([fringe.inlet, fringe.channel[0]])     # the channel's (0, 0) in the box
     delta = retraction * h
     _check_retraction(delta, h)
     thickness = BAR_THICKNESS - 2 * delta
@@ -389,7 +414,7 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     mesh = bar_mesh(max(4, int(round(BAR_LENGTH / (spacing * h)))),
                     max(3, int(round(thickness / (spacing * h)))), thickness)
     cylinder = disk_points(CYLINDER_RADIUS - delta, h,
-                           centre=(fringe.inlet + CYLINDER_CENTRE[0], CYLINDER_CENTRE[1]))
+                           centre=corner + CYLINDER_CENTRE)
     rho_r = 1.0 + (spec["rho_r"] - 1.0) * thinning
     neutral = spec["rho_r"] == 1.0
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
@@ -408,8 +433,8 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
                                   "froude": jnp.asarray(0.0), "gravity": jnp.zeros(2)}
     params = SwimParams(re=jnp.asarray(1.0 / viscosity), dt=jnp.asarray(dt), material=material,
                         **inertia)
-    x0 = place_body(mesh, head=(fringe.inlet + BAR_END, CYLINDER_CENTRE[1]))
-    return config, params, init_swim_state(config, params, x0=x0, dtype="float32"), dt
+    x0 = place_body(mesh, head=corner + (BAR_END, CYLINDER_CENTRE[1]))
+    return config, params, init_swim_state(config, params, x0=x0, dtype=dtype), dt
 
 
 def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "peskin4",
@@ -417,7 +442,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    window: float | None = None, dt: float | None = None,
                    refresh: int | None = None, spacing: float = 0.8,
                    coupling_stride: tuple = (1, 1), fringe_strength: float = FRINGE_STRENGTH,
-                   re_d: float | None = None, retraction: float = 0.0):
+                   re_d: float | None = None, retraction: float = 0.0, placement: float = 0.0):
     """Tip point A (the middle of the bar's free end; reference (0.6, 0.2)) and the loads
     on cylinder and bar over the last `window` seconds: mean, amplitude and frequency of
     its displacement ``(u_x, u_y)``, and of drag and lift ``F = rho_f (-sum lam dV +
@@ -429,7 +454,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     within 5%. `re_d`: the Reynolds number ``U D / nu`` (default the test's, 200 for FSI3
     and 100 for FSI2; another changes the viscosity, the results still compared with the
     test's). `retraction` (cells): every face moved inward, the bar thinned with its bending
-    stiffness and mass per length kept (:func:`fsi_scene`)."""
+    stiffness and mass per length kept; `placement` (cells): the scene moved up against the
+    grid (:func:`fsi_scene`)."""
     import jax
 
     from ..coupling import body_multiplier_force, make_swim_step, obstacle_loads, swim_check
@@ -445,7 +471,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     config, params, state, dt = fsi_scene(test, cells_per_diameter, kernel, solid_update,
                                           spacing, dt, refresh, coupling_stride,
                                           viscosity=velocity_scale / re_d,
-                                          retraction=retraction, strength=fringe_strength)
+                                          retraction=retraction, placement=placement,
+                                          strength=fringe_strength)
     mesh = config.mesh
     dv = jnp.asarray(mesh.area, state.x.dtype)
     obs = lambda s, p: {"tip": mesh.midline(s.x)[0],
@@ -462,7 +489,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     wall = time.perf_counter() - t0
     times = dt * every * np.arange(1, n_chunks + 1)
     force = FLUID_DENSITY * (o["force"] + np.gradient(o["momentum"], times, axis=0))
-    A0 = np.array([BAR_END, CYLINDER_CENTRE[1]]) + (config.flow.fringe.inlet, 0.0)
+    fringe = config.flow.fringe
+    A0 = np.array([BAR_END, CYLINDER_CENTRE[1]]) + (fringe.inlet, fringe.channel[0])
     disp = o["tip"] - A0
     sel = times > t_end - window
     metrics = {"status": describe(status, dt), "wall_s": wall}
@@ -485,7 +513,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    "spacing": spacing, "refresh": config.solid_update.refresh,
                    "coupling_stride": list(config.coupling_stride), "window": window,
                    "fringe_strength": fringe_strength, "re_d": re_d,
-                   "retraction": retraction, "grid": [grid.nx, grid.ny], "nodes": mesh.n_nodes,
+                   "retraction": retraction, "placement": placement, "grid": [grid.nx, grid.ny],
+                   "nodes": mesh.n_nodes,
                    "rho_r": spec["rho_r"], "G": spec["mu_s"] / FLUID_DENSITY,
                    "reference": {k: spec[k] for k in ("ux", "uy", "drag", "lift")}})
 
@@ -502,7 +531,8 @@ _FSI_OPTIONS = {
     "spacing": (float, "the bar's node spacing in grid cells (default 0.8)"),
     "fringe_strength": _FRINGE_OPTION, "re_d": _RE_OPTION,
     "retraction": (float, "every face moved into its body by this many cells, the bar thinned "
-                          "with its bending stiffness and mass per length kept (default 0)")}
+                          "with its bending stiffness and mass per length kept (default 0)"),
+    "placement": _RIGID_OPTIONS["placement"]}
 for _test, _what in (("fsi3", "rho_r = 1, Re = 200"), ("fsi2", "rho_r = 10, Re = 100")):
     case(f"turek-hron-{_test}", f"Turek & Hron's {_test.upper()} ({_what}): the elastic bar's "
          "tip displacement, drag and lift against the published means, amplitudes and "
