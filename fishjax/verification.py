@@ -5,11 +5,12 @@ within 2% of a small-dt reference (``T / 5000`` for the default swimmer), but th
 loop amplifies the body's yaw error: one controller's tracking error is 11.6% higher at
 ``T / 5000`` than at ``T / 32000`` (docs/method.md 3.4), and a generation replayed at
 another dt keeps its best genomes but reorders the rest. So the numbers of a front are
-quoted from a re-evaluation at a smaller dt. :func:`verify_run` does that on a run file's front (``fishjax verify RUN``):
-the members at ``dt / dt_factor`` (and, with `overrides`, another grid or dtype), logged
-in the file's group ``verify/<setting>`` (resumable batch by batch, as the run), with
-:func:`agreement`: each objective's median ratio and rank correlation against the run's
-values, and whether the two settings keep the same non-dominated members.
+quoted from a re-evaluation at a smaller dt. :func:`verify_run` does that on a run file's
+front (``fishjax verify RUN``): the members at ``dt / dt_factor`` (and, with `overrides`,
+another grid or dtype), logged in the file's group ``verify/<setting>`` (resumable batch by
+batch, as the run), with :func:`agreement`: each objective's median ratio and rank
+correlation against the run's values, and whether the two settings keep the same
+non-dominated members.
 """
 
 from __future__ import annotations

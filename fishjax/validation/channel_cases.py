@@ -111,6 +111,12 @@ def _check_placement(placement: float) -> None:
              "in [0, 1] cells (a whole cell moves the scene with the grid)", placement)
 
 
+def channel_corner(fringe: fluid.InflowFringe) -> np.ndarray:
+    """(2,) where the benchmark's channel origin (its inlet on the lower wall) sits in the
+    box: ``(inlet, placement h)`` (:func:`channel_box`)."""
+    return np.array([fringe.inlet, fringe.channel[0]])
+
+
 def channel_box(cells_per_diameter: int, mean_velocity: float, ramp_time: float = 2.0,
                 inlet: float = 0.1, outflow_ramp: float = 0.5, wall_cells: int = 5,
                 strength: float = FRINGE_STRENGTH, retraction: float = 0.0,
@@ -153,7 +159,7 @@ def channel_scene(cells_per_diameter: int = 20, kernel: str = "bilinear",
     scene up by `placement` cells; `box`: :func:`channel_box`'s options."""
     grid, fringe, walls, h = channel_box(cells_per_diameter, mean_velocity,
                                          retraction=retraction, placement=placement, **box)
-    body = PointCloud.join(obstacle_points(h, offset=(fringe.inlet, fringe.channel[0]), bar=bar,
+    body = PointCloud.join(obstacle_points(h, offset=channel_corner(fringe), bar=bar,
                                            retraction=retraction * h), walls)
     return RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                        body=body, kernel=kernel_from_name(kernel))
@@ -406,7 +412,7 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     spec = _spec(FSI_TESTS, test)
     grid, fringe, walls, h = channel_box(cells_per_diameter, spec["mean_velocity"],
                                          retraction=retraction, placement=placement, **box)
-    corner = np.array([fringe.inlet, fringe.channel[0]])     # the channel's (0, 0) in the box
+    corner = channel_corner(fringe)
     delta = retraction * h
     _check_retraction(delta, h)
     thickness = BAR_THICKNESS - 2 * delta
@@ -489,8 +495,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     wall = time.perf_counter() - t0
     times = dt * every * np.arange(1, n_chunks + 1)
     force = FLUID_DENSITY * (o["force"] + np.gradient(o["momentum"], times, axis=0))
-    fringe = config.flow.fringe
-    A0 = np.array([BAR_END, CYLINDER_CENTRE[1]]) + (fringe.inlet, fringe.channel[0])
+    A0 = channel_corner(config.flow.fringe) + (BAR_END, CYLINDER_CENTRE[1])
     disp = o["tip"] - A0
     sel = times > t_end - window
     metrics = {"status": describe(status, dt), "wall_s": wall}
