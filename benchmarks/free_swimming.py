@@ -12,6 +12,7 @@
         --set alpha0=0.15 box=[3,1.5] coupling_stride=[2,2] cells_per_length=192 dt=1.6667e-4
                                   # the thickness calibration (docs/free_swimming.md)
     python benchmarks/free_swimming.py thickness --calibration  # its table and figure
+    python benchmarks/free_swimming.py thickness --top-speed    # U against alpha and h
 
 Each run is a `fishjax swim` scene (Re = 500, G = 1e3, K0 = 1e4, T = 2, delta = 0.4,
 h = 0.05, h_E = 1/64, implicit solid update at its default dt; the records marked
@@ -176,11 +177,17 @@ def figures(recs, t_end: float):
         plt.close(fig)
 
 
+def _kernel(r) -> str:
+    """A record's kernel; the records without one were run when the default was Peskin-4
+    (SwimSetup's default became bilinear on 2026-12-20, and every record since names it)."""
+    return r.get("kernel", "peskin4")
+
+
 def _grid_family(r, stride, kernel="peskin4") -> bool:
     """Whether a calibration run belongs to the grid study of a multiplier stride and
     kernel: box 3 x 1.5 and dt = 0.032 h_E."""
     return (tuple(r["coupling_stride"]) == tuple(stride) and r["box"] == [3, 1.5]
-            and r.get("kernel", SwimSetup.kernel) == kernel
+            and _kernel(r) == kernel
             and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3)
 
 
@@ -204,8 +211,8 @@ def _alpha_figure(recs):
     body = [r for r in recs if r.get("thickness") == 0.025
             and r["t_end"] == 10 and r.get("beta", 0.0) == 0.0
             and r["sweep"] in ("alpha", "thickness")
-            and _grid_family(r, (2, 2), r.get("kernel", SwimSetup.kernel))]
-    fam = {r["cells_per_length"]: r for r in body if r.get("kernel", SwimSetup.kernel) == "peskin4"
+            and _grid_family(r, (2, 2), _kernel(r))]
+    fam = {r["cells_per_length"]: r for r in body if _kernel(r) == "peskin4"
            and r["alpha0"] == 0.15}
     keys = (("U", "U"), ("E_mean", "mean E"), ("C_ot", "C_ot"))
     rel = {k: fam[128][k] / richardson([1 / 128, 1 / 192, 1 / 256],
@@ -214,7 +221,7 @@ def _alpha_figure(recs):
     fig, axs = plt.subplots(1, 3, figsize=(11, 3.3))
     for kernel, n, style, label in ALPHA_FIGURE_SERIES:
         at = {r["alpha0"]: r for r in body if r["cells_per_length"] == n
-              and r.get("kernel", SwimSetup.kernel) == kernel}
+              and _kernel(r) == kernel}
         alphas = sorted(at)
         for ax, (k, title) in zip(axs, keys):
             v = np.array([at[a][k] for a in alphas])
@@ -258,7 +265,7 @@ def calibration(recs):
     runs = sorted((r for r in recs if r["sweep"] == "thickness" and r.get("alpha0") == 0.15
                    and r["t_end"] == 10 and isinstance(r.get("gait"), dict)),
                   key=lambda r: (r["thickness"], r["coupling_stride"],
-                                 r.get("kernel", SwimSetup.kernel), r["box"],
+                                 _kernel(r), r["box"],
                                  r["cells_per_length"], r["dt"]))
     stations = ("0", "0.25", "0.5", "0.75", "1")
     print("| h | stride, kernel | box | h_E | cells across h | dt | U | E | C_ot "
@@ -272,7 +279,7 @@ def calibration(recs):
                for end in ("head", "tail")}
         n = r["cells_per_length"]
         print(f"| {r['thickness']:g} | {' x '.join(map(str, r['coupling_stride']))}, "
-              f"{r.get('kernel', SwimSetup.kernel)} "
+              f"{_kernel(r)} "
               f"| {' x '.join(f'{b:g}' for b in r['box'])} | 1/{n} | {r['thickness'] * n:.1f} "
               f"| {r['dt']:.3g} | {r['U']:.4f} | {r['E_mean']:.4f} | {r['C_ot']:.2f} | "
               + " / ".join(f"{a:.3f}" for a in amp) + " | "
@@ -284,7 +291,7 @@ def calibration(recs):
           "| error at 1/128 / 1/192 / 1/256 |")
     print("|---|---|---|---|---|---|---|")
     for h, stride, kernel in sorted({(r["thickness"], tuple(r["coupling_stride"]),
-                                      r.get("kernel", SwimSetup.kernel)) for r in runs}):
+                                      _kernel(r)) for r in runs}):
         fam = {r["cells_per_length"]: r for r in runs if r["thickness"] == h
                and _grid_family(r, stride, kernel)}
         if not all(n in fam for n in (128, 192, 256)):
@@ -332,6 +339,102 @@ def calibration(recs):
     plt.close(fig)
 
 
+#: The setting of the top-speed map: within 5% of the grid limits at h = 0.025 (bilinear,
+#: stride 2 x 2, h_E = 1/192), kept at the same cells across h for the other thicknesses.
+TOP_SPEED_CELLS_ACROSS = 4.8
+
+
+def _top_speed_runs(recs) -> dict:
+    """{h: {alpha: record}} of the straight (beta = 0), t = 10 runs on the top-speed map's
+    setting: bilinear, stride 2 x 2, TOP_SPEED_CELLS_ACROSS cells across h, dt = 0.032 h_E,
+    box 3 x 1.5."""
+    out = {}
+    for r in recs:
+        if (r["t_end"] == 10 and r.get("beta", 0.0) == 0.0 and r["sweep"] in ("alpha", "thickness")
+                and r.get("thickness") is not None and _grid_family(r, (2, 2), "bilinear")
+                and abs(r["thickness"] * r["cells_per_length"] - TOP_SPEED_CELLS_ACROSS) < 0.05):
+            out.setdefault(r["thickness"], {})[r["alpha0"]] = r
+    return out
+
+
+def _top_speed_grids(recs, runs):
+    """The grid error of the top-speed map: for each of its gaits also run on other grids
+    of the same family (bilinear, stride 2 x 2, dt = 0.032 h_E, box 3 x 1.5), U and E on
+    each grid and, over three or more, the Richardson limit of the three finest."""
+    from work_precision import richardson             # benchmarks/work_precision.py
+
+    print("\n| h | alpha | h_E (cells across h) | U | E | U, E against the limit of the three "
+          "finest |")
+    print("|---|---|---|---|---|---|")
+    for h in sorted(runs):
+        for a in sorted(runs[h]):
+            fam = {r["cells_per_length"]: r for r in recs
+                   if r.get("thickness") == h and r.get("alpha0") == a and r["t_end"] == 10
+                   and r.get("beta", 0.0) == 0.0 and _grid_family(r, (2, 2), "bilinear")}
+            if len(fam) < 2:
+                continue
+            grids = sorted(fam)
+            fits = {}
+            if len(grids) >= 3:
+                fine = grids[-3:]
+                fits = {k: richardson([1 / n for n in fine], [fam[n][k] for n in fine])
+                        for k in ("U", "E_mean")}
+            for n in grids:
+                err = " / ".join(f"{100 * (fam[n][k] / lim - 1):+.1f}%" if np.isfinite(p) else "-"
+                                 for k, (lim, p) in fits.items())
+                print(f"| {h:g} | {a:g} | 1/{n} ({h * n:.1f}) | {fam[n]['U']:.4f} "
+                      f"| {fam[n]['E_mean']:.4f} | {err or '-'} |")
+            if fits:
+                cell = lambda lim, p: f"{lim:.4f} (order {p:.2f})" if np.isfinite(p) else "-"
+                print(f"| {h:g} | {a:g} | the limit | {cell(*fits['U'])} "
+                      f"| {cell(*fits['E_mean'])} | |")
+
+
+def top_speed(recs):
+    """Can a body the seed's parameters allow catch the seed's targets (v = 0.1, 0.2, 0.3)?
+    The thickness is the seed's one free geometric parameter, so this maps U (the last two
+    periods of t = 10 from rest), E, C_ot, the wake and the path's curvature against alpha
+    for each thickness on one setting (:func:`_top_speed_runs`), as a Markdown table with
+    each thickness's fastest gait, and draws docs/img/top_speed.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = _top_speed_runs(recs)
+    print("| h | h_E | alpha | U | E | C_ot | reverse street | path curvature | k, x from the tail "
+          "| wall s |")
+    print("|" + "---|" * 10)
+    for h in sorted(runs):
+        for a in sorted(runs[h]):
+            r = runs[h][a]
+            print(f"| {h:g} | 1/{r['cells_per_length']} | {a:g} | {r['U']:.4f} "
+                  f"| {r['E_mean']:.4f} | {r['C_ot']:.2f} "
+                  f"| {'yes' if r['wake']['reverse_karman'] else 'no'} "
+                  f"| {r.get('turning', {}).get('curvature', float('nan')):.2f} "
+                  f"| {r['gait']['from_tail']['k']:+.2f} | {r['wall_s']:.0f} |")
+    print("\n| h | fastest alpha run | U there |")
+    print("|---|---|---|")
+    for h in sorted(runs):
+        a = max(runs[h], key=lambda a: runs[h][a]["U"])
+        print(f"| {h:g} | {a:g} | {runs[h][a]['U']:.4f} |")
+    _top_speed_grids(recs, runs)
+    fig, ax = plt.subplots(figsize=(6.6, 3.4))
+    for h in sorted(runs):
+        alphas = sorted(runs[h])
+        ax.plot(alphas, [runs[h][a]["U"] for a in alphas], "o-", ms=4,
+                label=f"h = {h:g} (h_E = 1/{runs[h][alphas[0]]['cells_per_length']})")
+    for v in (0.1, 0.2, 0.3):
+        ax.axhline(v, color="0.6", lw=0.8, ls=":")
+    ax.text(0.1, 0.285, "the seed's target speeds", fontsize=7, color="0.4")
+    ax.set(xlabel="alpha", ylabel="U (t = 8-10)", ylim=(0, 0.32),
+           title=f"bilinear, stride 2 x 2, {TOP_SPEED_CELLS_ACROSS:g} cells across h")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(os.path.join(HERE, "..", "docs", "img", "top_speed.png"), dpi=120)
+    plt.close(fig)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("sweep", choices=sorted(SWEEPS))
@@ -344,6 +447,9 @@ def main():
     ap.add_argument("--figures", action="store_true", help="draw the report's figures and stop")
     ap.add_argument("--calibration", action="store_true",
                     help="print the thickness calibration table, draw its figure and stop")
+    ap.add_argument("--top-speed", action="store_true",
+                    help="print U against alpha for each thickness (the seed's targets), "
+                         "draw its figure and stop")
     ap.add_argument("--refit", action="store_true",
                     help="recompute the gait fit and turning figures of the finished runs")
     args = ap.parse_args()
@@ -354,6 +460,9 @@ def main():
         return
     if args.calibration:
         calibration(recs)
+        return
+    if args.top_speed:
+        top_speed(recs)
         return
     if args.refit:
         for r in recs:

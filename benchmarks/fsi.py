@@ -18,6 +18,8 @@
     python benchmarks/fsi.py fsi3-placement [P ...]  # FSI3 retracted, the scene moved up
     python benchmarks/fsi.py fsi2-placement [P ...]  # FSI2 at 30 cells, the scene moved up
     python benchmarks/fsi.py fsi2-dt     # FSI2 at 30 cells at half its default dt
+    python benchmarks/fsi.py fsi2-fringe # FSI2 with the inflow fringe at 5000/s (resumable)
+    python benchmarks/fsi.py cfd2-fringe # CFD2, bilinear, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi2-retracted  # FSI2 with every face retracted (resumable)
     python benchmarks/fsi.py table       # redraw the tables from the JSON
 
@@ -29,6 +31,11 @@ run and metric: ``{case, kernel, solid_update, h_E, metric, value, reference, re
 wall_s, default}`` with ``default: true`` for fishjax's defaults (peskin4, implicit);
 ``reference`` is 0 for the error metrics (the exact solution), ``rel_error`` the error
 itself. A killed run resumes where it stopped.
+
+The channel sweeps run at the inflow fringe rate their records were made at,
+:data:`FRINGE_BEFORE` (200/s, the channel's default until 2026-12-24); the ``-fringe``
+modes at :data:`FRINGE_CONVERGED` (5000/s, the default since). A record's ``default``
+marks today's default setting (:func:`mark_defaults`, run by ``table``).
 
 **cfd2**: ``fishjax validate turek-hron-cfd2`` at :data:`CFD2_CELLS` cells per cylinder
 diameter with the bilinear (the rigid default) and Peskin-4 kernels, float32, one core:
@@ -59,7 +66,8 @@ third of a cell inside a grid line), and its average over placements (the table'
 **fsi2-placement**: the same for FSI2 (:data:`FSI2_PLACEMENTS`). **fsi2-dt**: FSI2 with
 Peskin-4 at 30 cells at :data:`FSI2_DT_SCALES` times its default dt (records with
 ``dt_scale``). **fsi2-retracted**: FSI2 with every face retracted
-(:data:`FSI2_RETRACTIONS`).
+(:data:`FSI2_RETRACTIONS`). **fsi2-fringe**: FSI2 with the inflow fringe at
+:data:`FRINGE_CONVERGED` (:data:`FSI2_FRINGE_RUNS`).
 
 **fsi3-retracted**: FSI3 with the same corrections (:data:`FSI3_RETRACTIONS`), the bar
 thinned by them on each face with its bending stiffness and mass per length kept
@@ -141,6 +149,13 @@ FSI2_PLACEMENTS = (("peskin4", 0.0, (30,), (0.5,)), ("bilinear", 0.0, (30,), (0.
 FSI2_RETRACTIONS = (("peskin4", 1.0, (30,)),)
 #: ``fsi2-dt``: FSI2 with Peskin-4 at 30 cells at these multiples of its default dt.
 FSI2_DT_SCALES = (0.5,)
+#: ``fsi2-fringe``: FSI2 with the inflow fringe at FRINGE_CONVERGED (1/s), the rate from
+#: which the rigid channel's loads move by under 0.3% (the ``fringe`` table): (kernel, cells
+#: per D, placement in cells, multiple of the default dt) of each group of runs.
+FSI2_FRINGE_RUNS = (("peskin4", (15, 20, 30, 40), 0.0, 1.0), ("bilinear", (30,), 0.0, 1.0),
+                    ("peskin4", (30,), 0.25, 1.0), ("peskin4", (30,), 0.5, 1.0),
+                    ("peskin4", (30, 40), 0.0, 0.5))
+FRINGE_CONVERGED = 5000.0
 #: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
 #: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.
 FSI3_RE = 250.0
@@ -176,7 +191,8 @@ def _stride(r) -> tuple:
     return tuple(r.get("coupling_stride", (1, 1)))
 
 
-#: The channel scenes' inflow fringe rate (1/s) before it was an option.
+#: The channel scenes' inflow fringe rate (1/s) until 2026-12-24 (and before it was an
+#: option): the rate of every channel record without ``fringe_strength``.
 FRINGE_BEFORE = 200.0
 
 
@@ -185,6 +201,32 @@ def _setting(r) -> tuple:
     test's, face retraction in cells, placement in cells, time step over the default)."""
     return (_stride(r), r.get("fringe_strength", FRINGE_BEFORE), r.get("re_d"),
             r.get("retraction", 0.0), r.get("placement", 0.0), r.get("dt_scale", 1.0))
+
+
+#: The kernel each channel case defaults to (``fishjax validate``).
+CHANNEL_KERNEL = {"turek-hron-cfd2": "bilinear", "turek-hron-cfd3": "bilinear",
+                  "turek-hron-fsi2": "peskin4", "turek-hron-fsi3": "peskin4"}
+
+
+def _setting_is_default(setting) -> bool:
+    """Whether a channel record's :func:`_setting` is the one ``fishjax validate`` runs by
+    default: every node, the default fringe rate, the test's Reynolds number, no
+    retraction or placement, the default dt."""
+    from fishjax.validation.channel_cases import FRINGE_STRENGTH
+
+    return setting == ((1, 1), FRINGE_STRENGTH, None, 0.0, 0.0, 1.0)
+
+
+def mark_defaults():
+    """Set every channel record's ``default`` from today's defaults (:data:`CHANNEL_KERNEL`,
+    :func:`_setting_is_default`): the default moved with the fringe rate (200 -> 5000/s
+    on 2026-12-24), and a record is marked by the setting fishjax recommends now."""
+    records = _load()["records"]
+    for r in records:
+        if r["case"] in CHANNEL_KERNEL:
+            r["default"] = r["kernel"] == CHANNEL_KERNEL[r["case"]] and _setting_is_default(
+                _setting(r))
+    _save("records", records)
 
 
 def slab(stride=(1, 1)):
@@ -224,14 +266,12 @@ def slab(stride=(1, 1)):
     _save("device", f"a {os.cpu_count()}-core CPU, one core")
 
 
-def _channel(case: str, cells_list, kernels, run, reference, default_kernel, stride=(1, 1),
+def _channel(case: str, cells_list, kernels, run, reference, stride=(1, 1),
              fringe=FRINGE_BEFORE, re_d=None, retraction=0.0, placement=0.0, dt_scale=1.0):
     """Run `run(cells, kernel) -> result` (at multiplier `stride`, fringe rate `fringe`,
     Reynolds number `re_d`, None for the test's, face `retraction`, `placement` and
     `dt_scale` times the default dt) over grids and kernels, one record per metric of
     `reference` (metric -> published value); resumes where a killed run stopped."""
-    from fishjax.validation.channel_cases import FRINGE_STRENGTH
-
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     done = {(r["case"], r["kernel"], r["h_E"], _setting(r)) for r in _load()["records"]}
     for kernel in kernels:
@@ -244,10 +284,8 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
             new = [{"case": case, "kernel": kernel, "h_E": h, "metric": metric,
                     "value": m[metric], "reference": ref, "rel_error": m[metric] / ref - 1,
                     "wall_s": m["wall_s"],
-                    "default": (kernel == default_kernel and stride == (1, 1)
-                                and fringe == FRINGE_STRENGTH and re_d is None
-                                and retraction == 0.0 and placement == 0.0
-                                and dt_scale == 1.0),
+                    "default": kernel == CHANNEL_KERNEL[case] and _setting_is_default(
+                        (stride, fringe, re_d, retraction, placement, dt_scale)),
                     "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
                     "status": m["status"], "cells_per_diameter": cells,
                     "fringe_strength": r["parameters"]["fringe_strength"],
@@ -262,12 +300,13 @@ def _channel(case: str, cells_list, kernels, run, reference, default_kernel, str
             print(json.dumps(new[-1]), flush=True)
 
 
-def cfd2():
+def cfd2(fringe=FRINGE_BEFORE, kernels=("bilinear", "peskin4")):
+    """CFD2 over :data:`CFD2_CELLS` and `kernels` at the inflow fringe rate `fringe` (1/s)."""
     from fishjax.validation.channel_cases import CFD2_REFERENCE, turek_hron_cfd2
 
-    _channel("turek-hron-cfd2", CFD2_CELLS, ("bilinear", "peskin4"),
-             lambda c, k: turek_hron_cfd2(c, k), {m: CFD2_REFERENCE[m] for m in ("drag", "lift")},
-             "bilinear")
+    _channel("turek-hron-cfd2", CFD2_CELLS, kernels,
+             lambda c, k: turek_hron_cfd2(c, k, fringe_strength=fringe),
+             {m: CFD2_REFERENCE[m] for m in ("drag", "lift")}, fringe=fringe)
 
 
 def cfd2_retracted():
@@ -276,16 +315,17 @@ def cfd2_retracted():
     reference = {m: CFD2_REFERENCE[m] for m in ("drag", "lift")}
     for kernel, retraction, cells in RETRACTIONS:
         _channel("turek-hron-cfd2", cells, (kernel,),
-                 lambda c, k: turek_hron_cfd2(c, k, retraction=retraction), reference,
-                 "bilinear", retraction=retraction)
+                 lambda c, k: turek_hron_cfd2(c, k, retraction=retraction,
+                                              fringe_strength=FRINGE_BEFORE),
+                 reference, retraction=retraction)
 
 
 def cfd3():
     from fishjax.validation.channel_cases import CFD3_REFERENCE, turek_hron_cfd3
 
     _channel("turek-hron-cfd3", CFD3_CELLS, ("bilinear", "peskin4"),
-             turek_hron_cfd3,
-             {m: CFD3_REFERENCE[q][i] for m, (q, i) in CFD3_METRICS.items()}, "bilinear")
+             lambda c, k: turek_hron_cfd3(c, k, fringe_strength=FRINGE_BEFORE),
+             {m: CFD3_REFERENCE[q][i] for m, (q, i) in CFD3_METRICS.items()})
 
 
 def cfd3_threshold():
@@ -298,7 +338,8 @@ def cfd3_threshold():
     for cells, kernel, re_d, retraction in THRESHOLD_RUNS:
         if (cells, kernel, re_d, retraction) in done:
             continue
-        r = turek_hron_cfd3(cells, kernel, re_d=re_d, retraction=retraction)
+        r = turek_hron_cfd3(cells, kernel, re_d=re_d, retraction=retraction,
+                            fringe_strength=FRINGE_BEFORE)
         m = r["metrics"]
         records.append({"cells_per_diameter": cells, "kernel": kernel, "re_d": re_d,
                         "retraction": retraction, "t_end": r["parameters"]["t_end"],
@@ -359,8 +400,8 @@ def _fsi_runs(test: str, cells, kernels, stride=(1, 1), fringe=FRINGE_BEFORE, re
     _channel(f"turek-hron-{test}", cells, kernels,
              lambda c, k: turek_hron_fsi(test, c, k, fringe_strength=fringe, re_d=re_d,
                                          dt=dt(c, k), **shape),
-             {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, "peskin4", stride,
-             fringe, re_d, retraction, placement, dt_scale)
+             {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, stride, fringe,
+             re_d, retraction, placement, dt_scale)
 
 
 def retracted_runs(test: str, runs):
@@ -374,6 +415,13 @@ def fsi2_dt():
     """FSI2 with Peskin-4 at 30 cells at :data:`FSI2_DT_SCALES` times its default dt."""
     for scale in FSI2_DT_SCALES:
         _fsi_runs("fsi2", (30,), ("peskin4",), dt_scale=scale)
+
+
+def fsi2_fringe():
+    """FSI2 with the inflow fringe at :data:`FRINGE_CONVERGED` (:data:`FSI2_FRINGE_RUNS`)."""
+    for kernel, cells, placement, dt_scale in FSI2_FRINGE_RUNS:
+        _fsi_runs("fsi2", cells, (kernel,), fringe=FRINGE_CONVERGED, placement=placement,
+                  dt_scale=dt_scale)
 
 
 def placement_runs(test: str, runs, only=None):
@@ -455,6 +503,7 @@ def table():
                     f"| {cell(1 / 32)} | {cell(1 / 64)} | {cell(1 / 128)} | {order:.2f} "
                     f"| {sel[1 / 64]['wall_s']:.1f} |" if 1 / 64 in sel else "")
     write_readme_section("fsi-slab", "\n".join(r for r in rows if r))
+    mark_defaults()
     write_readme_section("fsi-channel", _channel_table())
     write_readme_section("fsi-placement", _placement_table())
     write_readme_section("fsi-fringe", _fringe_table())
@@ -594,15 +643,16 @@ def _channel_table():
 if __name__ == "__main__":
     placements = lambda: [float(p) for p in sys.argv[2:]]
     {"slab": slab, "slab-subset": lambda: slab((2, 1)), "profile": profile,
-     "cfd2": cfd2, "cfd2-retracted": cfd2_retracted, "cfd3": cfd3,
+     "cfd2": cfd2, "cfd2-fringe": lambda: cfd2(FRINGE_CONVERGED, ("bilinear",)),
+     "cfd2-retracted": cfd2_retracted, "cfd3": cfd3,
      "cfd3-threshold": cfd3_threshold, "fringe": fringe,
      "fsi3": lambda: _fsi("fsi3"), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
-     "fsi3-fringe": lambda: _fsi("fsi3", fringe=5000.0),
+     "fsi3-fringe": lambda: _fsi("fsi3", fringe=FRINGE_CONVERGED),
      "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),
      "fsi3-retracted": lambda: retracted_runs("fsi3", FSI3_RETRACTIONS),
      "fsi3-placement": lambda: placement_runs("fsi3", FSI3_PLACEMENTS, placements()),
      "fsi2": lambda: _fsi("fsi2"), "fsi2-subset": lambda: _fsi("fsi2", (2, 2)),
      "fsi2-retracted": lambda: retracted_runs("fsi2", FSI2_RETRACTIONS),
      "fsi2-placement": lambda: placement_runs("fsi2", FSI2_PLACEMENTS, placements()),
-     "fsi2-dt": fsi2_dt,
+     "fsi2-dt": fsi2_dt, "fsi2-fringe": fsi2_fringe,
      "table": table}[sys.argv[1] if len(sys.argv) > 1 else "table"]()

@@ -185,9 +185,9 @@ def test_turek_hron_cfd2_at_half_resolution():
     """Turek & Hron's CFD2 (cylinder and bar in the channel, Re = 100) at 10 cells per
     diameter, half the case's default grid, bilinear kernel: the flow reaches its steady
     state (the mean loads change by under 1% from one second to the next) with drag
-    within 5% of 136.7 N/m (measured +1.2%) and lift within 10% of 10.53 N/m (measured
-    -6.7%; inside 5% from 20 cells, benchmarks/fsi.py). The obstacle and the walls are
-    two bodies of one point cloud."""
+    within 5% of 136.7 N/m (measured +3.1%; +1.2% at the fringe rate before, 200/s) and
+    lift within 10% of 10.53 N/m (measured -4.9%, -6.7% at 200/s; inside 5% from 20 cells,
+    benchmarks/fsi.py). The obstacle and the walls are two bodies of one point cloud."""
     r = run_case("turek-hron-cfd2", cells_per_diameter=10)
     m = r["metrics"]
     assert m["status"] == "ok" and m["drift"] < 0.01, m
@@ -217,8 +217,9 @@ def test_turek_hron_fsi2_flutters_near_the_published_cycle():
     diameter with the default kernel and the implicit update, t = 12 s: the bar, clamped
     behind the cylinder in the walled channel, is driven into its large flutter by the
     flow alone; over the last 2 s its tip's u_y amplitude is within 15% of 80.6 mm
-    (measured -9.5%; inside 10% from 20 cells, benchmarks/fsi.py) at a frequency within 5%
-    of 2.0 Hz (measured -2.3%), and the drag mean within 15% of 208.83 N/m (+9.3%)."""
+    (measured -9.7%; inside 10% from 20 cells, benchmarks/fsi.py) at a frequency within 5%
+    of 2.0 Hz (measured -1.2%), and the drag mean within 15% of 208.83 N/m (+12.3%; at the
+    fringe rate before, 200/s: -9.5%, -2.3%, +9.3%)."""
     r = run_case("turek-hron-fsi2", cells_per_diameter=15, t_end=12.0, window=2.0)
     m = r["metrics"]
     assert m["status"] == "ok", m

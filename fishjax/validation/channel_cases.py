@@ -87,10 +87,10 @@ def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
 #: is a Dirichlet profile, which the fringe reaches as the rate grows; measured on the
 #: channel with the cylinder alone (Re = 100, 20 cells per D, bilinear; docs/validation.md
 #: "The inflow fringe"): at 200 the peak lift is 8% and the mean drag 2.8% below their
-#: values at 5000, which are within 0.3% of those at 25000. The published tables were made
-#: at 200, the value kept here until they are rerun; pass ``fringe_strength=5000`` for
-#: loads converged in it.
-FRINGE_STRENGTH = 200.0
+#: values at 5000, which are within 0.3% of those at 25000. 5000 since 2026-12-24 (FSI2
+#: comes inside its frequency band with it, CFD2 within 0.4% at 40 cells); the tables made
+#: before, at 200, say so.
+FRINGE_STRENGTH = 5000.0
 _FRINGE_OPTION = (float, f"the inflow fringe's rate in 1/s (default {FRINGE_STRENGTH:g})")
 _RE_OPTION = (float, "the Reynolds number U D / nu (default: the test's; another one changes "
                      "the viscosity, the results still compared with the test's)")
