@@ -12,7 +12,7 @@
     python benchmarks/fsi.py slab-subset # the slab, the multiplier on every other row (resumable)
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
-    python benchmarks/fsi.py fsi3-fringe # FSI3 at 20 cells with the inflow fringe at 5000/s
+    python benchmarks/fsi.py fsi3-fringe # FSI3, Peskin-4, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
     python benchmarks/fsi.py fsi3-retracted  # FSI3 with every face retracted (resumable)
     python benchmarks/fsi.py fsi3-placement [P ...]  # FSI3 retracted, the scene moved up
@@ -379,13 +379,13 @@ def fringe():
         print(json.dumps(records[-1]), flush=True)
 
 
-def _fsi(test: str, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None):
-    """The sweep of one FSI test; with a `stride` other than (1, 1), 15 and 20 cells with
-    the bar's multiplier on that subset; with another `fringe` rate or a Reynolds number
-    `re_d`, 20 cells, Peskin-4."""
-    single = fringe != FRINGE_BEFORE or re_d is not None
+def _fsi(test: str, stride=(1, 1), re_d=None):
+    """The sweep of one FSI test at :data:`FRINGE_BEFORE`; with a `stride` other than
+    (1, 1), 15 and 20 cells with the bar's multiplier on that subset; with a Reynolds
+    number `re_d`, 20 cells, Peskin-4."""
+    single = re_d is not None
     _fsi_runs(test, (20,) if single else FSI_CELLS[test] if stride == (1, 1) else (15, 20),
-              ("peskin4",) if single else ("peskin4", "bilinear"), stride, fringe, re_d)
+              ("peskin4",) if single else ("peskin4", "bilinear"), stride, re_d=re_d)
 
 
 def _fsi_runs(test: str, cells, kernels, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None,
@@ -647,7 +647,8 @@ if __name__ == "__main__":
      "cfd2-retracted": cfd2_retracted, "cfd3": cfd3,
      "cfd3-threshold": cfd3_threshold, "fringe": fringe,
      "fsi3": lambda: _fsi("fsi3"), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
-     "fsi3-fringe": lambda: _fsi("fsi3", fringe=FRINGE_CONVERGED),
+     "fsi3-fringe": lambda: _fsi_runs("fsi3", FSI_CELLS["fsi3"], ("peskin4",),
+                                      fringe=FRINGE_CONVERGED),
      "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),
      "fsi3-retracted": lambda: retracted_runs("fsi3", FSI3_RETRACTIONS),
      "fsi3-placement": lambda: placement_runs("fsi3", FSI3_PLACEMENTS, placements()),
