@@ -344,14 +344,19 @@ def calibration(recs):
 TOP_SPEED_CELLS_ACROSS = 4.8
 
 
+def _top_speed_family(r) -> bool:
+    """Whether a record is a straight (beta = 0), t = 10 run of the top-speed map's grid
+    family: bilinear, stride 2 x 2, dt = 0.032 h_E, box 3 x 1.5, any grid."""
+    return (r["t_end"] == 10 and r.get("beta", 0.0) == 0.0 and r.get("thickness") is not None
+            and r["sweep"] in ("alpha", "thickness") and _grid_family(r, (2, 2), "bilinear"))
+
+
 def _top_speed_runs(recs) -> dict:
-    """{h: {alpha: record}} of the straight (beta = 0), t = 10 runs on the top-speed map's
-    setting: bilinear, stride 2 x 2, TOP_SPEED_CELLS_ACROSS cells across h, dt = 0.032 h_E,
-    box 3 x 1.5."""
+    """{h: {alpha: record}} of the top-speed map: the runs of :func:`_top_speed_family` at
+    TOP_SPEED_CELLS_ACROSS cells across h."""
     out = {}
     for r in recs:
-        if (r["t_end"] == 10 and r.get("beta", 0.0) == 0.0 and r["sweep"] in ("alpha", "thickness")
-                and r.get("thickness") is not None and _grid_family(r, (2, 2), "bilinear")
+        if (_top_speed_family(r)
                 and abs(r["thickness"] * r["cells_per_length"] - TOP_SPEED_CELLS_ACROSS) < 0.05):
             out.setdefault(r["thickness"], {})[r["alpha0"]] = r
     return out
@@ -359,8 +364,8 @@ def _top_speed_runs(recs) -> dict:
 
 def _top_speed_grids(recs, runs):
     """The grid error of the top-speed map: for each of its gaits also run on other grids
-    of the same family (bilinear, stride 2 x 2, dt = 0.032 h_E, box 3 x 1.5), U and E on
-    each grid and, over three or more, the Richardson limit of the three finest."""
+    of the same family (:func:`_top_speed_family`), U and E on each grid and, over three or
+    more, the Richardson limit of the three finest."""
     from work_precision import richardson             # benchmarks/work_precision.py
 
     print("\n| h | alpha | h_E (cells across h) | U | E | U, E against the limit of the three "
@@ -368,9 +373,8 @@ def _top_speed_grids(recs, runs):
     print("|---|---|---|---|---|---|")
     for h in sorted(runs):
         for a in sorted(runs[h]):
-            fam = {r["cells_per_length"]: r for r in recs
-                   if r.get("thickness") == h and r.get("alpha0") == a and r["t_end"] == 10
-                   and r.get("beta", 0.0) == 0.0 and _grid_family(r, (2, 2), "bilinear")}
+            fam = {r["cells_per_length"]: r for r in recs if _top_speed_family(r)
+                   and r["thickness"] == h and r["alpha0"] == a}
             if len(fam) < 2:
                 continue
             grids = sorted(fam)

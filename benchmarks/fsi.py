@@ -268,10 +268,11 @@ def slab(stride=(1, 1)):
 
 def _channel(case: str, cells_list, kernels, run, reference, stride=(1, 1),
              fringe=FRINGE_BEFORE, re_d=None, retraction=0.0, placement=0.0, dt_scale=1.0):
-    """Run `run(cells, kernel) -> result` (at multiplier `stride`, fringe rate `fringe`,
-    Reynolds number `re_d`, None for the test's, face `retraction`, `placement` and
-    `dt_scale` times the default dt) over grids and kernels, one record per metric of
-    `reference` (metric -> published value); resumes where a killed run stopped."""
+    """Run `run(cells, kernel, fringe_strength=fringe) -> result` (at multiplier `stride`,
+    the fringe rate `fringe` it is handed, Reynolds number `re_d`, None for the test's,
+    face `retraction`, `placement` and `dt_scale` times the default dt) over grids and
+    kernels, one record per metric of `reference` (metric -> published value); resumes
+    where a killed run stopped."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     done = {(r["case"], r["kernel"], r["h_E"], _setting(r)) for r in _load()["records"]}
     for kernel in kernels:
@@ -279,7 +280,7 @@ def _channel(case: str, cells_list, kernels, run, reference, stride=(1, 1),
             h = 0.1 / cells
             if (case, kernel, h, (stride, fringe, re_d, retraction, placement, dt_scale)) in done:
                 continue
-            r = run(cells, kernel)
+            r = run(cells, kernel, fringe_strength=fringe)
             m, update = r["metrics"], r["parameters"].get("solid_update")
             new = [{"case": case, "kernel": kernel, "h_E": h, "metric": metric,
                     "value": m[metric], "reference": ref, "rel_error": m[metric] / ref - 1,
@@ -304,8 +305,7 @@ def cfd2(fringe=FRINGE_BEFORE, kernels=("bilinear", "peskin4")):
     """CFD2 over :data:`CFD2_CELLS` and `kernels` at the inflow fringe rate `fringe` (1/s)."""
     from fishjax.validation.channel_cases import CFD2_REFERENCE, turek_hron_cfd2
 
-    _channel("turek-hron-cfd2", CFD2_CELLS, kernels,
-             lambda c, k: turek_hron_cfd2(c, k, fringe_strength=fringe),
+    _channel("turek-hron-cfd2", CFD2_CELLS, kernels, turek_hron_cfd2,
              {m: CFD2_REFERENCE[m] for m in ("drag", "lift")}, fringe=fringe)
 
 
@@ -315,8 +315,7 @@ def cfd2_retracted():
     reference = {m: CFD2_REFERENCE[m] for m in ("drag", "lift")}
     for kernel, retraction, cells in RETRACTIONS:
         _channel("turek-hron-cfd2", cells, (kernel,),
-                 lambda c, k: turek_hron_cfd2(c, k, retraction=retraction,
-                                              fringe_strength=FRINGE_BEFORE),
+                 lambda c, k, **kw: turek_hron_cfd2(c, k, retraction=retraction, **kw),
                  reference, retraction=retraction)
 
 
@@ -324,7 +323,7 @@ def cfd3():
     from fishjax.validation.channel_cases import CFD3_REFERENCE, turek_hron_cfd3
 
     _channel("turek-hron-cfd3", CFD3_CELLS, ("bilinear", "peskin4"),
-             lambda c, k: turek_hron_cfd3(c, k, fringe_strength=FRINGE_BEFORE),
+             turek_hron_cfd3,
              {m: CFD3_REFERENCE[q][i] for m, (q, i) in CFD3_METRICS.items()})
 
 
@@ -398,8 +397,8 @@ def _fsi_runs(test: str, cells, kernels, stride=(1, 1), fringe=FRINGE_BEFORE, re
     dt = lambda c, k: (None if dt_scale == 1.0 else        # the scene's default dt, scaled
                        dt_scale * fsi_scene(test, c, k, **shape)[3])
     _channel(f"turek-hron-{test}", cells, kernels,
-             lambda c, k: turek_hron_fsi(test, c, k, fringe_strength=fringe, re_d=re_d,
-                                         dt=dt(c, k), **shape),
+             lambda c, k, **kw: turek_hron_fsi(test, c, k, re_d=re_d, dt=dt(c, k), **shape,
+                                               **kw),
              {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, stride, fringe,
              re_d, retraction, placement, dt_scale)
 
@@ -618,7 +617,7 @@ def _channel_table():
                 "|---|---|" + "---|" * (len(metrics) + 1)]
         rows = {(r["kernel"], _setting(r), r["cells_per_diameter"]) for r in sel}
         for kernel, setting, cells in sorted(rows, key=lambda k: (k[0], k[1][:2], k[1][2] or 0,
-                                                                  k[1][3], k[1][4], k[2])):
+                                                                  *k[1][3:], k[2])):
             row = {r["metric"]: r for r in sel
                    if (r["kernel"], _setting(r), r["cells_per_diameter"]) == (kernel, setting, cells)}
             first = next(iter(row.values()))
