@@ -9,6 +9,7 @@
     python benchmarks/coupled_step.py stability-calibrated [N [R]]  # the default swimmer (1/128) [at T / N, refresh R]
     python benchmarks/coupled_step.py parts       # where the step's time goes (1/64, one core)
     python benchmarks/coupled_step.py parts-calibrated  # the same for the default swimmer (1/128)
+    python benchmarks/coupled_step.py power       # the power on the fluid: points or grid
     python benchmarks/coupled_step.py subset [GRID ...]  # the accuracy sweep at coupling_stride (2, 2)
     python benchmarks/coupled_step.py calibrated [GRID ...] [--alpha A ...]  # the default swimmer
     python benchmarks/coupled_step.py turning-calibrated [GRID ...]  # its yaw over dt, open loop
@@ -185,7 +186,7 @@ def timing(calibrated=False):
                          "dt": dt, "wall_s_per_time_unit": c_ms / dt / 1e3})
             print(json.dumps(recs[-1]), flush=True)
     if calibrated:
-        _save("timing_calibrated", recs)
+        _save("timing_calibrated", recs, timing_calibrated_measured=time.strftime("%Y-%m-%d"))
         return
     _save("timing", recs, timing_measured=time.strftime("%Y-%m-%d"),
           timing_device=(f"a {os.cpu_count()}-core CPU" if jax.default_backend() == "cpu"
@@ -261,6 +262,66 @@ def parts(calibrated=False):
         print(json.dumps(r), flush=True)
     part = "parts_calibrated" if calibrated else "parts"
     _save(part, recs, **{f"{part}_measured": time.strftime("%Y-%m-%d")})
+
+
+#: The scenes of ``power``: (body, h_E as cells per length, SwimSetup overrides).
+POWER_SCENES = (("default", 128, {}), ("default", 192, {}), ("default", 128, {"kernel": "peskin4"}),
+                ("h005", 64, {}), ("h005", 64, {"kernel": "bilinear"}),
+                ("h005", 64, {"coupling_stride": (2, 2)}), ("h005", 128, {}))
+
+
+def power():
+    """The step with the power on the fluid summed at the points against on the grid
+    (:func:`fishjax.coupling.power_on_fluid`, each forced by
+    ``coupling.POWER_AT_POINTS_MAX``), beside the flow step, for :data:`POWER_SCENES`: one
+    core, float32, box 3 x 1.5, 200 steps from the state at t = 0.19, best of 7 interleaved
+    rounds (part ``power``)."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    import jax
+    from fishjax import coupling, fluid
+    from fishjax.coupling import init_swim_state, make_swim_step
+    from fishjax.runner import jit_rollout, rollout
+    from fishjax.scene import H005, SwimSetup, build
+
+    recs, default_max = [], coupling.POWER_AT_POINTS_MAX
+    for body, n, extra in POWER_SCENES:
+        base = {"box": (3.0, 1.5), "cells_per_length": n, **extra}
+        config, params = build(SwimSetup(**base) if body == "default"
+                               else SwimSetup(**{**H005, **base}))
+        state = init_swim_state(config, params, dtype="float32")
+        warm = int(round(0.19 / float(params.dt)))
+        state = jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, warm)[0])(state)
+
+        def compiled(step, st):
+            run = jit_rollout(lambda s: rollout(step, s, params, 1, 200)[0])
+            jax.block_until_ready(run(st))
+            return lambda: jax.block_until_ready(run(st))
+
+        fstep = fluid.make_flow_step(config.flow)
+        runs = {"flow": compiled(lambda s, p: fstep(s, p.flow_params()), state.flow)}
+        try:
+            for where, limit in (("grid", 0.0), ("points", float("inf"))):
+                coupling.POWER_AT_POINTS_MAX = limit
+                runs[where] = compiled(make_swim_step(config), state)
+        finally:
+            coupling.POWER_AT_POINTS_MAX = default_max
+        best = {k: float("inf") for k in runs}
+        for _ in range(REPEATS):                      # interleaved, so that noise hits all alike
+            for k, run in runs.items():
+                t0 = time.perf_counter()
+                run()
+                best[k] = min(best[k], time.perf_counter() - t0)
+        grid, kernel = config.flow.grid, config.kernel
+        points = len(config.coupling_points()[1])
+        fraction = points * kernel.width**2 / (grid.nx * grid.ny)
+        recs.append({"body": body, "cells_per_length": n, "kernel": kernel.name,
+                     "coupling_stride": list(config.coupling_stride), "nx": grid.nx,
+                     "ny": grid.ny, "points": points, "window_fraction": fraction,
+                     **{f"{k}_ms": 1e3 * b / 200 for k, b in best.items()},
+                     "points_over_grid": best["points"] / best["grid"],
+                     "chosen": "points" if fraction <= default_max else "grid"})
+        print(json.dumps(recs[-1]), flush=True)
+    _save("power", recs, power_measured=time.strftime("%Y-%m-%d"))
 
 
 ACC_KS = {64: (80, 40, 20, 10, 4), 96: (160,), 128: (80, 40, 20, 10), 192: (160,)}
@@ -617,10 +678,20 @@ def table():
         c = cal.get(r["variant"])
         where.append(f"| {r['variant']} | {r['ms']:.3f} | {r['ratio_to_flow']:.2f}x | "
                      + (f"{c['ms']:.3f} | {c['ratio_to_flow']:.2f}x |" if c else "- | - |"))
+    pw = ["| body | h_E | kernel | stride | grid | points | windows / nodes | flow ms "
+          "| on the grid ms | at the points ms | points / grid | the step's choice |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in data.get("power", []):
+        pw.append(f"| {r['body']} | 1/{r['cells_per_length']} | {r['kernel']} "
+                  f"| {' x '.join(map(str, r['coupling_stride']))} | {r['nx']} x {r['ny']} "
+                  f"| {r['points']} | {100 * r['window_fraction']:.1f}% | {r['flow_ms']:.3f} "
+                  f"| {r['grid_ms']:.3f} | {r['points_ms']:.3f} | {r['points_over_grid']:.3f} "
+                  f"| {r['chosen']} |")
     write_readme_section("coupled_step", (
         "## Coupled step (`benchmarks/coupled_step.py`)\n\n"
         "The h = 0.05 swimmer (fishjax.scene.H005), box 3 x 1.5, float32, one core, each "
-        "solid update at its default dt (8 / omega_max); "
+        "solid update at its default dt (8 / omega_max with the multiplier at every node, "
+        "T / 5000 at stride 2 x 2); "
         f"measured {data.get('timing_measured', '?')} on {data.get('timing_device', '?')}.\n\n" + "\n".join(rows)
         + "\n\nWork-precision in dt (t = 8; U, E over t = 4-8; errors against the smallest dt "
         "of the same scene and grid):\n\n" + "\n".join(acc)
@@ -634,12 +705,18 @@ def table():
         + "\n\nIts step at the default (dt = T / 5000, `refresh_for` steps per factorisation, "
         "one refinement) and at the previous default (8 / omega_max, one factorisation per "
         "0.005 time units, no refinement): one core, float32, box 3 x 1.5, 200-step rollouts, "
-        "best of 7 interleaved rounds; `timing-calibrated`:\n\n" + "\n".join(tcal)
+        "best of 7 interleaved rounds; `timing-calibrated`, measured "
+        f"{data.get('timing_calibrated_measured', '?')}:\n\n" + "\n".join(tcal)
         + "\n\nWhere the step's time goes (`parts`, measured "
         f"{data.get('parts_measured', '?')}; `parts-calibrated`, measured "
         f"{data.get('parts_calibrated_measured', '?')}): the step, then with pieces replaced "
         "by stand-ins of the same shapes, each its own compiled program (indicative: two runs "
         "differ by up to 20%):\n\n" + "\n".join(where)
+        + "\n\nThe power on the fluid summed at the points or on the grid (`power`, measured "
+        f"{data.get('power_measured', '?')}: one core, float32, box 3 x 1.5, 200 steps from "
+        "t = 0.19, best of 7 interleaved rounds; the step takes the points while their "
+        "windows cover at most 1/8 of the grid's nodes, "
+        "`fishjax.coupling.POWER_AT_POINTS_MAX`):\n\n" + "\n".join(pw)
         + "\n\nThe default swimmer's yaw over dt, open loop (`turning-calibrated`: alpha0 = "
         "0.15 under a fixed bias beta, t = 8 from rest; over t = 4-8 with the beat averaged "
         "out, turn rate and path curvature positive to the right, mean heading of the chord "
@@ -673,6 +750,8 @@ if __name__ == "__main__":
         turning_calibrated(tuple(int(g) for g in sys.argv[2:]) or (128, 192))
     elif sys.argv[1:2] == ["parts-calibrated"]:
         parts(calibrated=True)
+    elif sys.argv[1:2] == ["power"]:
+        power()
     elif sys.argv[1:2] == ["timing-calibrated"]:
         timing(calibrated=True)
     elif sys.argv[1:2] == ["refresh-calibrated"]:     # [GRID ...]

@@ -373,9 +373,8 @@ class SwimStep(eqx.Module):
         # 4. frame
         frame_u = config.frame(fs.frame_u, v, dv, dt, config.period)
         power = jnp.sum(areas[:n_body, None] * lam * v_body(v))
-        # sum lam^{n+1} . I[(u^n + u^{n+1})/2] dV, on the grid: spreading is interpolation's
-        # adjoint, and S[lam^{n+1}] is the sum of the two fields spread above
-        power_fluid = 0.5 * grid.cell_area * jnp.sum((force + force_change) * (fs.u + u_new))
+        power_fluid = power_on_fluid(weights, grid, areas, lam_new, (force, force_change),
+                                     fs.u, u_new)
         energy = strain_energy(mesh, x, p.material, stretch)
         acc = state.acc
         acc = Accumulators(work=acc.work + dt * power,
@@ -387,6 +386,29 @@ class SwimStep(eqx.Module):
                         acc=acc, lam_obstacles=lam_obstacles)
         return dict(zip(self.STAGES, (force, u_star, us, v, lam, x, residual, force_change,
                                       u_new, new)))
+
+
+#: The power on the fluid is summed at the points while their windows cover at most this
+#: fraction of the grid's nodes (``Nl W^2 <= POWER_AT_POINTS_MAX nx ny``), else on the grid.
+#: The step's time with the sum at the points over that on the grid (one core, float32;
+#: benchmarks/coupled_step.py power): the default swimmer 0.90-0.93 (bilinear and Peskin-4,
+#: h_E = 1/128 and 1/192, windows 1-5% of the nodes), the h = 0.05 body 0.96 with the
+#: bilinear kernel (9%, 1/64) and 1.01-1.04 with Peskin-4 (31-35%, 1/64 and 1/128).
+POWER_AT_POINTS_MAX = 1 / 8
+
+
+def power_on_fluid(weights, grid, areas, lam, spread_fields, u_old, u_new):
+    """The power the fluid receives over a step, ``P_f = sum_l lam_l^{n+1} .
+    I[(u^n + u^{n+1})/2]_l dV_l``: `lam` (Nl, 2) at the points of `weights` with areas
+    (Nl,); `spread_fields` the step's two spread fields, whose sum is ``S[lam^{n+1}]``
+    (2, nx, ny); `u_old`, `u_new` (2, nx, ny). Spreading is interpolation's adjoint, so
+    the same sum is ``hx hy sum_ij S[lam^{n+1}]_ij . (u^n + u^{n+1})_ij / 2`` on the grid;
+    the cheaper of the two is taken (:data:`POWER_AT_POINTS_MAX`), the other is absent from
+    the compiled step."""
+    if weights.flat.size <= POWER_AT_POINTS_MAX * grid.nx * grid.ny:
+        u_sum = interpolate(weights, u_old) + interpolate(weights, u_new)
+        return 0.5 * jnp.sum(areas[:, None] * lam * u_sum)
+    return 0.5 * grid.cell_area * jnp.sum(sum(spread_fields) * (u_old + u_new))
 
 
 def obstacle_loads(config: SwimmerConfig, state: SwimState):

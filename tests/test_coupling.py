@@ -7,9 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from fishjax import coupling
 from fishjax.beam import BeamGeometry, make_beam_mesh
 from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
-                              observe, swim_check)
+                              observe, power_on_fluid, swim_check)
 from fishjax.grid import Grid
 from fishjax.frame import Fixed, Follow
 from fishjax.kernels import KERNELS, interpolate, spread, stencil
@@ -82,6 +83,27 @@ def test_transfers_match_the_kernel_sum(kind):
                                atol=1e-13)
     ref = np.einsum("lij,lc,l->cij", w, lam, dv) / grid.cell_area
     np.testing.assert_allclose(spread(st, grid, jnp.asarray(lam), jnp.asarray(dv)), ref, atol=1e-13)
+
+
+@pytest.mark.parametrize("kind", ["bilinear", "peskin4"])
+def test_power_on_the_fluid_at_the_points_is_the_grid_sum(kind, monkeypatch):
+    """Both sums of :func:`fishjax.coupling.power_on_fluid` (the step compiles one of them)
+    against the numpy sum over the grid of ``S[lam] . (u^n + u^{n+1}) / 2 hx hy``."""
+    grid = Grid(16, 12, 1.6, 1.2)
+    rng = np.random.default_rng(5)
+    pts = rng.uniform([-0.1, -0.1], [1.7, 1.3], (9, 2))
+    lam_old, lam = rng.standard_normal((2, len(pts), 2))
+    dv = rng.uniform(0.5, 1.5, len(pts)) * 1e-2
+    u_old, u_new = rng.standard_normal((2, 2) + grid.shape)
+    st = stencil(KERNELS[kind](), grid, jnp.asarray(pts), jnp.zeros(2))
+    fields = (spread(st, grid, jnp.asarray(lam_old), jnp.asarray(dv)),
+              spread(st, grid, jnp.asarray(lam - lam_old), jnp.asarray(dv)))
+    ref = 0.5 * grid.cell_area * np.sum(np.asarray(sum(fields)) * (u_old + u_new))
+    for limit, where in ((float("inf"), "points"), (0.0, "grid")):
+        monkeypatch.setattr(coupling, "POWER_AT_POINTS_MAX", limit)
+        p = power_on_fluid(st, grid, jnp.asarray(dv), jnp.asarray(lam), fields,
+                           jnp.asarray(u_old), jnp.asarray(u_new))
+        assert abs(float(p) - ref) < 1e-12 * abs(ref), (where, float(p), ref)
 
 
 def test_swimmer_momentum_is_conserved():
