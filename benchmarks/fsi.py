@@ -152,9 +152,9 @@ FSI2_DT_SCALES = (0.5,)
 #: ``fsi2-fringe``: FSI2 with the inflow fringe at FRINGE_CONVERGED (1/s), the rate from
 #: which the rigid channel's loads move by under 0.3% (the ``fringe`` table): (kernel, cells
 #: per D, placement in cells, multiple of the default dt) of each group of runs.
-FSI2_FRINGE_RUNS = (("peskin4", (15, 20, 30, 40), 0.0, 1.0), ("bilinear", (30,), 0.0, 1.0),
+FSI2_FRINGE_RUNS = (("peskin4", (15, 20, 30, 40, 50), 0.0, 1.0), ("bilinear", (30,), 0.0, 1.0),
                     ("peskin4", (30,), 0.25, 1.0), ("peskin4", (30,), 0.5, 1.0),
-                    ("peskin4", (30, 40), 0.0, 0.5))
+                    ("peskin4", (30, 40, 50), 0.0, 0.5))
 FRINGE_CONVERGED = 5000.0
 #: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
 #: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.
