@@ -100,6 +100,40 @@ def _save(part: str, records, **extra):
 REPEATS = 7
 
 
+def _compiled(step, state, params, n: int):
+    """A jitted rollout of `n` steps of `step` from `state`, compiled and run once; returns
+    a callable that runs it again and waits for the result."""
+    import jax
+    from fishjax.runner import jit_rollout, rollout
+
+    run = jit_rollout(lambda s: rollout(step, s, params, 1, n)[0])
+    jax.block_until_ready(run(state))
+    return lambda: jax.block_until_ready(run(state))
+
+
+def _interleaved_best(runs: dict) -> dict:
+    """The best wall time (s) of each callable of `runs` over :data:`REPEATS` rounds, each
+    run once per round, so that noise hits all alike."""
+    best = dict.fromkeys(runs, float("inf"))
+    for _ in range(REPEATS):
+        for k, run in runs.items():
+            t0 = time.perf_counter()
+            run()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
+
+
+def _warm_state(config, params):
+    """The scene's float32 state at t = 0.19 from rest (the timed runs' start)."""
+    import jax
+    from fishjax.coupling import init_swim_state, make_swim_step
+    from fishjax.runner import rollout
+
+    state = init_swim_state(config, params, dtype="float32")
+    warm = int(round(0.19 / float(params.dt)))
+    return jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, warm)[0])(state)
+
+
 #: ``timing-calibrated``: the default swimmer at its default step (dt = T / 5000, one
 #: factorisation per ``refresh_for`` steps, one refinement of each solve) and at the
 #: previous default (dt = 8 / omega_max, one factorisation per 0.005 time units, no
@@ -134,13 +168,7 @@ def timing(calibrated=False):
     import jax
     from fishjax import fluid
     from fishjax.coupling import init_swim_state, make_swim_step
-    from fishjax.runner import jit_rollout, rollout
     from fishjax.scene import H005, SwimSetup, build
-
-    def compiled(step, state, params, n=200):
-        run = jit_rollout(lambda s: rollout(step, s, params, 1, n)[0])
-        jax.block_until_ready(run(state))
-        return lambda: jax.block_until_ready(run(state))
 
     variants = ([{"solid_update": impl, "tangent_refresh": refresh, "coupling_stride": stride}
                  for impl, refresh, stride in (("implicit-cg", None, (1, 1)), ("implicit", 1, (1, 1)),
@@ -161,16 +189,11 @@ def timing(calibrated=False):
                 impl = variant.get("solid_update", SwimSetup.solid_update)
             state = init_swim_state(config, params, dtype="float32")
             rows.append((impl, config.solid_update.refresh, config, params,
-                         compiled(make_swim_step(config), state, params)))
+                         _compiled(make_swim_step(config), state, params, 200)))
         fstep = fluid.make_flow_step(config.flow)
-        runs = [r[-1] for r in rows] + [compiled(lambda s, p: fstep(s, p.flow_params()),
-                                                 state.flow, params)]
-        best = [float("inf")] * len(runs)
-        for _ in range(REPEATS):                      # interleaved, so that noise hits all alike
-            for i, run in enumerate(runs):
-                t0 = time.perf_counter()
-                run()
-                best[i] = min(best[i], time.perf_counter() - t0)
+        runs = [r[-1] for r in rows] + [_compiled(lambda s, p: fstep(s, p.flow_params()),
+                                                  state.flow, params, 200)]
+        best = list(_interleaved_best(dict(enumerate(runs))).values())
         fluid_ms = 1e3 * best[-1] / 200
         for (impl, refresh, config, params, _), b in zip(rows, best):
             grid = config.flow.grid
@@ -203,25 +226,17 @@ def parts(calibrated=False):
     coupled step around the flow step), against the flow step alone. Each variant is its
     own compiled program."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    import jax
     import jax.numpy as jnp
     from fishjax import coupling, fluid
-    from fishjax.coupling import init_swim_state, make_swim_step
-    from fishjax.runner import jit_rollout, rollout
+    from fishjax.coupling import make_swim_step
     from fishjax.scene import H005, SwimSetup, build
     from fishjax.solid_update import Implicit
 
     setup = (SwimSetup(box=(3.0, 1.5), cells_per_length=128) if calibrated
              else SwimSetup(**{**H005, "box": (3.0, 1.5)}))
     config, params = build(setup)
-    state = init_swim_state(config, params, dtype="float32")
-    warm = int(round(0.19 / float(params.dt)))
-    state = jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, warm)[0])(state)
-
-    def compiled(step, st, n=220):
-        run = jit_rollout(lambda s: rollout(step, s, params, 1, n)[0])
-        jax.block_until_ready(run(st))
-        return lambda: jax.block_until_ready(run(st))
+    state = _warm_state(config, params)
+    compiled = lambda step, st: _compiled(step, st, params, 220)
 
     class Moving(Implicit):                  # the body moves with the fluid, nothing solved
         def factorise(self, *a, **k):
@@ -250,12 +265,7 @@ def parts(calibrated=False):
     finally:
         for k, f in saved.items():
             setattr(coupling, k, f)
-    best = {k: float("inf") for k in runs}
-    for _ in range(REPEATS):
-        for k, run in runs.items():
-            t0 = time.perf_counter()
-            run()
-            best[k] = min(best[k], time.perf_counter() - t0)
+    best = _interleaved_best(runs)
     recs = [{"variant": k, "ms": 1e3 * b / 220, "ratio_to_flow": b / best["flow step"]}
             for k, b in best.items()]
     for r in recs:
@@ -277,10 +287,8 @@ def power():
     core, float32, box 3 x 1.5, 200 steps from the state at t = 0.19, best of 7 interleaved
     rounds (part ``power``)."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    import jax
     from fishjax import coupling, fluid
-    from fishjax.coupling import init_swim_state, make_swim_step
-    from fishjax.runner import jit_rollout, rollout
+    from fishjax.coupling import make_swim_step
     from fishjax.scene import H005, SwimSetup, build
 
     recs, default_max = [], coupling.POWER_AT_POINTS_MAX
@@ -288,15 +296,8 @@ def power():
         base = {"box": (3.0, 1.5), "cells_per_length": n, **extra}
         config, params = build(SwimSetup(**base) if body == "default"
                                else SwimSetup(**{**H005, **base}))
-        state = init_swim_state(config, params, dtype="float32")
-        warm = int(round(0.19 / float(params.dt)))
-        state = jax.jit(lambda s: rollout(make_swim_step(config), s, params, 1, warm)[0])(state)
-
-        def compiled(step, st):
-            run = jit_rollout(lambda s: rollout(step, s, params, 1, 200)[0])
-            jax.block_until_ready(run(st))
-            return lambda: jax.block_until_ready(run(st))
-
+        state = _warm_state(config, params)
+        compiled = lambda step, st: _compiled(step, st, params, 200)
         fstep = fluid.make_flow_step(config.flow)
         runs = {"flow": compiled(lambda s, p: fstep(s, p.flow_params()), state.flow)}
         try:
@@ -305,12 +306,7 @@ def power():
                 runs[where] = compiled(make_swim_step(config), state)
         finally:
             coupling.POWER_AT_POINTS_MAX = default_max
-        best = {k: float("inf") for k in runs}
-        for _ in range(REPEATS):                      # interleaved, so that noise hits all alike
-            for k, run in runs.items():
-                t0 = time.perf_counter()
-                run()
-                best[k] = min(best[k], time.perf_counter() - t0)
+        best = _interleaved_best(runs)
         grid, kernel = config.flow.grid, config.kernel
         points = len(config.coupling_points()[1])
         fraction = points * kernel.width**2 / (grid.nx * grid.ny)
