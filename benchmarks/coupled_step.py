@@ -10,6 +10,7 @@
     python benchmarks/coupled_step.py parts       # where the step's time goes (1/64, one core)
     python benchmarks/coupled_step.py parts-calibrated  # the same for the default swimmer (1/128)
     python benchmarks/coupled_step.py power       # the power on the fluid: points or grid
+    python benchmarks/coupled_step.py jump        # the jump-corrected constraint's cost
     python benchmarks/coupled_step.py subset [GRID ...]  # the accuracy sweep at coupling_stride (2, 2)
     python benchmarks/coupled_step.py calibrated [GRID ...] [--alpha A ...]  # the default swimmer
     python benchmarks/coupled_step.py turning-calibrated [GRID ...]  # its yaw over dt, open loop
@@ -318,6 +319,41 @@ def power():
                      "chosen": "points" if fraction <= default_max else "grid"})
         print(json.dumps(recs[-1]), flush=True)
     _save("power", recs, power_measured=time.strftime("%Y-%m-%d"))
+
+
+def jump():
+    """The default swimmer's step with the kernel's constraint and with the jump-corrected
+    one (``jump_correction``, :mod:`fishjax.interface`) beside the flow step, at h_E =
+    1/128 and 1/192: one core, float32, box 3 x 1.5, 200 steps from the state at t = 0.19,
+    best of 7 interleaved rounds (part ``jump``, table ``coupled-jump``)."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+    from fishjax import fluid
+    from fishjax.coupling import make_swim_step
+    from fishjax.scene import SwimSetup, build
+
+    recs = []
+    for n in (128, 192):
+        setups = {k: SwimSetup(box=(3.0, 1.5), cells_per_length=n, jump_correction=k == "jump")
+                  for k in ("kernel", "jump")}
+        built = {k: build(v) for k, v in setups.items()}
+        config, params = built["kernel"]
+        state = _warm_state(config, params)
+        fstep = fluid.make_flow_step(config.flow)
+        runs = {"flow": _compiled(lambda s, p: fstep(s, p.flow_params()), state.flow, params, 200),
+                **{k: _compiled(make_swim_step(c), state, p, 200) for k, (c, p) in built.items()}}
+        best = _interleaved_best(runs)
+        recs.append({"cells_per_length": n, "dt": float(params.dt),
+                     **{f"{k}_ms": 1e3 * b / 200 for k, b in best.items()},
+                     "jump_over_kernel": best["jump"] / best["kernel"]})
+        print(json.dumps(recs[-1]), flush=True)
+    _save("jump", recs, jump_measured=time.strftime("%Y-%m-%d"))
+    rows = ["| h_E | flow ms | kernel's constraint ms | jump-corrected ms | jump / kernel |",
+            "|---|---|---|---|---|"]
+    rows += [f"| 1/{r['cells_per_length']} | {r['flow_ms']:.3f} | {r['kernel_ms']:.3f} "
+             f"| {r['jump_ms']:.3f} | {r['jump_over_kernel']:.3f} |" for r in recs]
+    write_readme_section("coupled-jump", "\n".join(rows))
 
 
 ACC_KS = {64: (80, 40, 20, 10, 4), 96: (160,), 128: (80, 40, 20, 10), 192: (160,)}
@@ -748,6 +784,8 @@ if __name__ == "__main__":
         parts(calibrated=True)
     elif sys.argv[1:2] == ["power"]:
         power()
+    elif sys.argv[1:2] == ["jump"]:
+        jump()
     elif sys.argv[1:2] == ["timing-calibrated"]:
         timing(calibrated=True)
     elif sys.argv[1:2] == ["refresh-calibrated"]:     # [GRID ...]

@@ -20,11 +20,14 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "results", "default_swim.json")
 
-#: The calibrated body's grid-converged U, E and C_ot (docs/free_swimming.md, "Calibrating
-#: the thickness": bilinear at stride 2 x 2, Richardson over h_E = 1/128-1/256, box 3 x 1.5).
-LIMITS = {"U": 0.1773, "E": 0.0223, "C_ot": 0.335,
-          "source": "free_swimming.py thickness --calibration, bilinear at stride 2 x 2, "
-                    "Richardson over 1/128-1/256, box 3 x 1.5"}
+#: The calibrated body's grid-converged U, E and C_ot in the default box (docs/free_swimming.md,
+#: "The grid study at 1/384"): Richardson over 1/192-1/384 of the default swimmer itself
+#: (benchmarks/jump_swim.py; the jump-corrected constraint's limits agree within 0.3% in U
+#: and 0.8% in E). Until 2026-12-24 they were those of a study to 1/256 in box 3 x 1.5
+#: (U 0.1773, E 0.0223, C_ot 0.335), which 1/384 contradicts.
+LIMITS = {"U": 0.1891, "E": 0.02204, "C_ot": 0.3178,
+          "source": "jump_swim.py, the kernel's constraint (the default), Richardson over "
+                    "1/192, 1/256, 1/384 with the fitted order, box 4 x 2, t = 10"}
 
 
 def main():

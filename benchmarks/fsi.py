@@ -10,6 +10,7 @@
     python benchmarks/fsi.py fsi3        # Turek & Hron's FSI3 test (resumable)
     python benchmarks/fsi.py fsi2        # Turek & Hron's FSI2 test (resumable)
     python benchmarks/fsi.py slab-subset # the slab, the multiplier on every other row (resumable)
+    python benchmarks/fsi.py slab-jump   # the slab, the jump-corrected constraint against none
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py fsi3-fringe # FSI3, Peskin-4, with the inflow fringe at 5000/s
@@ -266,6 +267,81 @@ def slab(stride=(1, 1)):
     _save("device", f"a {os.cpu_count()}-core CPU, one core")
 
 
+#: The jump-corrected constraint's slab sweep: grids, and the smaller time step run beside
+#: each case's default at 64 cells (the soft layers' default dt carries a splitting error).
+JUMP_CELLS = (32, 40, 56, 64)
+JUMP_SMALL_DT = 1e-3
+
+
+def slab_jump():
+    """The slab with the bilinear kernel, the implicit update and the multiplier on every
+    other row (the setting the correction needs), with and without the jump-corrected
+    constraint (:mod:`fishjax.interface`), at :data:`JUMP_CELLS` and the default dt, and at
+    64 cells also at :data:`JUMP_SMALL_DT`. One record per run: the errors of the fluid
+    outside the layer, of the fictitious fluid inside it (``error`` is the larger) and of
+    the layer's nodes; part ``slab_jump`` of the JSON (resumable)."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from fishjax.validation.fsi_cases import SLAB_PARAMETERS, slab_shear
+
+    records = _load().get("slab_jump", [])
+    done = {(r["case"], r["cells"], r["jump_correction"], r["small_dt"]) for r in records}
+    runs = [(name, cells, jump, small) for name in SLAB_PARAMETERS for small in (False, True)
+            for cells in (JUMP_CELLS if not small else (64,)) for jump in (False, True)]
+    for name, cells, jump, small in runs:
+        if (name, cells, jump, small) in done:
+            continue
+        r = slab_shear(parameters=name, cells=cells, kernel="bilinear", solid_update="implicit",
+                       coupling_stride=(2, 1), jump_correction=jump,
+                       dt=JUMP_SMALL_DT if small else None)
+        m = r["metrics"]
+        records.append({"case": name, "cells": cells, "h_E": 1 / cells, "jump_correction": jump,
+                        "small_dt": small, "dt": r["parameters"]["dt"], "status": m["status"],
+                        **{k: m[k] for k in ("error", "fluid_error", "body_error", "wall_s")}})
+        _save("slab_jump", records)
+        print(json.dumps(records[-1]), flush=True)
+    _jump_table()
+
+
+def _jump_table():
+    """benchmarks/README.md's table of :func:`slab_jump`."""
+    import numpy as np
+
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+
+    recs = _load().get("slab_jump", [])
+    if not recs:
+        return
+    labels = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
+    rows = ["| case (rho_r, G, Re) | constraint | fluid outside at 1/32 / 1/40 / 1/56 / 1/64 "
+            "| order | every grid node (the fictitious fluid inside too) | the layer's nodes "
+            "| at 1/64, dt = 1e-3: outside / every node / layer | wall s at 1/64 |",
+            "|---|---|---|---|---|---|---|---|"]
+    pct = lambda v: f"{100 * v:.2f}%"
+    for name in labels:
+        for jump in (False, True):
+            sel = {r["cells"]: r for r in recs if r["case"] == name
+                   and r["jump_correction"] == jump and not r["small_dt"]}
+            small = [r for r in recs if r["case"] == name and r["jump_correction"] == jump
+                     and r["small_dt"]]
+            if not sel:
+                continue
+            ok = [c for c in JUMP_CELLS if c in sel and sel[c]["status"] == "ok"]
+            order = (-np.polyfit(np.log(ok), np.log([sel[c]["fluid_error"] for c in ok]), 1)[0]
+                     if len(ok) >= 2 else float("nan"))
+            each = lambda key: " / ".join(pct(sel[c][key]) if c in sel else "-" for c in JUMP_CELLS)
+            tail = (" / ".join(pct(small[0][k]) for k in ("fluid_error", "error", "body_error"))
+                    if small else "-")
+            wall = f"{sel[64]['wall_s']:.0f}" if 64 in sel else "-"
+            rows.append(f"| {name} {labels[name]} | {'jump-corrected' if jump else 'kernel'} "
+                        f"| {each('fluid_error')} | {order:.2f} | {each('error')} "
+                        f"| {each('body_error')} | {tail} | {wall} |")
+    write_readme_section("fsi-slab-jump", "\n".join(rows))
+
+
 def _channel(case: str, cells_list, kernels, run, reference, stride=(1, 1),
              fringe=FRINGE_BEFORE, re_d=None, retraction=0.0, placement=0.0, dt_scale=1.0):
     """Run `run(cells, kernel, fringe_strength=fringe) -> result` (at multiplier `stride`,
@@ -502,6 +578,7 @@ def table():
                     f"| {cell(1 / 32)} | {cell(1 / 64)} | {cell(1 / 128)} | {order:.2f} "
                     f"| {sel[1 / 64]['wall_s']:.1f} |" if 1 / 64 in sel else "")
     write_readme_section("fsi-slab", "\n".join(r for r in rows if r))
+    _jump_table()
     mark_defaults()
     write_readme_section("fsi-channel", _channel_table())
     write_readme_section("fsi-placement", _placement_table())
@@ -641,7 +718,8 @@ def _channel_table():
 
 if __name__ == "__main__":
     placements = lambda: [float(p) for p in sys.argv[2:]]
-    {"slab": slab, "slab-subset": lambda: slab((2, 1)), "profile": profile,
+    {"slab": slab, "slab-subset": lambda: slab((2, 1)), "slab-jump": slab_jump,
+     "profile": profile,
      "cfd2": cfd2, "cfd2-fringe": lambda: cfd2(FRINGE_CONVERGED, ("bilinear",)),
      "cfd2-retracted": cfd2_retracted, "cfd3": cfd3,
      "cfd3-threshold": cfd3_threshold, "fringe": fringe,

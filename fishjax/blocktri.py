@@ -81,9 +81,10 @@ def station_pattern(mesh: FEMesh) -> BlockPattern:
     return BlockPattern(n=n, b=b, per=per, order=order, slot=slot.astype(np.int32))
 
 
-def assemble(pattern: BlockPattern, Ke, diag=None):
+def assemble(pattern: BlockPattern, Ke, diag=None, nodes=None):
     """Blocks ``(D (n, b, b), U (n-1, b, b))`` of ``sum_e K_e (+ diag(diag))`` from element
-    matrices `Ke` (Ne, 2 nen, 2 nen); `diag`: (n b,) dof-wise diagonal to add, or None.
+    matrices `Ke` (Ne, 2 nen, 2 nen); `diag`: (n b,) dof-wise diagonal to add, or None;
+    `nodes`: (n b / 2, 2, 2) node-wise 2 x 2 blocks to add, or None.
 
     One scatter-add of ``per (2 nen)^2`` rows, each the entries of one slot at every
     station."""
@@ -95,6 +96,10 @@ def assemble(pattern: BlockPattern, Ke, diag=None):
     D = jnp.concatenate([z[0], zero]) + jnp.concatenate([zero, z[1]])
     if diag is not None:
         D = D + diag.reshape(n, b)[:, :, None] * jnp.eye(b, dtype=Ke.dtype)
+    if nodes is not None:
+        per = b // 2
+        eye = jnp.eye(per, dtype=Ke.dtype)
+        D = D + jnp.einsum("npij,pq->npiqj", nodes.reshape(n, per, 2, 2), eye).reshape(n, b, b)
     return D, z[2]
 
 

@@ -48,7 +48,13 @@ def _validate(args, extra) -> int:
     c = CASES[args.case]
     p = argparse.ArgumentParser(prog=f"fishjax validate {args.case}")
     for opt, (typ, help_) in c.options.items():
-        p.add_argument(f"--{opt.replace('_', '-')}", type=typ, help=help_, dest=opt)
+        flag = f"--{opt.replace('_', '-')}"
+        if typ is bool:
+            p.add_argument(flag, action="store_true", default=None, help=help_, dest=opt)
+        elif typ is tuple:
+            p.add_argument(flag, type=int, nargs=2, help=help_, dest=opt)
+        else:
+            p.add_argument(flag, type=typ, help=help_, dest=opt)
     kw = {k: v for k, v in vars(p.parse_args(extra)).items() if v is not None}
     try:
         with _cores(args.all_cores):
@@ -136,6 +142,9 @@ def _swim(args, extra) -> int:
             p.add_argument("--box", type=float, nargs=2, metavar=("LX", "LY"), help=field_help(name))
         elif name == "coupling_stride":
             p.add_argument("--coupling-stride", type=int, nargs=2, metavar=("ALONG", "WITHIN"),
+                           dest=name, help=field_help(name))
+        elif f.type == "bool":
+            p.add_argument(f"--{name.replace('_', '-')}", action="store_true", default=None,
                            dest=name, help=field_help(name))
         else:
             typ = {"int": int, "float": float, "str": str}.get(

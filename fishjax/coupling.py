@@ -37,7 +37,8 @@ from .actuation import LAWS, Constant, Sinusoidal, check_amplitudes
 from .mesh import FEMesh, coupling_subset
 from .diagnostics import kinetic_energy, max_cfl
 from .grid import _require
-from .kernels import Kernel, Peskin4, check_kernel, interpolate, spread, stencil
+from .interface import check_rows, compliance
+from .kernels import Bilinear, Kernel, Peskin4, check_kernel, interpolate, spread, stencil
 from .material import Material, jacobians, strain_energy
 from .params import cast_floats, check_positive, check_range
 from .rigid import PointCloud, cloud_loads
@@ -83,6 +84,11 @@ class SwimmerConfig(eqx.Module):
       about 1.6 h_E apart) removes the body modes finer than the kernel that the fluid
       cannot move but the multiplier holds (docs/method.md 3.4). Implicit update only, at
       ``rho_r >= 1``.
+    - `jump_correction`: hold each coupling point to the fluid's velocity corrected for the
+      kink that its row's force puts into the flow (:mod:`fishjax.interface`), instead of
+      the kernel's interpolation of it. ``False`` (default: absent from the compiled
+      step). Needs ``Bilinear()``, ``Implicit()`` and a `coupling_stride` whose rows are
+      at least a cell apart.
     """
 
     flow: fluid.FlowConfig
@@ -96,6 +102,7 @@ class SwimmerConfig(eqx.Module):
     obstacles: PointCloud | None = eqx.field(static=True, default=None)
     clamped: tuple[int, ...] | None = eqx.field(static=True, default=None)
     coupling_stride: tuple[int, int] = eqx.field(static=True, default=(1, 1))
+    jump_correction: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         st = self.coupling_stride
@@ -107,6 +114,12 @@ class SwimmerConfig(eqx.Module):
                  "ones need its solve)", st)
         if st != (1, 1):
             self.coupling_points()           # a stride that cannot cut the mesh fails here
+        if self.jump_correction:
+            _require(isinstance(self.kernel, Bilinear), "kernel", "Bilinear() with "
+                     "jump_correction (the correction is the bilinear stencil's)", self.kernel)
+            _require(st != (1, 1), "coupling_stride", "a subset other than (1, 1) with "
+                     "jump_correction (rows 0.8 cells apart overlap their stencils)", st)
+            check_rows(self.mesh, st, self.flow.grid)
         _require(self.obstacles is None or isinstance(self.obstacles, PointCloud), "obstacles",
                  "a fishjax.rigid.PointCloud or None", self.obstacles)
         if self.clamped is not None:
@@ -313,19 +326,25 @@ class SwimStep(eqx.Module):
         if update.refresh is None:
             return None
         p, dv, stretch, inertia = self._frozen(state, p)
-        held = self._solid_extras(state.x.dtype)
+        held = self._solid_extras(state, p)
         return update.factorise(config.mesh, p.material, stretch, state.x, p.dt, dv, inertia,
                                 **held)
 
-    def _solid_extras(self, dtype) -> dict:
-        """The solid update's optional inputs: the held nodes' mask and the coupling
-        subset (each only when the scene has it)."""
-        config, extras = self.config, {}
+    def _solid_extras(self, state: SwimState, p: SwimParams, factorising: bool = True) -> dict:
+        """The solid update's optional inputs: the held nodes' mask, the coupling subset
+        and, when it `factorises`, the points' compliance of the jump-corrected constraint
+        (each only when the scene has it)."""
+        config, extras, dtype = self.config, {}, state.x.dtype
         if config.clamped is not None:
             extras["free"] = config.free_mask(dtype)
         index, area = config.coupling_points()
         if index is not None:
             extras["coupled"] = (index, jnp.asarray(area, dtype))
+        if config.jump_correction and factorising:
+            free = extras.get("free")
+            extras["compliance"] = compliance(
+                config.mesh, config.coupling_stride, config.flow.grid, state.x[index],
+                state.flow.x0, p.re, extras["coupled"][1], None if free is None else free[index])
         return extras
 
     def __call__(self, state: SwimState, p: SwimParams, prepared=None) -> SwimState:
@@ -360,7 +379,8 @@ class SwimStep(eqx.Module):
         us = interpolate(weights, u_star)
         # 2. solid sub-problem at the nodes (the obstacles: held at rest by direct forcing)
         reuse = {} if update.refresh is None else {"factorised": prepared}
-        reuse.update(self._solid_extras(state.x.dtype))
+        reuse.update(self._solid_extras(state, p, factorising=update.refresh is None
+                                        or prepared is None))
         v, lam, x, residual = update(mesh, p.material, stretch, state.x, state.v, state.lam,
                                      us[:n_body], dt, dv, inertia, **reuse)
         lam_new, lam_obstacles = lam, None

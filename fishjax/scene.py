@@ -30,7 +30,8 @@ from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
 @dataclasses.dataclass
 class SwimSetup:
     """Every parameter of a swimming run (defaults: the seed's Fig. 3 swimmer with the
-    calibrated thickness, at the setting within 5% of its grid-converged U and E, [S]/[R]).
+    calibrated thickness, at h_E = 1/192, where U is 9% and E 3% from their grid-converged
+    values, [S]/[R]).
 
     Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
     (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2 with the envelope shift of
@@ -39,17 +40,19 @@ class SwimSetup:
     mirror start), `delta` (0.4 [S]), `thickness` h (0.025 [R]: the seed does not state
     it; calibrated against its midline envelope and speeds, docs/free_swimming.md).
     Numerics: `cells_per_length` (1/h_E, 192 [R]: with the bilinear kernel and the
-    multiplier at stride 2 x 2, U -1 to -4%, E +2 to +3% from the grid-converged values,
-    docs/free_swimming.md; the cheapest setting that passes the quasi-static bending check
-    is 128, U -9%, E +8%), `box` (lx, ly) in body lengths, `kernel` (``"bilinear"`` [R]:
-    the fluid sees the body within 0.3 cells of its faces, Peskin-4 0.6 cells beyond them,
-    docs/validation.md), `solid_update`
+    multiplier at stride 2 x 2, U -9%, E +3% from the limits of a grid study to 1/384, U
+    -3% with `jump_correction`, docs/free_swimming.md; the cheapest setting that passes
+    the quasi-static bending check is 128, U -16%, E +8%), `box` (lx, ly) in body
+    lengths, `kernel` (``"bilinear"`` [R]: the fluid sees the body within 0.3 cells of its
+    faces, Peskin-4 0.6 cells beyond them, docs/validation.md), `solid_update`
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
     `cg_iterations` (``None``: :func:`cg_iterations_for` the time step), `tangent_refresh`
     (steps one factorisation of the implicit system serves, ``None``: :func:`refresh_for`
     the time step and omega_max; :class:`~fishjax.solid_update.Implicit`), `coupling_stride` (the
     multiplier on every (stations, nodes)-th node, ``(2, 2)`` [R]; ``(1, 1)``: every node;
-    :class:`~fishjax.coupling.SwimmerConfig`), `dt` (``None``:
+    :class:`~fishjax.coupling.SwimmerConfig`), `jump_correction` (``False``: the
+    kernel's interpolation; ``True``: the jump-corrected constraint of
+    :mod:`fishjax.interface`, bilinear kernel and a stride only), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
     Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
     nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
@@ -74,6 +77,7 @@ class SwimSetup:
     cg_iterations: int | None = None
     tangent_refresh: int | None = None
     coupling_stride: tuple = (2, 2)
+    jump_correction: bool = False
     dt: float | None = None
     dtype: str = "float32"
     fringe_width: float = 0.1
@@ -110,6 +114,8 @@ class SwimSetup:
         _require(tuple(st) == (1, 1) or self.solid_update == "implicit", "coupling_stride",
                  f"1 1 unless solid_update is implicit (the default 2 2 is the implicit "
                  f"update's; solid_update = {self.solid_update!r} needs coupling_stride 1 1)", st)
+        _require(isinstance(self.jump_correction, bool), "jump_correction", "true or false",
+                 self.jump_correction)
 
     def alphas(self) -> tuple[float, float]:
         """(alpha_L, alpha_R) from alpha0 and beta by the seed's split with its envelope
@@ -160,6 +166,8 @@ FIELD_HELP = {
     "tangent_refresh": "steps one factorisation of the implicit solid system serves, by "
                        "default from dt and the body's stiffest mode",
     "coupling_stride": "the multiplier on every ALONG-th station and WITHIN-th node of a station (1 1: every node)",
+    "jump_correction": "hold the body to the flow's velocity corrected for the kink of its "
+                       "rows' force (bilinear kernel, a coupling stride)",
     "dt": "time step, by default from the solid's highest frequency within the flow's limits",
     "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",
     "fringe_strength": "fringe relaxation rate (1/time)", "t_end": "run length",
@@ -219,7 +227,8 @@ def build(setup: SwimSetup):
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
                            mesh=mesh, actuation=Sinusoidal(setup.period, setup.first_face),
                            kernel=kernel_from_name(setup.kernel), solid_update=update,
-                           coupling_stride=tuple(setup.coupling_stride))
+                           coupling_stride=tuple(setup.coupling_stride),
+                           jump_correction=setup.jump_correction)
     omega = max_frequency(mesh, Material(G=jnp.asarray(setup.G), K0=jnp.asarray(setup.K0)))
     dt = setup.dt
     if dt is None:

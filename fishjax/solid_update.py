@@ -55,6 +55,7 @@ import jax.numpy as jnp
 from . import blocktri
 from .mesh import FEMesh
 from .grid import _require
+from .interface import jump_mass
 from .material import Material, element_tangents, internal_forces
 
 
@@ -124,11 +125,14 @@ class ImplicitCG(eqx.Module):
 class Factorised(eqx.Module):
     """The implicit system's matrix ``A = M (or rho_r M) + dt^2 K`` as blocks `D`, `U`
     (:func:`fishjax.blocktri.assemble`) and its block cyclic reduction `levels`
-    (:func:`fishjax.blocktri.factor`), made by :meth:`Implicit.factorise`."""
+    (:func:`fishjax.blocktri.factor`), made by :meth:`Implicit.factorise`; `jump` (Nc, 2, 2)
+    the jump-corrected constraint's factor on the coupling points' mass and multiplier
+    (:func:`fishjax.interface.jump_mass`, taken with the tangent), or ``None``."""
 
     D: jax.Array
     U: jax.Array
     levels: list
+    jump: jax.Array | None = None
 
 
 class Implicit(eqx.Module):
@@ -169,27 +173,38 @@ class Implicit(eqx.Module):
                  "an integer >= 0 (iterative refinements of each solve)", self.refinements)
 
     def factorise(self, mesh, material, stretch, x, dt, dv, inertia=None,
-                  free=None, coupled=None) -> Factorised:
+                  free=None, coupled=None, compliance=None) -> Factorised:
         """The system's matrix at the nodes `x`, assembled and factorised; with `free` (Nn, 1,
         0 at held nodes) the held nodes' rows and columns of ``K`` are dropped, so their
         equations read ``M V = 0``. With `coupled` (the coupling points' node indices and
-        areas) the fluid's mass ``M`` is theirs alone (:func:`_coupled_mass`)."""
+        areas) the fluid's mass ``M`` is theirs alone (:func:`_coupled_mass`), and with
+        `compliance` (:func:`fishjax.interface.compliance`) each coupling point's is
+        ``dV (1 - a tau tau^T)`` (the jump-corrected constraint)."""
         pattern = _pattern(mesh)
+        blocks = jump = None
         if coupled is None:
             diag = jnp.repeat(dv, 2) if inertia is None else inertia.rho_r * jnp.repeat(dv, 2)
         else:
             diag = jnp.repeat(_coupled_mass(coupled, dv, inertia, free), 2)
+            if compliance is not None:
+                index, area = coupled
+                jump = jump_mass(*compliance, dt)
+                eye = jnp.eye(2, dtype=x.dtype)
+                blocks = jnp.zeros((mesh.n_nodes, 2, 2), x.dtype).at[index].set(
+                    area[:, None, None] * (jump - eye))
         Ke = element_tangents(mesh, x, material, stretch)
         if free is not None:
             m = jnp.repeat(free[:, 0], 2)[blocktri.element_dofs(mesh)]                  # (Ne, 2 nen)
             Ke = Ke * m[:, :, None] * m[:, None, :]
-        D, U = blocktri.assemble(pattern, dt**2 * Ke, diag)
-        return Factorised(D=D, U=U, levels=blocktri.factor(D, U))
+        D, U = blocktri.assemble(pattern, dt**2 * Ke, diag, blocks)
+        return Factorised(D=D, U=U, levels=blocktri.factor(D, U), jump=jump)
 
     def __call__(self, mesh, material, stretch, x, v, lam, us, dt, dv, inertia=None,
-                 factorised: Factorised | None = None, free=None, coupled=None):
+                 factorised: Factorised | None = None, free=None, coupled=None,
+                 compliance=None):
         if factorised is None:
-            factorised = self.factorise(mesh, material, stretch, x, dt, dv, inertia, free, coupled)
+            factorised = self.factorise(mesh, material, stretch, x, dt, dv, inertia, free, coupled,
+                                        compliance)
         if coupled is not None:
             return self._coupled(mesh, material, stretch, x, v, lam, us, dt, dv, inertia,
                                  factorised, free, coupled)
@@ -220,10 +235,14 @@ class Implicit(eqx.Module):
         + (rho_r - 1) M (V^n + dt Fr g)`` with ``M_c`` the coupling points' areas (zero at
         the other nodes, whose rows then say that the linearised elastic force there
         vanishes at ``X^{n+1}``), ``lam^{n+1} = lam^n + (V^{n+1} - u*_l) / dt`` at the
-        coupling points."""
+        coupling points. With the jump-corrected constraint (``factorised.jump``, ``J``)
+        the points move with the fluid's ``u*_l + C lam_t^{n+1} tau``: ``M_c`` becomes
+        ``M_c J`` and ``lam^{n+1} = J (lam^n + (V^{n+1} - u*_l) / dt)``."""
         index, area = coupled
         pattern = _pattern(mesh)
-        r = (jnp.zeros_like(x).at[index].set(area[:, None] * (us - dt * lam))
+        jump = factorised.jump
+        times = (lambda a: a) if jump is None else (lambda a: jnp.einsum("lij,lj->li", jump, a))
+        r = (jnp.zeros_like(x).at[index].set(area[:, None] * times(us - dt * lam))
              + dt * internal_forces(mesh, x, material, stretch))
         if inertia is not None:
             rho = inertia.rho_r
@@ -233,7 +252,7 @@ class Implicit(eqx.Module):
         vb, _, res = _solve(factorised, r.reshape(pattern.n, pattern.b), self.refinements,
                             self.tolerance / 10)
         v_new = vb.reshape(x.shape)
-        lam_new = lam + (v_new[index] - us) / dt
+        lam_new = times(lam + (v_new[index] - us) / dt)
         if free is not None:
             v_new = free * v_new
             lam_new = jnp.where(free[index] > 0, lam_new, lam - us / dt)

@@ -378,3 +378,105 @@ def test_coupling_subset_moves_the_slab_closer_to_its_exact_solution():
     assert full["status"] == half["status"] == "ok"
     assert half["error"] < 0.3 and half["error"] < 0.65 * full["error"], (half, full)
     assert half["body_error"] < 0.03
+
+
+def test_compliance_is_the_kink_interpolation_error_of_each_row():
+    """The jump-corrected constraint's moment ``m = sum_j w_j max(0, d_j)`` is the bilinear
+    interpolation error of a unit kink along the row: ``theta (1 - theta) h`` for a row
+    ``theta h`` above a grid line, and on a tilted row the interpolation of the kink
+    function itself; the compliance is ``Re m dV / ds`` on the two face rows, zero on the
+    rows inside and at held points."""
+    from fishjax.interface import compliance, rows
+    from fishjax.mesh import coupling_subset
+
+    config, params, state, _ = slab_scene("b", cells=32, kernel="bilinear",
+                                          solid_update="implicit", coupling_stride=(2, 1))
+    mesh, grid, stride = config.mesh, config.flow.grid, (2, 1)
+    index, area = coupling_subset(mesh, stride)
+    pts = jnp.asarray(mesh.X[index])
+    c, tau = compliance(mesh, stride, grid, pts, jnp.zeros(2), 100.0, jnp.asarray(area))
+    theta = pts[:, 1] / grid.hy - np.floor(pts[:, 1] / grid.hy)
+    ds = mesh.period / mesh.n_x
+    np.testing.assert_allclose(tau, np.tile([1.0, 0.0], (index.size, 1)), atol=1e-12)
+    face = np.isin(index // mesh.per_station, [0, mesh.stations - 1])       # the two faces
+    assert face.sum() == 2 * mesh.n_x
+    np.testing.assert_allclose(c, 100.0 * theta * (1 - theta) * grid.hy * area / ds * face,
+                               rtol=1e-12, atol=1e-15)
+    free = jnp.zeros((index.size, 1))
+    assert float(jnp.abs(compliance(mesh, stride, grid, pts, jnp.zeros(2), 100.0,
+                                    jnp.asarray(area), free)[0]).max()) == 0.0
+    # a row tilted by 30 degrees: m against the bilinear interpolation of max(0, d)
+    rot = np.array([[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]])
+    tilted = jnp.asarray((mesh.X[index] - 0.25) @ rot.T + 0.25 + 0.013)
+    c_t, tau_t = compliance(mesh, stride, grid, tilted, jnp.zeros(2), 1.0, jnp.ones(index.size))
+    prev, nxt, _, _ = rows(mesh, stride)
+    k = 7
+    n = np.array([-tau_t[k, 1], tau_t[k, 0]])
+    p = np.asarray(tilted[k]) / grid.hx
+    i0 = np.floor(p)
+    m = sum((1 - abs(p[0] - (i0[0] + a))) * (1 - abs(p[1] - (i0[1] + b)))
+            * max(0.0, ((i0[0] + a - p[0]) * n[0] + (i0[1] + b - p[1]) * n[1]) * grid.hx)
+            for a in (0, 1) for b in (0, 1))
+    half_chord = 0.5 * np.linalg.norm(np.asarray(tilted[nxt[k]] - tilted[prev[k]]))
+    np.testing.assert_allclose(c_t[k], m / half_chord, rtol=1e-10)
+
+
+def test_jump_correction_is_refused_where_its_stencils_would_overlap():
+    """Before anything compiles: the correction needs the bilinear kernel, a coupling
+    stride, and rows at least a cell apart, and says so naming the parameter."""
+    for kw, name in ((dict(kernel="peskin4", coupling_stride=(2, 1)), "kernel"),
+                     (dict(kernel="bilinear", coupling_stride=(1, 1)), "coupling_stride"),
+                     (dict(kernel="bilinear", coupling_stride=(1, 2)), "coupling_stride")):
+        with pytest.raises(ValueError, match=name):
+            slab_scene("a", cells=32, solid_update="implicit", jump_correction=True, **kw)
+
+
+def test_validate_takes_the_stride_and_the_correction_as_flags(capsys):
+    """``fishjax validate slab-shear --coupling-stride A B --jump-correction`` reaches the
+    scene: a stride whose rows are 0.8 cells apart is refused naming it, exit status 2."""
+    from fishjax.cli import main
+
+    args = ["validate", "slab-shear", "--parameters", "a", "--cells", "32", "--kernel",
+            "bilinear", "--solid-update", "implicit", "--coupling-stride", "1", "2",
+            "--jump-correction"]
+    assert main(args) == 2
+    assert "coupling_stride must be a subset whose rows" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_jump_correction_brings_the_heavy_slab_to_its_exact_solution():
+    """Case c (rho_r = 2, G = 10, Re = 10) at 32 cells, bilinear kernel, implicit update,
+    the multiplier on every other row: the jump-corrected constraint cuts the fluid's error
+    outside the layer from 9.5% to 1.05% and the layer's own from 1.7% to 0.4%
+    (docs/validation.md)."""
+    kw = dict(cells=32, kernel="bilinear", solid_update="implicit", coupling_stride=(2, 1))
+    plain = slab_shear("c", **kw)["metrics"]
+    jump = slab_shear("c", jump_correction=True, **kw)["metrics"]
+    assert plain["status"] == jump["status"] == "ok"
+    assert plain["fluid_error"] > 0.08 and jump["fluid_error"] < 0.015, (plain, jump)
+    assert jump["body_error"] < 0.008 < plain["body_error"], (plain, jump)
+
+
+def test_a_beams_face_rows_run_along_its_faces():
+    """On the beam the rows run along the body, one per node kept across the thickness:
+    the correction sits on the two face rows but their head and tail points, each point's
+    tangent along the straight reference body, its spacing the kept stations'."""
+    from fishjax.interface import compliance, rows
+    from fishjax.mesh import coupling_subset
+    from fishjax.scene import SwimSetup, build
+
+    config, params = build(SwimSetup(thickness=0.05, cells_per_length=64, box=(3.0, 1.5),
+                                     jump_correction=True))
+    mesh, stride, grid = config.mesh, config.coupling_stride, config.flow.grid
+    index, area = coupling_subset(mesh, stride)
+    _, _, _, face = rows(mesh, stride)
+    across = index % mesh.per_station
+    station = index // mesh.per_station
+    expect = (np.isin(across, [0, mesh.per_station - 1])
+              & ~np.isin(station, [0, mesh.stations - 1]))
+    np.testing.assert_array_equal(face, expect)
+    x = jnp.asarray(mesh.X[index] + 0.3 * grid.hx)
+    c, tau = compliance(mesh, stride, grid, x, jnp.zeros(2), 500.0, jnp.asarray(area))
+    np.testing.assert_allclose(np.abs(tau[:, 0]), 1.0, atol=1e-12)
+    assert float(jnp.min(c[face])) >= 0 and float(jnp.max(c[face])) > 0
+    assert float(jnp.abs(c[~face]).max()) == 0.0

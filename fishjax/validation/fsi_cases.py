@@ -92,7 +92,8 @@ def slab_amplitude(y, rho_r: float, G: float, re: float, faces=SLAB_FACES, omega
 
 def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                solid_update: str = "explicit", spacing: float = 0.8, dt: float | None = None,
-               dtype: str = "float64", coupling_stride: tuple = (1, 1)):
+               dtype: str = "float64", coupling_stride: tuple = (1, 1),
+               jump_correction: bool = False):
     """The slab scene: ``(config, params, state, every)`` started on the exact periodic
     state at t = 0, `every` steps between the :data:`SAMPLES_PER_PERIOD` samples.
 
@@ -100,6 +101,7 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     - `spacing`: Lagrangian node spacing in grid cells (0.8: the swimmer's).
     - `coupling_stride`: the multiplier's points (:class:`~fishjax.coupling.SwimmerConfig`;
       stations run across the layer, a station's nodes along x).
+    - `jump_correction`: the jump-corrected constraint (:mod:`fishjax.interface`).
     - `dt`: default ``0.4 / omega_max`` for the explicit update and ``4 / omega_max`` for
       the implicit one, rounded down so that a sample interval is a whole number of steps.
     """
@@ -119,7 +121,8 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, body_force=True, force_frequency=1.0),
                            mesh=mesh, actuation=None, kernel=kernel_from_name(kernel), neutral=neutral,
                            frame=Fixed(), solid_update=from_name(solid_update),
-                           coupling_stride=tuple(coupling_stride))
+                           coupling_stride=tuple(coupling_stride),
+                           jump_correction=jump_correction)
     material = Material(G=jnp.asarray(G), K0=jnp.asarray(10 * G))
     sample = 1.0 / SAMPLES_PER_PERIOD
     if dt is None:
@@ -160,18 +163,25 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
        "cells": (int, "grid cells per box height (even, >= 8)"),
        "kernel": (str, "peskin4 or bilinear"),
        "solid_update": (str, "explicit or implicit"),
-       "dt": (float, "time step (default from the solid's highest frequency)")})
+       "dt": (float, "time step (default from the solid's highest frequency)"),
+       "coupling_stride": (tuple, "the multiplier on every ACROSS-th row and ALONG-th node "
+                           "of a row (default 1 1)"),
+       "jump_correction": (bool, "the jump-corrected constraint (bilinear, implicit, a "
+                           "stride across: 2 1)")})
 def slab_shear(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                solid_update: str = "explicit", spacing: float = 0.8, dt: float | None = None,
-               periods: int = 3, coupling_stride: tuple = (1, 1)):
+               periods: int = 3, coupling_stride: tuple = (1, 1), jump_correction: bool = False):
     """Started on the exact periodic state, run `periods` periods; ``error``: the largest
     ``|u_x - v|`` over the grid nodes and the last period's samples, over the largest
-    ``|v|``; ``body_error`` the same for the nodes' velocities; ``error_y`` where the
-    fluid error peaks and ``error_from_face`` its distance to the nearer face in cells.
+    ``|v|``; ``fluid_error`` the same over the nodes outside the layer (the fictitious
+    fluid inside it excluded); ``body_error`` the same for the nodes' velocities;
+    ``error_y`` where the fluid error peaks and ``error_from_face`` its distance to the
+    nearer face in cells.
     Band: ``error`` below 1% at 64 cells, scaled at first order to other grids
     (``0.01 * 64 / cells``)."""
     config, params, state, every = slab_scene(parameters, cells, kernel, solid_update, spacing, dt,
-                                              coupling_stride=coupling_stride)
+                                              coupling_stride=tuple(coupling_stride),
+                                              jump_correction=jump_correction)
     grid, mesh = config.flow.grid, config.mesh
     obs = lambda s, p: {"t": s.n * p.dt, "u": s.flow.u[0], "uy": jnp.max(jnp.abs(s.flow.u[1])),
                         "v": s.v[:, 0]}
@@ -194,7 +204,9 @@ def slab_shear(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     err = np.abs(o["u"][last] - v_grid[:, None, :]).max(axis=(0, 1))        # (ny,)
     j = int(np.argmax(err))
     h = grid.hy
+    outside = (y < SLAB_FACES[0]) | (y > SLAB_FACES[1])
     metrics = {"error": float(err.max() / scale),
+               "fluid_error": float(err[outside].max() / scale),
                "body_error": float(np.abs(o["v"][last] - v_body).max() / scale),
                "error_y": float(y[j]),
                "error_from_face": float(min(abs(y[j] - f) for f in SLAB_FACES) / h),
@@ -205,4 +217,5 @@ def slab_shear(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
                   {"parameters": parameters, "rho_r": rho_r, "G": G, "K0": 10 * G, "re": re,
                    "cells": cells, "kernel": kernel, "solid_update": solid_update,
                    "spacing": spacing, "dt": float(params.dt), "periods": periods,
-                   "nodes": mesh.n_nodes, "coupling_stride": list(coupling_stride)})
+                   "nodes": mesh.n_nodes, "coupling_stride": list(coupling_stride),
+                   "jump_correction": jump_correction})
