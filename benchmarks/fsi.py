@@ -270,6 +270,8 @@ def slab(stride=(1, 1)):
 #: The jump-corrected constraint's slab sweep: grids, and the smaller time step run beside
 #: each case's default at 64 cells (the soft layers' default dt carries a splitting error).
 JUMP_CELLS = (32, 40, 56, 64)
+#: The slab's cases by name, with their (rho_r, G, Re) as the tables print them.
+SLAB_LABELS = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
 JUMP_SMALL_DT = 1e-3
 
 
@@ -315,13 +317,12 @@ def _jump_table():
     recs = _load().get("slab_jump", [])
     if not recs:
         return
-    labels = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
     rows = ["| case (rho_r, G, Re) | constraint | fluid outside at 1/32 / 1/40 / 1/56 / 1/64 "
             "| order | every grid node (the fictitious fluid inside too) | the layer's nodes "
             "| at 1/64, dt = 1e-3: outside / every node / layer | wall s at 1/64 |",
             "|---|---|---|---|---|---|---|---|"]
     pct = lambda v: f"{100 * v:.2f}%"
-    for name in labels:
+    for name in SLAB_LABELS:
         for jump in (False, True):
             sel = {r["cells"]: r for r in recs if r["case"] == name
                    and r["jump_correction"] == jump and not r["small_dt"]}
@@ -336,7 +337,7 @@ def _jump_table():
             tail = (" / ".join(pct(small[0][k]) for k in ("fluid_error", "error", "body_error"))
                     if small else "-")
             wall = f"{sel[64]['wall_s']:.0f}" if 64 in sel else "-"
-            rows.append(f"| {name} {labels[name]} | {'jump-corrected' if jump else 'kernel'} "
+            rows.append(f"| {name} {SLAB_LABELS[name]} | {'jump-corrected' if jump else 'kernel'} "
                         f"| {each('fluid_error')} | {order:.2f} | {each('error')} "
                         f"| {each('body_error')} | {tail} | {wall} |")
     write_readme_section("fsi-slab-jump", "\n".join(rows))
@@ -562,7 +563,6 @@ def table():
     recs = [r for r in _load()["records"] if r["metric"] == "error"]
     rows = ["| case (rho_r, G, Re) | solid update | kernel | error at 1/32 | 1/64 | 1/128 "
             "| order | wall s at 1/64 |", "|---|---|---|---|---|---|---|---|"]
-    labels = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
     keys = sorted({(r["case"], r["solid_update"], r["kernel"], _stride(r)) for r in recs})
     for case, update, kernel, stride in keys:
         sel = {r["h_E"]: r for r in recs
@@ -574,7 +574,7 @@ def table():
                  if len(ok) >= 2 else float("nan"))
         cell = lambda h: (f"{100 * sel[h]['value']:.2f}%" if h in sel and sel[h]["status"] == "ok"
                           else sel[h]["status"] if h in sel else "-")
-        rows.append(f"| {case.split('/')[1]} {labels[case.split('/')[1]]} | {label} | {kernel} "
+        rows.append(f"| {case.split('/')[1]} {SLAB_LABELS[case.split('/')[1]]} | {label} | {kernel} "
                     f"| {cell(1 / 32)} | {cell(1 / 64)} | {cell(1 / 128)} | {order:.2f} "
                     f"| {sel[1 / 64]['wall_s']:.1f} |" if 1 / 64 in sel else "")
     write_readme_section("fsi-slab", "\n".join(r for r in rows if r))

@@ -41,6 +41,14 @@ from .grid import Grid, _require
 from .mesh import FEMesh, coupling_subset
 
 
+def _layout(mesh: FEMesh, stride: tuple[int, int]):
+    """The coupling subset's node indices (Nc,) and their (stations kept, nodes kept per
+    station) shape."""
+    index, _ = coupling_subset(mesh, stride)
+    n_s = len(np.unique(index // mesh.per_station))
+    return index, (n_s, index.size // n_s)
+
+
 @functools.lru_cache(maxsize=16)
 def rows(mesh: FEMesh, stride: tuple[int, int]):
     """The rows of the coupling subset (numpy): for each coupling point the positions in
@@ -49,10 +57,9 @@ def rows(mesh: FEMesh, stride: tuple[int, int]):
     chord between them), and `face` (Nc,), True on the two face rows but at their open
     ends (the points that carry the correction). A periodic strip's rows are its
     stations; a beam's run along the body, one per node kept across its thickness."""
-    index, _ = coupling_subset(mesh, stride)
-    n_s = len(np.unique(index // mesh.per_station))
-    grid = np.arange(index.size).reshape(n_s, -1)
-    face = np.zeros(grid.shape, bool)
+    index, shape = _layout(mesh, stride)
+    grid = np.arange(index.size).reshape(shape)
+    face = np.zeros(shape, bool)
     if mesh.station_wraps:                       # rows = stations, periodic along them
         prev, nxt = np.roll(grid, 1, axis=1), np.roll(grid, -1, axis=1)
         face[[0, -1]] = True
@@ -73,9 +80,8 @@ def rows(mesh: FEMesh, stride: tuple[int, int]):
 def check_rows(mesh: FEMesh, stride: tuple[int, int], grid: Grid) -> None:
     """Refuse a subset whose neighbouring rows are less than one cell apart (in the
     reference shape): their kinks would fall inside each other's stencils."""
-    index, _ = coupling_subset(mesh, stride)
-    n_s = len(np.unique(index // mesh.per_station))
-    X = mesh.X[index].reshape(n_s, -1, 2)
+    index, shape = _layout(mesh, stride)
+    X = mesh.X[index].reshape(shape + (2,))
     across = np.diff(X, axis=0 if mesh.station_wraps else 1)
     gap = float(np.min(np.linalg.norm(across, axis=-1))) / max(grid.hx, grid.hy)
     _require(gap >= 1.0 - 1e-9, "coupling_stride",
