@@ -183,11 +183,11 @@ def _kernel(r) -> str:
     return r.get("kernel", "peskin4")
 
 
-def _grid_family(r, stride, kernel="peskin4") -> bool:
-    """Whether a calibration run belongs to the grid study of a multiplier stride and
-    kernel: box 3 x 1.5 and dt = 0.032 h_E."""
+def _grid_family(r, stride, kernel="peskin4", jump=False) -> bool:
+    """Whether a calibration run belongs to the grid study of a multiplier stride, kernel
+    and constraint (`jump`: the jump-corrected one): box 3 x 1.5 and dt = 0.032 h_E."""
     return (tuple(r["coupling_stride"]) == tuple(stride) and r["box"] == [3, 1.5]
-            and _kernel(r) == kernel
+            and _kernel(r) == kernel and bool(r.get("jump_correction", False)) == jump
             and abs(r["dt"] * r["cells_per_length"] - 0.032) < 1e-3)
 
 
@@ -344,19 +344,21 @@ def calibration(recs):
 TOP_SPEED_CELLS_ACROSS = 4.8
 
 
-def _top_speed_family(r) -> bool:
+def _top_speed_family(r, jump=False) -> bool:
     """Whether a record is a straight (beta = 0), t = 10 run of the top-speed map's grid
-    family: bilinear, stride 2 x 2, dt = 0.032 h_E, box 3 x 1.5, any grid."""
+    family: bilinear, stride 2 x 2, dt = 0.032 h_E, box 3 x 1.5, any grid; the kernel's
+    constraint, or with `jump` the jump-corrected one."""
     return (r["t_end"] == 10 and r.get("beta", 0.0) == 0.0 and r.get("thickness") is not None
-            and r["sweep"] in ("alpha", "thickness") and _grid_family(r, (2, 2), "bilinear"))
+            and r["sweep"] in ("alpha", "thickness")
+            and _grid_family(r, (2, 2), "bilinear", jump))
 
 
-def _top_speed_runs(recs) -> dict:
+def _top_speed_runs(recs, jump=False) -> dict:
     """{h: {alpha: record}} of the top-speed map: the runs of :func:`_top_speed_family` at
     TOP_SPEED_CELLS_ACROSS cells across h."""
     out = {}
     for r in recs:
-        if (_top_speed_family(r)
+        if (_top_speed_family(r, jump)
                 and abs(r["thickness"] * r["cells_per_length"] - TOP_SPEED_CELLS_ACROSS) < 0.05):
             out.setdefault(r["thickness"], {})[r["alpha0"]] = r
     return out
@@ -399,7 +401,8 @@ def top_speed(recs):
     The thickness is the seed's one free geometric parameter, so this maps U (the last two
     periods of t = 10 from rest), E, C_ot, the wake and the path's curvature against alpha
     for each thickness on one setting (:func:`_top_speed_runs`), as a Markdown table with
-    each thickness's fastest gait, and draws docs/img/top_speed.png."""
+    each thickness's fastest gait, the runs of the same setting with the jump-corrected
+    constraint beside the kernel's, and draws docs/img/top_speed.png."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -422,12 +425,25 @@ def top_speed(recs):
     for h in sorted(runs):
         a = max(runs[h], key=lambda a: runs[h][a]["U"])
         print(f"| {h:g} | {a:g} | {runs[h][a]['U']:.4f} |")
+    jump = _top_speed_runs(recs, jump=True)
+    print("\n| h | alpha | U jump-corrected | U kernel's constraint | ratio | E jump-corrected | "
+          "reverse street | wall s |")
+    print("|" + "---|" * 8)
+    for h in sorted(jump):
+        for a in sorted(jump[h]):
+            r, k = jump[h][a], runs.get(h, {}).get(a)
+            print(f"| {h:g} | {a:g} | {r['U']:.4f} | {k['U'] if k else float('nan'):.4f} "
+                  f"| {r['U'] / k['U'] if k else float('nan'):.3f} | {r['E_mean']:.4f} "
+                  f"| {'yes' if r['wake']['reverse_karman'] else 'no'} | {r['wall_s']:.0f} |")
     _top_speed_grids(recs, runs)
     fig, ax = plt.subplots(figsize=(6.6, 3.4))
     for h in sorted(runs):
         alphas = sorted(runs[h])
-        ax.plot(alphas, [runs[h][a]["U"] for a in alphas], "o-", ms=4,
-                label=f"h = {h:g} (h_E = 1/{runs[h][alphas[0]]['cells_per_length']})")
+        line, = ax.plot(alphas, [runs[h][a]["U"] for a in alphas], "o-", ms=4,
+                        label=f"h = {h:g} (h_E = 1/{runs[h][alphas[0]]['cells_per_length']})")
+        if h in jump:
+            ax.plot(sorted(jump[h]), [jump[h][a]["U"] for a in sorted(jump[h])], "*--", ms=8,
+                    color=line.get_color(), label=f"h = {h:g}, jump-corrected")
     for v in (0.1, 0.2, 0.3):
         ax.axhline(v, color="0.6", lw=0.8, ls=":")
     ax.text(0.1, 0.285, "the seed's target speeds", fontsize=7, color="0.4")

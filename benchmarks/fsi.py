@@ -12,6 +12,7 @@
     python benchmarks/fsi.py slab-subset # the slab, the multiplier on every other row (resumable)
     python benchmarks/fsi.py slab-jump   # the slab, the jump-corrected constraint against none
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
+    python benchmarks/fsi.py fsi3-jump   # FSI3, the bar jump-corrected, against none (resumable)
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py fsi3-fringe # FSI3, Peskin-4, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
@@ -273,6 +274,10 @@ JUMP_CELLS = (32, 40, 56, 64)
 #: The slab's cases by name, with their (rho_r, G, Re) as the tables print them.
 SLAB_LABELS = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
 JUMP_SMALL_DT = 1e-3
+#: FSI3's runs of :func:`fsi3_jump`: (cells per D, jump correction), the correction over
+#: three grids and the kernel's constraint at the middle one on the same stride, in the
+#: order they run.
+FSI3_JUMP_RUNS = ((20, True), (30, True), (30, False), (40, True))
 
 
 def slab_jump():
@@ -305,6 +310,54 @@ def slab_jump():
         _save("slab_jump", records)
         print(json.dumps(records[-1]), flush=True)
     _jump_table()
+
+
+def fsi3_jump():
+    """FSI3 with the bilinear kernel, the bar's multiplier at stride 2 x 2 and the implicit
+    update, the bar held by the jump-corrected constraint (cylinder and walls by the
+    kernel's), at :data:`FSI3_JUMP_RUNS` (cells, correction) and the channel's default
+    fringe. One record per run: the tip's amplitudes and frequencies, drag and lift; part
+    ``fsi3_jump`` of the JSON (resumable)."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    from fishjax.validation.channel_cases import turek_hron_fsi
+
+    for cells, jump in FSI3_JUMP_RUNS:
+        records = _load().get("fsi3_jump", [])
+        if any(r["cells"] == cells and r["jump_correction"] == jump for r in records):
+            continue
+        r = turek_hron_fsi("fsi3", cells, "bilinear", coupling_stride=(2, 2),
+                           jump_correction=jump)
+        m, p = r["metrics"], r["parameters"]
+        rec = {"cells": cells, "h_E": p["h"], "jump_correction": jump, "dt": p["dt"],
+               "nodes": p["nodes"], "fringe_strength": p["fringe_strength"],
+               "status": m["status"], "wall_s": m["wall_s"],
+               **{k: m[k] for k in ("uy_amplitude", "uy_amplitude_error", "uy_frequency_error",
+                                    "ux_amplitude_error", "ux_frequency_error", "drag_mean",
+                                    "drag_mean_error", "lift_amplitude_error")}}
+        _save("fsi3_jump", _load().get("fsi3_jump", []) + [rec])
+        print(json.dumps(rec), flush=True)
+    _fsi3_jump_table()
+
+
+def _fsi3_jump_table():
+    """benchmarks/README.md's table of :func:`fsi3_jump`."""
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+
+    recs = sorted(_load().get("fsi3_jump", []), key=lambda r: (r["jump_correction"], r["cells"]))
+    if not recs:
+        return
+    pct = lambda v: f"{100 * v:+.1f}%"
+    rows = ["| constraint | cells per D | u_y amplitude | u_y frequency | u_x amplitude "
+            "| u_x frequency | drag mean | lift amplitude | wall s |", "|---|" + "---|" * 8]
+    for r in recs:
+        rows.append(f"| {'jump-corrected' if r['jump_correction'] else 'kernel'} | {r['cells']} "
+                    f"| {1e3 * r['uy_amplitude']:.1f} mm ({pct(r['uy_amplitude_error'])}) "
+                    f"| {pct(r['uy_frequency_error'])} | {pct(r['ux_amplitude_error'])} "
+                    f"| {pct(r['ux_frequency_error'])} | {r['drag_mean']:.0f} "
+                    f"({pct(r['drag_mean_error'])}) | {pct(r['lift_amplitude_error'])} "
+                    f"| {r['wall_s']:.0f} |")
+    write_readme_section("fsi-fsi3-jump", "\n".join(rows))
 
 
 def _jump_table():
@@ -579,6 +632,7 @@ def table():
                     f"| {sel[1 / 64]['wall_s']:.1f} |" if 1 / 64 in sel else "")
     write_readme_section("fsi-slab", "\n".join(r for r in rows if r))
     _jump_table()
+    _fsi3_jump_table()
     mark_defaults()
     write_readme_section("fsi-channel", _channel_table())
     write_readme_section("fsi-placement", _placement_table())
@@ -724,6 +778,7 @@ if __name__ == "__main__":
      "cfd2-retracted": cfd2_retracted, "cfd3": cfd3,
      "cfd3-threshold": cfd3_threshold, "fringe": fringe,
      "fsi3": lambda: _fsi("fsi3"), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
+     "fsi3-jump": fsi3_jump,
      "fsi3-fringe": lambda: _fsi_runs("fsi3", FSI_CELLS["fsi3"], ("peskin4",),
                                       fringe=FRINGE_CONVERGED),
      "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),

@@ -78,16 +78,24 @@ SCENES["seed-speed"] = {**H005_RUN, "target_speed": 0.2}     # straight, v = 0.2
 #: target, unscaled: its production grid, alpha_max = 0.2 (its speed peaks there), t = 40.
 with open(os.path.join(HERE, "configs", "seed_calibrated_tracking.toml"), "rb") as _f:
     SCENES["calibrated-v0.1"] = tomllib.load(_f)
-#: The same scene at the converged setting (the ``study`` preset's body and grid:
-#: bilinear, stride 2 x 2, h_E = 1/192, default dt), t = 40: about 2 hours a generation of
-#: 8 on two otherwise idle cores (docs/tracking_study.md), so each genome is its own batch:
-#: the log keeps every finished batch, and a stop loses at most the genomes in flight.
-SCENES["converged-v0.1"] = {"t_end": 40.0, "batch": 1}
+#: The same scene at the ``study`` preset's body and grid as it was before the jump
+#: correction (bilinear, stride 2 x 2, h_E = 1/192, default dt, the kernel's constraint:
+#: U 9% low), t = 40: about 2 hours a generation of 8 on two otherwise idle cores
+#: (docs/tracking_study.md), so each genome is its own batch: the log keeps every finished
+#: batch, and a stop loses at most the genomes in flight.
+SCENES["converged-v0.1"] = {"t_end": 40.0, "batch": 1, "jump_correction": False}
 #: The same at the seed's t = 80, population 16 over 9 generations (144 rollouts): sized
 #: as six hours of two cores by the step of 2026-12-24 (25 genome-rollouts of t = 80 an
-#: hour at h_E = 1/192, benchmarks/README.md); its first two generations took 1.0 and
-#: 1.4 hours (docs/tracking_study.md). Run a piece at a time, as converged-v0.1.
-SCENES["converged-v0.1-t80"] = {"t_end": 80.0, "pop_size": 16, "n_gen": 9, "batch": 1}
+#: hour at h_E = 1/192, benchmarks/README.md); its generations took 1.0-1.6 hours
+#: (docs/tracking_study.md), so it is twice that. Stopped after three generations.
+SCENES["converged-v0.1-t80"] = {"t_end": 80.0, "pop_size": 16, "n_gen": 9, "batch": 1,
+                                "jump_correction": False}
+#: The study at the seed's t = 80 on today's ``study`` preset (the jump-corrected
+#: constraint: U -3%, E +3% against the grid-converged values), population 16 over 5
+#: generations (80 rollouts), sized as six hours of two cores by converged-v0.1-t80's
+#: measured 13 rollouts an hour; its generation 0 is converged-v0.1-t80's (same seed),
+#: so the two pair genome by genome with and without the correction.
+SCENES["jump-v0.1-t80"] = {"t_end": 80.0, "pop_size": 16, "n_gen": 5, "batch": 1}
 #: calibrated-v0.1 with the muscles' activation lag (tau = 0.1 = T / 20, [R]): the same
 #: first generation (same seed), so its genomes pair with calibrated-v0.1's, with and
 #: without the lag; two batches of 4, so that a stop keeps a finished half.

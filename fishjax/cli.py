@@ -144,7 +144,7 @@ def _swim(args, extra) -> int:
             p.add_argument("--coupling-stride", type=int, nargs=2, metavar=("ALONG", "WITHIN"),
                            dest=name, help=field_help(name))
         elif f.type == "bool":
-            p.add_argument(f"--{name.replace('_', '-')}", action="store_true", default=None,
+            p.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction,
                            dest=name, help=field_help(name))
         else:
             typ = {"int": int, "float": float, "str": str}.get(
@@ -212,6 +212,9 @@ def _optimize(args, extra) -> int:
             p.add_argument(f"--{name.replace('_', '-')}", type=int if integer else float,
                            nargs=2, dest=name, help=what,
                            metavar=("ALONG", "WITHIN") if integer else ("X", "Y"))
+        elif isinstance(value, bool):
+            p.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction,
+                           dest=name, help=what)
         else:
             typ = (str if isinstance(value, str) else
                    int if isinstance(value, int) or name in INTEGER_SETTINGS else float)

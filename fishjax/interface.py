@@ -86,7 +86,8 @@ def check_rows(mesh: FEMesh, stride: tuple[int, int], grid: Grid) -> None:
     gap = float(np.min(np.linalg.norm(across, axis=-1))) / max(grid.hx, grid.hy)
     _require(gap >= 1.0 - 1e-9, "coupling_stride",
              "a subset whose rows are at least one grid cell apart for jump_correction (rows "
-             f"{gap:.2f} cells apart; a coarser stride across the body, or a finer grid)", stride)
+             f"{gap:.2f} cells apart; a coarser stride across the body, a finer grid, or "
+             "jump_correction false)", stride)
 
 
 def compliance(mesh: FEMesh, stride: tuple[int, int], grid: Grid, points, x0, re, area,

@@ -30,8 +30,8 @@ from .solid_update import SOLID_UPDATES, Explicit, ImplicitCG, from_name
 @dataclasses.dataclass
 class SwimSetup:
     """Every parameter of a swimming run (defaults: the seed's Fig. 3 swimmer with the
-    calibrated thickness, at h_E = 1/192, where U is 9% and E 3% from their grid-converged
-    values, [S]/[R]).
+    calibrated thickness, at h_E = 1/192 with the jump-corrected constraint, where U is 3%
+    and E 3% from their grid-converged values, [S]/[R]).
 
     Physics: `re` (500 [S]), `G` (1e3 [S]), `K0` (1e4 [S]), `alpha0` (0.15 [S]), `beta`
     (bias; alpha_R = alpha0 + beta/2, alpha_L = alpha0 - beta/2 with the envelope shift of
@@ -39,10 +39,10 @@ class SwimSetup:
     `period` T (2 [S]), `first_face` that contracts (``"left"`` [S], or ``"right"``: the
     mirror start), `delta` (0.4 [S]), `thickness` h (0.025 [R]: the seed does not state
     it; calibrated against its midline envelope and speeds, docs/free_swimming.md).
-    Numerics: `cells_per_length` (1/h_E, 192 [R]: with the bilinear kernel and the
-    multiplier at stride 2 x 2, U -9%, E +3% from the limits of a grid study to 1/384, U
-    -3% with `jump_correction`, docs/free_swimming.md; the cheapest setting that passes
-    the quasi-static bending check is 128, U -16%, E +8%), `box` (lx, ly) in body
+    Numerics: `cells_per_length` (1/h_E, 192 [R]: with the bilinear kernel, the
+    multiplier at stride 2 x 2 and the jump correction, U -3%, E +3% from the limits of a
+    grid study to 1/384, docs/free_swimming.md; without the correction U -9%; the
+    cheapest setting that passes the quasi-static bending check is 128), `box` (lx, ly) in body
     lengths, `kernel` (``"bilinear"`` [R]: the fluid sees the body within 0.3 cells of its
     faces, Peskin-4 0.6 cells beyond them, docs/validation.md), `solid_update`
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
@@ -50,9 +50,10 @@ class SwimSetup:
     (steps one factorisation of the implicit system serves, ``None``: :func:`refresh_for`
     the time step and omega_max; :class:`~fishjax.solid_update.Implicit`), `coupling_stride` (the
     multiplier on every (stations, nodes)-th node, ``(2, 2)`` [R]; ``(1, 1)``: every node;
-    :class:`~fishjax.coupling.SwimmerConfig`), `jump_correction` (``False``: the
-    kernel's interpolation; ``True``: the jump-corrected constraint of
-    :mod:`fishjax.interface`, bilinear kernel and a stride only), `dt` (``None``:
+    :class:`~fishjax.coupling.SwimmerConfig`), `jump_correction` (``True`` [R]: the
+    jump-corrected constraint of :mod:`fishjax.interface`, which needs the bilinear
+    kernel, the implicit update and a stride; ``False``: the kernel's interpolation, every
+    run before 2026-12-24), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
     Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
     nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
@@ -77,7 +78,7 @@ class SwimSetup:
     cg_iterations: int | None = None
     tangent_refresh: int | None = None
     coupling_stride: tuple = (2, 2)
-    jump_correction: bool = False
+    jump_correction: bool = True
     dt: float | None = None
     dtype: str = "float32"
     fringe_width: float = 0.1
@@ -116,6 +117,12 @@ class SwimSetup:
                  f"update's; solid_update = {self.solid_update!r} needs coupling_stride 1 1)", st)
         _require(isinstance(self.jump_correction, bool), "jump_correction", "true or false",
                  self.jump_correction)
+        _require(not self.jump_correction or (self.kernel == "bilinear" and tuple(st) != (1, 1)
+                                              and self.solid_update == "implicit"),
+                 "jump_correction", "false unless kernel is bilinear, solid_update implicit "
+                 f"and coupling_stride not 1 1 (kernel {self.kernel!r}, solid_update "
+                 f"{self.solid_update!r}, coupling_stride {tuple(st)}); set it false for "
+                 "those", self.jump_correction)
 
     def alphas(self) -> tuple[float, float]:
         """(alpha_L, alpha_R) from alpha0 and beta by the seed's split with its envelope
@@ -133,12 +140,14 @@ class SwimSetup:
 #: (``SwimSetup(**H005)``, ``tracking_setup(preset, **H005)``, or ``--config
 #: benchmarks/configs/h005.toml``). Its top speed (about 0.05) is a quarter of the
 #: calibrated body's, and its U at 1/64 is not grid-converged (docs/free_swimming.md).
-H005 = dict(thickness=0.05, cells_per_length=64, kernel="peskin4", coupling_stride=(1, 1))
+H005 = dict(thickness=0.05, cells_per_length=64, kernel="peskin4", coupling_stride=(1, 1),
+            jump_correction=False)
 
 
 #: Fields added after run files were written, with the value every run had before the
-#: field existed, where that is not today's default (the multiplier sat on every node).
-BEFORE_FIELD = {"coupling_stride": (1, 1)}
+#: field existed, where that is not today's default (the multiplier sat on every node, and
+#: the constraint was the kernel's interpolation).
+BEFORE_FIELD = {"coupling_stride": (1, 1), "jump_correction": False}
 
 
 def setup_from_dict(cfg: dict) -> SwimSetup:

@@ -24,13 +24,14 @@ from .target import TARGETS, target_from_config
 PRESETS = {
     # end to end on 2 CPU cores in about 8 minutes: the study's scene (the seed's gates
     # at 2 and 4, five periods of control) at the coarsest grid on which the calibrated body
-    # passes the quasi-static bending check (h_E = 1/128: its free-swimming U 9% low and E
-    # 8% high against the grid-converged values), long enough for its best controllers to
+    # passes the quasi-static bending check (h_E = 1/128: its free-swimming U 6.5% low and E
+    # 7% high against the grid-converged values), long enough for its best controllers to
     # close on the target (e about half the still swimmer's 1.60), a small box
     "quick": dict(pop_size=8, n_gen=3, t_end=12.0, t_forward=2.0, t_heading=4.0,
                   box=(3.0, 1.5), cells_per_length=128, batch=4),
     # the reduced study (benchmarks/tracking_study.py) at the converged setting
-    # (h_E = 1/192: U and E within 5%): the seed's gates at 2 and 4, five periods of control
+    # (h_E = 1/192 with the jump correction: U -3%, E +3%): the seed's gates at 2 and 4, five
+    # periods of control
     "study": dict(pop_size=8, n_gen=3, t_end=12.0, t_forward=2.0, t_heading=4.0,
                   box=(3.0, 1.5), cells_per_length=192, batch=4),
     # (quick and study: their 8 genomes in two batches, one per core of a 2-core machine)
@@ -45,7 +46,8 @@ H005_RUN = {**H005, "alpha_max": 0.25, "target_speed": 0.2}
 #: The values settings added after a run file was written had before they existed, so
 #: that :func:`run_setup` gives an older file the run it made (the reduced study's files
 #: predate `thickness` and `coupling_stride`: they ran the h = 0.05 body at every node; every
-#: file before `vectorize` ran each batch as one vmapped call).
+#: file before `vectorize` ran each batch as one vmapped call, and before `jump_correction`
+#: with the kernel's interpolation).
 BEFORE_SETTING = {**BEFORE_FIELD, "thickness": 0.05, "activation_time": 0.0, "vectorize": 0}
 
 
@@ -57,7 +59,8 @@ def tracking_setup(preset: str = "quick", **overrides) -> dict:
     cfg = dict(re=500.0, G=1e3, K0=1e4, delta=0.5, period=2.0, alpha_max=0.2, dt_c=0.01,
                target="straight", target_speed=0.1, target_amplitude=2.0,
                target_offset=(1.0, 0.0), thickness=0.025, kernel="bilinear",
-               solid_update="implicit", coupling_stride=(2, 2), dtype="float32", dt=None,
+               solid_update="implicit", coupling_stride=(2, 2), jump_correction=True,
+               dtype="float32", dt=None,
                activation_time=0.0, seed=0, batch=8, vectorize=None, preset=preset)
     cfg.update(PRESETS[preset])
     check_known("optimisation settings", overrides, cfg)
@@ -176,8 +179,9 @@ def tracking_scene(cfg: dict):
     `target_speed`, `target_amplitude`, `target_offset`,
     `thickness` (0.025, the calibrated body of docs/free_swimming.md; ``**H005`` of
     :mod:`fishjax.scene` is the earlier h = 0.05 body), `box`, `cells_per_length`, `kernel`,
-    `solid_update`, `coupling_stride`, `dtype`, `dt` (None: :func:`fishjax.scene.default_dt`).
-    The defaults are the calibrated body's: bilinear kernel, multiplier at stride 2 x 2,
+    `solid_update`, `coupling_stride`, `jump_correction`, `dtype`, `dt` (None:
+    :func:`fishjax.scene.default_dt`). The defaults are the calibrated body's: bilinear
+    kernel, multiplier at stride 2 x 2, the jump-corrected constraint,
     `alpha_max` 0.2 (its open-loop speed peaks there, 0.19), `target_speed` 0.1 (the
     seed's slowest target; 0.2 and 0.3 are above the body's top speed).
     """
@@ -200,5 +204,6 @@ def _swim_setup(cfg: dict):
                       delta=cfg["delta"], thickness=cfg["thickness"],
                       cells_per_length=cfg["cells_per_length"], box=tuple(cfg["box"]),
                       kernel=cfg["kernel"], dtype=cfg["dtype"], solid_update=cfg["solid_update"],
-                      coupling_stride=tuple(cfg["coupling_stride"]), dt=cfg["dt"], alpha0=0.0)
+                      coupling_stride=tuple(cfg["coupling_stride"]),
+                      jump_correction=cfg["jump_correction"], dt=cfg["dt"], alpha0=0.0)
     return (setup,) + build(setup)

@@ -19,7 +19,7 @@ from fishjax.workers import WORKER_MALLOC  # noqa: E402
 from fishjax.tracking import tracking_setup  # noqa: E402
 
 CFG = dict(t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64", pop_size=4,
-           batch=2)
+           batch=2, jump_correction=False)
 X = np.array([[0.1, 0, 0, 0.1, 0, 0], [0.3, 0.01, 0.5, 0.05, 0, 0.2],
               [0.2, 0, 1, 0, 0, 0.5], [0.05, 0.02, 0.2, 0.1, 0.01, 0.1]])
 

@@ -431,6 +431,23 @@ def test_jump_correction_is_refused_where_its_stencils_would_overlap():
             slab_scene("a", cells=32, solid_update="implicit", jump_correction=True, **kw)
 
 
+def test_the_fsi_bar_takes_the_correction_on_whole_strides_across():
+    """FSI3's bar with the jump correction: the elements across it rounded up to whole
+    strides (30 cells per D: 7 -> 8), so that no face row sits one element from the next;
+    the cylinder and walls stay the kernel's obstacles; every node coupled is refused."""
+    from fishjax.interface import check_rows
+    from fishjax.validation.channel_cases import fsi_scene
+
+    plain = fsi_scene("fsi3", 30, "bilinear", coupling_stride=(2, 2))[0]
+    config = fsi_scene("fsi3", 30, "bilinear", coupling_stride=(2, 2), jump_correction=True)[0]
+    assert (plain.mesh.per_station, config.mesh.per_station) == (8, 9)
+    assert config.jump_correction and config.obstacles is not None
+    with pytest.raises(ValueError, match="rows 0.86 cells apart"):
+        check_rows(plain.mesh, (2, 2), plain.flow.grid)
+    with pytest.raises(ValueError, match="coupling_stride"):
+        fsi_scene("fsi3", 30, "bilinear", jump_correction=True)
+
+
 def test_validate_takes_the_stride_and_the_correction_as_flags(capsys):
     """``fishjax validate slab-shear --coupling-stride A B --jump-correction`` reaches the
     scene: a stride whose rows are 0.8 cells apart is refused naming it, exit status 2."""

@@ -273,7 +273,8 @@ def test_cli_optimize_end_to_end_on_a_tiny_scene(tmp_path, capsys):
     args = ["optimize", "--preset", "quick", "--out", out, "--pop-size", "4", "--n-gen", "2",
             "--t-end", "0.06", "--cells-per-length", "16", "--box", "2", "1", "--dtype",
             "float64", "--thickness", "0.05", "--kernel", "peskin4", "--coupling-stride", "1",
-            "1", "--alpha-max", "0.25", "--target-speed", "0.2", "--no-progress"]
+            "1", "--no-jump-correction", "--alpha-max", "0.25", "--target-speed", "0.2",
+            "--no-progress"]
     assert main(args) == 0
     stdout = capsys.readouterr().out.strip().splitlines()
     assert len(stdout) == 1                          # only the result: notices go to stderr
@@ -456,10 +457,10 @@ def test_optimize_refuses_what_it_cannot_run_before_starting(tmp_path, capsys, a
 
 
 def test_tracking_scene_carries_the_body_and_the_coupling_of_its_settings():
-    """thickness, kernel and coupling_stride reach the closed-loop swimmer: by default the
-    calibrated body of docs/free_swimming.md (h = 0.025, bilinear, stride 2 x 2; the quick
-    preset at h_E = 1/128, the study and paper presets at 1/192), with H005_RUN the
-    h = 0.05 body coupled at every node by Peskin-4 at 1/64."""
+    """thickness, kernel, coupling_stride and jump_correction reach the closed-loop swimmer:
+    by default the calibrated body of docs/free_swimming.md (h = 0.025, bilinear, stride
+    2 x 2, jump-corrected; the quick preset at h_E = 1/128, the study and paper presets at
+    1/192), with H005_RUN the h = 0.05 body coupled at every node by Peskin-4 at 1/64."""
     from fishjax.kernels import Bilinear, Peskin4
     from fishjax.tracking import H005_RUN, PRESETS, tracking_scene, tracking_setup
 
@@ -471,6 +472,7 @@ def test_tracking_scene_carries_the_body_and_the_coupling_of_its_settings():
     swimmer = scene.swimmer
     assert swimmer.mesh.geometry.thickness == 0.025 and swimmer.coupling_stride == (2, 2)
     assert isinstance(swimmer.kernel, Bilinear) and swimmer.flow.grid.nx == 384
+    assert swimmer.jump_correction is True
     assert scene.controller.alpha_max == 0.2 and scene.target.speed == 0.1
     index, area = swimmer.coupling_points()
     assert len(index) < swimmer.mesh.n_nodes / 2
@@ -479,6 +481,7 @@ def test_tracking_scene_carries_the_body_and_the_coupling_of_its_settings():
     old, _ = tracking_scene(tracking_setup("quick", **H005_RUN))
     assert old.swimmer.mesh.geometry.thickness == 0.05 and isinstance(old.swimmer.kernel, Peskin4)
     assert old.swimmer.coupling_points()[0] is None and old.swimmer.flow.grid.nx == 192
+    assert old.swimmer.jump_correction is False
     assert old.controller.alpha_max == 0.25 and old.target.speed == 0.2
 
 
@@ -519,20 +522,23 @@ def test_calibrated_tracking_config_is_a_valid_run_of_the_calibrated_body():
 
 
 def test_run_setup_gives_a_file_older_than_a_setting_the_run_it_made(tmp_path):
-    """A run file written before `thickness`, `coupling_stride` and `vectorize` were
-    settings (the reduced study's, of the h = 0.05 body at every node, each batch one
-    vmapped call) comes back from `run_setup` as the run it made, not with today's
-    defaults (the calibrated body at stride 2 x 2, on a CPU each genome alone), as the
-    report's re-simulation and the study's table need."""
+    """A run file written before `thickness`, `coupling_stride`, `jump_correction` and
+    `vectorize` were settings (the reduced study's, of the h = 0.05 body at every node by
+    the kernel's constraint, each batch one vmapped call) comes back from `run_setup` as
+    the run it made, not with today's defaults (the calibrated body at stride 2 x 2,
+    jump-corrected, on a CPU each genome alone), as the report's re-simulation and the
+    study's table need."""
     from fishjax.tracking import H005_RUN, run_setup, tracking_setup
 
     cfg = tracking_setup("quick", **{**H005_RUN, "target_speed": 0.04}, t_end=2.0, vectorize=0)
-    old = {k: v for k, v in cfg.items() if k not in ("thickness", "coupling_stride", "vectorize")}
+    old = {k: v for k, v in cfg.items()
+           if k not in ("thickness", "coupling_stride", "jump_correction", "vectorize")}
     out = str(tmp_path / "old.h5")
     optimize(surrogate, out, pop_size=cfg["pop_size"], n_gen=1, seed=0, progress=False,
              config=old)
     assert run_setup(out) == cfg
     assert tracking_setup("quick")["thickness"] == 0.025
+    assert tracking_setup("quick")["jump_correction"] is True
     assert run_setup(out, thickness=0.025)["thickness"] == 0.025
 
 

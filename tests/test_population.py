@@ -144,6 +144,7 @@ import numpy as np
 from fishjax.evaluation import make_population_evaluator
 from fishjax.tracking import tracking_setup
 cfg = tracking_setup("quick", t_end=0.05, cells_per_length=16, box=[2.0, 1.0], dtype="float64",
+                     jump_correction=False,
                      pop_size=3, batch=2)
 ev = make_population_evaluator(cfg, workers=workers)
 X = np.array([[0.1, 0, 0, 0.1, 0, 0], [0.3, 0.01, 0.5, 0.05, 0, 0.2], [0.2, 0, 1, 0, 0, 0.5]])
@@ -221,3 +222,25 @@ def test_population_workers_must_be_a_positive_integer():
     from fishjax.tracking import tracking_setup
     with pytest.raises(ValueError, match="workers must be an integer >= 1"):
         make_population_evaluator(tracking_setup("quick"), workers=0)
+
+
+@pytest.mark.slow
+def test_the_jump_corrected_swimmer_runs_vmapped_as_alone():
+    """The tracking presets' constraint (the jump correction, on by default) in a batch:
+    one vmapped call gives each genome's objectives of its own rollout to round-off, and
+    they differ from the kernel's constraint (a body 3.2 cells thick, as the presets')."""
+    from fishjax.tracking import tracking_scene, tracking_setup
+
+    cfg = dict(t_end=0.05, cells_per_length=32, thickness=0.1, box=[2.0, 1.0],
+               dtype="float64", t_forward=0.0, t_heading=0.0)
+    genomes = jnp.asarray([[0.3, 0.01, 0.5, 0.05, 0.0, 0.2], [0.2, 0.0, 1.0, 0.0, 0.0, 0.5]])
+    out = {}
+    for jump in (True, False):
+        scene, dt = tracking_scene(tracking_setup("quick", jump_correction=jump, **cfg))
+        assert scene.swimmer.jump_correction is jump
+        args = tuple(jnp.asarray(v) for v in (500.0, dt, 1e3, 1e4))
+        out[jump] = [np.asarray(jax.jit(make_batch_rollout(scene, v))(genomes, *args)[0])
+                     for v in (0, 1)]
+    np.testing.assert_allclose(out[True][0], out[True][1], rtol=1e-10)
+    assert np.all(np.isfinite(out[True][0])) and np.all(out[True][0][:, 2] > 0)
+    assert np.max(np.abs(out[True][1] - out[False][1]) / np.abs(out[False][1])) > 1e-4

@@ -12,7 +12,9 @@ from fishjax.scene import SwimSetup, build, preflight
 from fishjax.swim import run_swim
 from fishjax.analysis import swim_metrics
 
-TINY = dict(cells_per_length=16, box=(2.0, 1.0), snapshot_every=0.05, chunk=0.01)
+#: A grid too coarse for the jump correction (its face rows would be under a cell apart).
+TINY = dict(cells_per_length=16, box=(2.0, 1.0), snapshot_every=0.05, chunk=0.01,
+            jump_correction=False)
 #: The same with the multiplier on every node, as the explicit and CG solid updates need.
 TINY_EVERY_NODE = {**TINY, "coupling_stride": (1, 1)}
 
@@ -20,8 +22,8 @@ TINY_EVERY_NODE = {**TINY, "coupling_stride": (1, 1)}
 @pytest.mark.slow
 def test_swim_writes_series_snapshots_and_plots(tmp_path, capsys):
     out = tmp_path / "run.h5"
-    assert main(["swim", "--cells-per-length", "16", "--box", "2", "1", "--t-end", "0.1",
-                 "--snapshot-every", "0.05", "--out", str(out)]) == 0
+    assert main(["swim", "--cells-per-length", "16", "--box", "2", "1", "--no-jump-correction",
+                 "--t-end", "0.1", "--snapshot-every", "0.05", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["status"] == "ok" and summary["E_mean"] > 0 and summary["E_f"] > 0
     with h5py.File(out) as f:
@@ -123,7 +125,7 @@ def test_the_subset_scheme_steps_at_a_fraction_of_the_period_capped_for_stiff_bo
     assert 10 < dt * omega < MAX_DT_OMEGA                       # 14.7: the period sets it
     dt, omega, _, _ = step(G=100.0, K0=1e5)
     assert dt * omega == pytest.approx(MAX_DT_OMEGA, rel=1e-6)  # 43.5 at T / 5000: capped
-    dt, omega, _, _ = step(cells_per_length=16, G=100.0, K0=1e3)
+    dt, omega, _, _ = step(cells_per_length=16, G=100.0, K0=1e3, jump_correction=False)
     assert dt * omega == pytest.approx(IMPLICIT_MIN_DT_OMEGA, rel=1e-6)
     dt, omega, config, setup = step(re=1.0)
     assert dt == pytest.approx(0.8 * stable_dt(config, 1.0, setup.G, setup.K0), rel=1e-6)
@@ -141,6 +143,23 @@ def test_the_subset_scheme_steps_at_a_fraction_of_the_period_capped_for_stiff_bo
 def test_bad_swim_input(kwargs, name):
     with pytest.raises(ValueError, match=rf"^{name} must be"):
         build(SwimSetup(**{**TINY, **kwargs}))
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(kernel="peskin4"), r"^jump_correction must be false unless kernel is bilinear.*"
+                             r"kernel 'peskin4'"),
+    (dict(coupling_stride=(1, 1)), r"^jump_correction must be false.*coupling_stride \(1, 1\)"),
+    (dict(cells_per_length=64), r"^coupling_stride must be .*\(rows 0.53 cells apart.*"
+                                r"or jump_correction false")])
+def test_the_jump_correction_is_the_default_and_refused_by_name_where_it_cannot_apply(kwargs,
+                                                                                   match):
+    """On by default; another kernel, every node coupled, or face rows under a cell apart
+    (the default body below h_E = 1/128) are refused before anything compiles, naming
+    the way out."""
+    assert SwimSetup().jump_correction is True
+    with pytest.raises(ValueError, match=match):
+        build(SwimSetup(**{**TINY, **kwargs, "jump_correction": True}))
+    build(SwimSetup(**{**TINY, "cells_per_length": 128, "jump_correction": True}))
 
 
 @pytest.mark.parametrize("kwargs,match", [(dict(t_end=0.01), r"^t_end must be >= snapshot_every \(0.05\)"),
@@ -216,7 +235,7 @@ def test_swim_setup_splits_the_bias_with_the_seeds_envelope_shift(alpha0, beta, 
 
 
 def test_preflight_warns_when_the_thickness_is_under_resolved():
-    setup = SwimSetup(thickness=0.03, cells_per_length=64, box=(2.0, 1.0))
+    setup = SwimSetup(thickness=0.03, cells_per_length=64, box=(2.0, 1.0), jump_correction=False)
     config, params = build(setup)
     with pytest.warns(UserWarning, match=r"cells_per_length >= 108"):
         preflight(setup, config, params)
@@ -236,7 +255,7 @@ def test_preflight_bound_follows_the_measured_stability_map():
 
 
 TINY_FLAGS = ["--cells-per-length", "16", "--box", "2", "1", "--snapshot-every", "0.05",
-              "--chunk", "0.01", "--no-plots"]
+              "--chunk", "0.01", "--no-plots", "--no-jump-correction"]
 
 
 @pytest.mark.slow
@@ -335,8 +354,8 @@ def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
     benchmarks/configs/seed_calibrated_converged.toml (h = 0.025, bilinear, stride 2 x 2,
     h_E = 1/192; its dt is the grid study's, below the default T / 5000), which the
     preflight accepts without advice; benchmarks/configs/h005.toml is fishjax.scene.H005, a valid setting of both
-    `fishjax swim` and `fishjax optimize`; a run file written before coupling_stride
-    existed comes back coupled at every node, as it ran."""
+    `fishjax swim` and `fishjax optimize`; a run file written before coupling_stride or
+    jump_correction existed comes back coupled at every node or by the kernel, as it ran."""
     import os
     import tomllib
     import warnings
@@ -348,8 +367,8 @@ def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
     with open(os.path.join(folder, "seed_calibrated_converged.toml"), "rb") as f:
         converged = tomllib.load(f)
     default = SwimSetup()
-    for key in ("thickness", "cells_per_length", "kernel", "coupling_stride", "re", "G", "K0",
-                "alpha0", "period", "delta"):
+    for key in ("thickness", "cells_per_length", "kernel", "coupling_stride", "jump_correction",
+                "re", "G", "K0", "alpha0", "period", "delta"):
         want = converged[key]
         assert getattr(default, key) == (tuple(want) if isinstance(want, list) else want), key
     config, params = build(default)
@@ -362,8 +381,12 @@ def test_the_default_swimmer_is_the_calibrated_body_at_its_converged_setting():
         h005 = tomllib.load(f)
     assert setup_from_dict(h005) == SwimSetup(**H005)
     assert tracking_setup("study", **h005)["thickness"] == 0.05
-    old = {k: v for k, v in dataclasses.asdict(SwimSetup(**H005)).items() if k != "coupling_stride"}
+    old = {k: v for k, v in dataclasses.asdict(SwimSetup(**H005)).items()
+           if k not in ("coupling_stride", "jump_correction")}
     assert setup_from_dict(old) == SwimSetup(**H005)
+    # one written before jump_correction: the kernel's constraint, as it ran
+    before = {k: v for k, v in dataclasses.asdict(default).items() if k != "jump_correction"}
+    assert setup_from_dict(before) == dataclasses.replace(default, jump_correction=False)
 
 
 def test_float64_without_jax_64_bit_mode_is_refused_not_run_as_float32():

@@ -386,7 +386,7 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
               solid_update: str = "implicit", spacing: float = 0.8, dt: float | None = None,
               refresh: int | None = None, coupling_stride: tuple = (1, 1),
               viscosity: float = VISCOSITY, retraction: float = 0.0, placement: float = 0.0,
-              dtype: str = "float32", **box):
+              jump_correction: bool = False, dtype: str = "float32", **box):
     """An FSI test of Turek & Hron in the box: ``(config, params, state, dt)``. The bar is
     a passive neo-Hookean :class:`~fishjax.beam.BeamMesh` (nodes about ``spacing h``
     apart, its free end the beam's head face at x = 0.6, its other end face clamped) of
@@ -403,7 +403,10 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     ``rho_r - 1`` times ``0.02 / t'`` (at ``rho_r = 1`` the fluid that fills the rest has
     the bar's own density). Its free end stays at x = 0.6, where the tip is measured.
     `placement` (cells): the whole scene moved up by ``placement h`` against the grid
-    (:func:`channel_box`); `dtype`: the state's."""
+    (:func:`channel_box`); `jump_correction`: the bar's face rows held by the jump-corrected
+    constraint (:mod:`fishjax.interface`; bilinear, implicit, a `coupling_stride`; the
+    cylinder and walls keep the kernel's), the elements across the bar then rounded up to
+    whole strides; `dtype`: the state's."""
     from ..coupling import SwimmerConfig, SwimParams, init_swim_state, place_body
     from ..frame import Fixed
     from ..solid import max_frequency
@@ -417,8 +420,10 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     _check_retraction(delta, h)
     thickness = BAR_THICKNESS - 2 * delta
     thinning = BAR_THICKNESS / thickness
-    mesh = bar_mesh(max(4, int(round(BAR_LENGTH / (spacing * h)))),
-                    max(3, int(round(thickness / (spacing * h)))), thickness)
+    across = max(3, int(round(thickness / (spacing * h))))
+    if jump_correction:             # whole strides across: no face row a node from the next
+        across = -(-across // coupling_stride[1]) * coupling_stride[1]
+    mesh = bar_mesh(max(4, int(round(BAR_LENGTH / (spacing * h)))), across, thickness)
     cylinder = disk_points(CYLINDER_RADIUS - delta, h,
                            centre=corner + CYLINDER_CENTRE)
     rho_r = 1.0 + (spec["rho_r"] - 1.0) * thinning
@@ -429,7 +434,8 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
                            solid_update=from_name(solid_update, refresh=refresh),
                            obstacles=PointCloud.join(cylinder, walls),
                            clamped=tuple(int(i) for i in mesh.tail_face),
-                           coupling_stride=tuple(coupling_stride))
+                           coupling_stride=tuple(coupling_stride),
+                           jump_correction=jump_correction)
     material = bar_material(spec["mu_s"], stiffening=thinning**3)
     if dt is None:
         omega = max_frequency(mesh, material, density=rho_r)
@@ -448,7 +454,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    window: float | None = None, dt: float | None = None,
                    refresh: int | None = None, spacing: float = 0.8,
                    coupling_stride: tuple = (1, 1), fringe_strength: float = FRINGE_STRENGTH,
-                   re_d: float | None = None, retraction: float = 0.0, placement: float = 0.0):
+                   re_d: float | None = None, retraction: float = 0.0, placement: float = 0.0,
+                   jump_correction: bool = False):
     """Tip point A (the middle of the bar's free end; reference (0.6, 0.2)) and the loads
     on cylinder and bar over the last `window` seconds: mean, amplitude and frequency of
     its displacement ``(u_x, u_y)``, and of drag and lift ``F = rho_f (-sum lam dV +
@@ -461,7 +468,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     and 100 for FSI2; another changes the viscosity, the results still compared with the
     test's). `retraction` (cells): every face moved inward, the bar thinned with its bending
     stiffness and mass per length kept; `placement` (cells): the scene moved up against the
-    grid (:func:`fsi_scene`)."""
+    grid; `coupling_stride` and `jump_correction`: the bar's constraint (:func:`fsi_scene`)."""
     import jax
 
     from ..coupling import body_multiplier_force, make_swim_step, obstacle_loads, swim_check
@@ -478,6 +485,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                                           spacing, dt, refresh, coupling_stride,
                                           viscosity=velocity_scale / re_d,
                                           retraction=retraction, placement=placement,
+                                          jump_correction=jump_correction,
                                           strength=fringe_strength)
     mesh = config.mesh
     dv = jnp.asarray(mesh.area, state.x.dtype)
@@ -519,7 +527,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    "coupling_stride": list(config.coupling_stride), "window": window,
                    "fringe_strength": fringe_strength, "re_d": re_d,
                    "retraction": retraction, "placement": placement, "grid": [grid.nx, grid.ny],
-                   "nodes": mesh.n_nodes,
+                   "nodes": mesh.n_nodes, "jump_correction": jump_correction,
                    "rho_r": spec["rho_r"], "G": spec["mu_s"] / FLUID_DENSITY,
                    "reference": {k: spec[k] for k in ("ux", "uy", "drag", "lift")}})
 
@@ -537,7 +545,11 @@ _FSI_OPTIONS = {
     "fringe_strength": _FRINGE_OPTION, "re_d": _RE_OPTION,
     "retraction": (float, "every face moved into its body by this many cells, the bar thinned "
                           "with its bending stiffness and mass per length kept (default 0)"),
-    "placement": _RIGID_OPTIONS["placement"]}
+    "placement": _RIGID_OPTIONS["placement"],
+    "coupling_stride": (tuple, "the bar's multiplier on every ALONG-th station and WITHIN-th "
+                               "node (default 1 1: every node)"),
+    "jump_correction": (bool, "the bar's faces held by the jump-corrected constraint "
+                              "(bilinear, implicit, a coupling stride: 2 2)")}
 for _test, _what in (("fsi3", "rho_r = 1, Re = 200"), ("fsi2", "rho_r = 10, Re = 100")):
     case(f"turek-hron-{_test}", f"Turek & Hron's {_test.upper()} ({_what}): the elastic bar's "
          "tip displacement, drag and lift against the published means, amplitudes and "
