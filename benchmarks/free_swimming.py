@@ -364,18 +364,19 @@ def _top_speed_runs(recs, jump=False) -> dict:
     return out
 
 
-def _top_speed_grids(recs, runs):
+def _top_speed_grids(recs, runs, jump=False):
     """The grid error of the top-speed map: for each of its gaits also run on other grids
-    of the same family (:func:`_top_speed_family`), U and E on each grid and, over three or
-    more, the Richardson limit of the three finest."""
+    of the same family (:func:`_top_speed_family`, with `jump` the jump-corrected one), U
+    and E on each grid and, over three or more, the Richardson limit of the three finest."""
     from work_precision import richardson             # benchmarks/work_precision.py
 
-    print("\n| h | alpha | h_E (cells across h) | U | E | U, E against the limit of the three "
-          "finest |")
+    label = "The jump-corrected constraint" if jump else "The kernel's constraint"
+    print(f"\n{label}:\n\n| h | alpha | h_E (cells across h) | U | E "
+          "| U, E against the limit of the three finest |")
     print("|---|---|---|---|---|---|")
     for h in sorted(runs):
         for a in sorted(runs[h]):
-            fam = {r["cells_per_length"]: r for r in recs if _top_speed_family(r)
+            fam = {r["cells_per_length"]: r for r in recs if _top_speed_family(r, jump)
                    and r["thickness"] == h and r["alpha0"] == a}
             if len(fam) < 2:
                 continue
@@ -436,6 +437,7 @@ def top_speed(recs):
                   f"| {r['U'] / k['U'] if k else float('nan'):.3f} | {r['E_mean']:.4f} "
                   f"| {'yes' if r['wake']['reverse_karman'] else 'no'} | {r['wall_s']:.0f} |")
     _top_speed_grids(recs, runs)
+    _top_speed_grids(recs, jump, jump=True)
     fig, ax = plt.subplots(figsize=(6.6, 3.4))
     for h in sorted(runs):
         alphas = sorted(runs[h])

@@ -12,7 +12,7 @@
     python benchmarks/fsi.py slab-subset # the slab, the multiplier on every other row (resumable)
     python benchmarks/fsi.py slab-jump   # the slab, the jump-corrected constraint against none
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
-    python benchmarks/fsi.py fsi3-jump   # FSI3, the bar jump-corrected, against none (resumable)
+    python benchmarks/fsi.py fsi3-jump [P ...]  # FSI3, the bar jump-corrected, against none
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py fsi3-fringe # FSI3, Peskin-4, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
@@ -274,10 +274,12 @@ JUMP_CELLS = (32, 40, 56, 64)
 #: The slab's cases by name, with their (rho_r, G, Re) as the tables print them.
 SLAB_LABELS = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
 JUMP_SMALL_DT = 1e-3
-#: FSI3's runs of :func:`fsi3_jump`: (cells per D, jump correction), the correction over
-#: three grids and the kernel's constraint at the middle one on the same stride, in the
-#: order they run.
-FSI3_JUMP_RUNS = ((20, True), (30, True), (30, False), (40, True))
+#: FSI3's runs of :func:`fsi3_jump`: (cells per D, jump correction, placement in cells),
+#: the correction over three grids and the kernel's constraint at the two finer on the same
+#: stride, in the order they ran; at placement 0 the bar's faces rest on grid lines (where
+#: the correction vanishes), so 30 cells ran again with the scene moved up half a cell.
+FSI3_JUMP_RUNS = ((20, True, 0.0), (30, True, 0.0), (30, False, 0.0), (40, True, 0.0),
+                  (40, False, 0.0), (30, True, 0.5), (30, False, 0.5))
 
 
 def slab_jump():
@@ -321,14 +323,18 @@ def fsi3_jump():
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     from fishjax.validation.channel_cases import turek_hron_fsi
 
-    for cells, jump in FSI3_JUMP_RUNS:
+    only = [float(a) for a in sys.argv[2:]]          # placements to run, default all
+    for cells, jump, placement in FSI3_JUMP_RUNS:
         records = _load().get("fsi3_jump", [])
-        if any(r["cells"] == cells and r["jump_correction"] == jump for r in records):
+        if (only and placement not in only) or any(
+                (r["cells"], r["jump_correction"], r.get("placement", 0.0))
+                == (cells, jump, placement) for r in records):
             continue
         r = turek_hron_fsi("fsi3", cells, "bilinear", coupling_stride=(2, 2),
-                           jump_correction=jump)
+                           jump_correction=jump, placement=placement)
         m, p = r["metrics"], r["parameters"]
-        rec = {"cells": cells, "h_E": p["h"], "jump_correction": jump, "dt": p["dt"],
+        rec = {"cells": cells, "h_E": p["h"], "jump_correction": jump, "placement": placement,
+               "dt": p["dt"],
                "nodes": p["nodes"], "fringe_strength": p["fringe_strength"],
                "status": m["status"], "wall_s": m["wall_s"],
                **{k: m[k] for k in ("uy_amplitude", "uy_amplitude_error", "uy_frequency_error",
@@ -344,14 +350,17 @@ def _fsi3_jump_table():
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
 
-    recs = sorted(_load().get("fsi3_jump", []), key=lambda r: (r["jump_correction"], r["cells"]))
+    recs = sorted(_load().get("fsi3_jump", []),
+                  key=lambda r: (r.get("placement", 0.0), r["jump_correction"], r["cells"]))
     if not recs:
         return
     pct = lambda v: f"{100 * v:+.1f}%"
-    rows = ["| constraint | cells per D | u_y amplitude | u_y frequency | u_x amplitude "
-            "| u_x frequency | drag mean | lift amplitude | wall s |", "|---|" + "---|" * 8]
+    rows = ["| constraint | placement (cells) | cells per D | u_y amplitude | u_y frequency "
+            "| u_x amplitude | u_x frequency | drag mean | lift amplitude | wall s |",
+            "|---|" + "---|" * 9]
     for r in recs:
-        rows.append(f"| {'jump-corrected' if r['jump_correction'] else 'kernel'} | {r['cells']} "
+        rows.append(f"| {'jump-corrected' if r['jump_correction'] else 'kernel'} "
+                    f"| {r.get('placement', 0.0):g} | {r['cells']} "
                     f"| {1e3 * r['uy_amplitude']:.1f} mm ({pct(r['uy_amplitude_error'])}) "
                     f"| {pct(r['uy_frequency_error'])} | {pct(r['ux_amplitude_error'])} "
                     f"| {pct(r['ux_frequency_error'])} | {r['drag_mean']:.0f} "
