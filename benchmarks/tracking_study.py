@@ -29,8 +29,10 @@ h_E = 1/64 (``fishjax.scene.H005``, fishjax's default body until the calibrated 
 replaced it), one straight scene at the seed's unscaled v = 0.2 (``seed-speed``), and the
 calibrated h = 0.025 body on the unscaled v = 0.1 (``calibrated-v0.1``: h_E = 1/128,
 t = 40, about 45 minutes a generation of 8 on one core), and the same at the presets'
-converged setting (``converged-v0.1``: bilinear at 1/192, about 1.5 hours a generation on
-two idle cores), and calibrated-v0.1 with the muscles' activation lag
+converged setting as it was before the jump correction (``converged-v0.1``: bilinear at
+1/192, the kernel's constraint, about 1.5 hours a generation on two idle cores; at t = 80,
+``converged-v0.1-t80``), the same at t = 80 on today's ``study`` preset, jump-corrected
+(``jump-v0.1-t80``), and calibrated-v0.1 with the muscles' activation lag
 (``calibrated-v0.1-lag``: tau = 0.1, its first generation the same genomes). Each is one
 `fishjax optimize` run (U-NSGA-III over the six PID gains, the population evaluated by
 one batched rollout) whose HDF5 log goes to
@@ -263,8 +265,12 @@ def table(preset: str):
 
 
 #: The discretisation `--regrid` re-evaluates a front at: the presets' converged setting
-#: (bilinear, stride 2 x 2, h_E = 1/192, default dt; free swimming within 5%).
-REGRID = {"kernel": "bilinear", "coupling_stride": [2, 2], "cells_per_length": 192, "dt": None}
+#: (bilinear, stride 2 x 2, jump-corrected, h_E = 1/192, default dt; free swimming U -3%,
+#: E +3%). The record of results/tracking_regrid.json ran before the correction (its
+#: `setting` names no jump_correction, so it took the scene file's, the kernel's
+#: constraint): without the correction the same setting is 9% slow in U.
+REGRID = {"kernel": "bilinear", "coupling_stride": [2, 2], "jump_correction": True,
+          "cells_per_length": 192, "dt": None}
 
 
 def _append(name: str, rec: dict) -> dict:

@@ -42,7 +42,8 @@ class SwimSetup:
     Numerics: `cells_per_length` (1/h_E, 192 [R]: with the bilinear kernel, the
     multiplier at stride 2 x 2 and the jump correction, U -3%, E +3% from the limits of a
     grid study to 1/384, docs/free_swimming.md; without the correction U -9%; the
-    cheapest setting that passes the quasi-static bending check is 128), `box` (lx, ly) in body
+    cheapest setting that passes the quasi-static bending check, and the coarsest the
+    correction takes for this body, is 128: U -6.5%, E +7%), `box` (lx, ly) in body
     lengths, `kernel` (``"bilinear"`` [R]: the fluid sees the body within 0.3 cells of its
     faces, Peskin-4 0.6 cells beyond them, docs/validation.md), `solid_update`
     (``"implicit"`` [R], or ``"explicit"``: :class:`~fishjax.coupling.SwimmerConfig`),
@@ -52,8 +53,8 @@ class SwimSetup:
     multiplier on every (stations, nodes)-th node, ``(2, 2)`` [R]; ``(1, 1)``: every node;
     :class:`~fishjax.coupling.SwimmerConfig`), `jump_correction` (``True`` [R]: the
     jump-corrected constraint of :mod:`fishjax.interface`, which needs the bilinear
-    kernel, the implicit update and a stride; ``False``: the kernel's interpolation, every
-    run before 2026-12-24), `dt` (``None``:
+    kernel, the implicit update, a stride and face rows a cell apart; ``False``: the
+    kernel's interpolation, every run before 2026-12-24), `dt` (``None``:
     :func:`default_dt`), `dtype`, fringe `fringe_width` (fraction) and `fringe_strength`.
     Run: `t_end` (>= `snapshot_every`; the run ends at the multiple of `snapshot_every`
     nearest to it), `snapshot_every` (time between vorticity snapshots), `chunk` (time per
