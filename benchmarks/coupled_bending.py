@@ -67,7 +67,7 @@ def one(n, kernel, alpha, t_end=3.0, re=50.0, dtype="float32"):
     grid = Grid(2 * n, int(1.5 * n), 2.0, 1.5)
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit"), mesh=mesh,
                            actuation=Constant(), kernel=kernel_from_name(kernel), frame=Fixed(),
-                           solid_update=Explicit())
+                           solid_update=Explicit(), coupling_stride=(1, 1), jump_correction=False)
     dt = 0.5 / max_frequency(mesh, mat)        # half the explicit coupled limit 1/omega_max
     params = SwimParams(re=jnp.asarray(re), dt=jnp.asarray(dt), material=mat,
                         alpha_l=jnp.asarray(alpha), alpha_r=jnp.asarray(0.0))

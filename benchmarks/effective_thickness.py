@@ -10,8 +10,10 @@ steady parabola (:mod:`fishjax.validation.interface_cases`). For each h_E in
 :data:`CELLS`, kernel and coupling stride, three placements of the layer's mid-plane
 (on a grid node, a quarter and half a cell above it): the record keeps the three
 ``h_eff`` and their mean. One record per run in ``benchmarks/results/effective_thickness.json``
-(``{thickness, cells_per_length, kernel, coupling_stride, offset, h_eff, excess_cells,
-curvature_error, drift, wall_s}``), float64, one process; a killed sweep resumes.
+(``{thickness, cells_per_length, kernel, coupling_stride, offset, jump_correction, h_eff,
+excess_cells, curvature_error, drift, status, wall_s}``), float64, one process; a killed
+sweep resumes. With the jump-corrected constraint (:data:`JUMP`) the faces' points hold
+the fluid where they are (:mod:`fishjax.rigid`).
 """
 
 from __future__ import annotations
@@ -33,9 +35,22 @@ STRIDES = ((1, 1), (2, 2))
 OFFSETS = (0.0, 0.25, 0.5)
 
 
+#: The jump-corrected constraint on the rigid layer's faces (``jump_correction``): the
+#: bilinear kernel at stride 2 x 2, the bodies with faces.
+JUMP = (("bilinear",), ((2, 2),), (0.025, 0.05))
+
+
 def key(r: dict) -> tuple:
     return (r["thickness"], r["cells_per_length"], r["kernel"], tuple(r["coupling_stride"]),
-            r["offset"])
+            r["offset"], r.get("jump_correction", False))
+
+
+def runs():
+    """``(thickness, kernel, stride, cells, offset, jump_correction)`` of every run."""
+    plain = itertools.product(THICKNESSES, KERNELS, STRIDES, CELLS, OFFSETS, (False,))
+    kernels, strides, thicknesses = JUMP
+    jump = itertools.product(thicknesses, kernels, strides, CELLS, OFFSETS, (True,))
+    return itertools.chain(plain, jump)
 
 
 def sweep(records: list[dict]) -> None:
@@ -45,18 +60,21 @@ def sweep(records: list[dict]) -> None:
     from fishjax.validation import run_case
 
     done = {key(r) for r in records}
-    for h, kernel, stride, n, off in itertools.product(THICKNESSES, KERNELS, STRIDES, CELLS,
-                                                       OFFSETS):
-        if (h, n, kernel, stride, off) in done:
+    for h, kernel, stride, n, off, jump in runs():
+        if (h, n, kernel, stride, off, jump) in done:
             continue
-        res = run_case("effective-thickness", thickness=h, cells_per_length=n, kernel=kernel,
-                       coupling_stride=stride, offset=off)
+        try:
+            res = run_case("effective-thickness", thickness=h, cells_per_length=n, kernel=kernel,
+                           coupling_stride=stride, offset=off, jump_correction=jump)
+        except ValueError as err:            # the correction's rows under a cell apart
+            print(f"h {h} 1/{n} {kernel} {stride} +{off} jump {jump}: refused ({err})")
+            continue
         m = res["metrics"]
         records.append({"thickness": h, "cells_per_length": n, "kernel": kernel,
-                        "coupling_stride": list(stride), "offset": off,
+                        "coupling_stride": list(stride), "offset": off, "jump_correction": jump,
                         **{q: m[q] for q in ("h_eff", "excess_cells", "curvature_error",
-                                             "drift", "wall_s")}})
-        print(f"h {h} 1/{n} {kernel} {stride} +{off}: h_eff {m['h_eff']:.5f} "
+                                             "drift", "status", "wall_s")}})
+        print(f"h {h} 1/{n} {kernel} {stride} +{off} jump {jump}: h_eff {m['h_eff']:.5f} "
               f"({m['excess_cells']:+.3f} cells a face), "
               f"curvature {m['curvature_error']:.1e}", flush=True)
         json.dump(records, open(OUT, "w"), indent=1)
@@ -74,14 +92,17 @@ def table(records: list[dict]) -> str:
     ones)."""
     groups = {}
     for r in records:
-        groups.setdefault((r["thickness"], r["kernel"], tuple(r["coupling_stride"]),
+        kernel = r["kernel"] + (", jump-corrected" if r.get("jump_correction") else "")
+        groups.setdefault((r["thickness"], kernel, tuple(r["coupling_stride"]),
                            r["cells_per_length"]), []).append(r)
-    steady = lambda rs: [r for r in rs if r["curvature_error"] <= STEADY_CURVATURE]
+    steady = lambda rs: [r for r in rs if r["curvature_error"] <= STEADY_CURVATURE
+                         and r.get("status", "ok") == "ok"]
     mean = lambda rs: float(np.mean([r["h_eff"] for r in steady(rs)])) if steady(rs) else np.nan
     rows = ["| h | kernel | stride | h_E | h_eff (mean of the steady placements) | h_eff / h | "
             "excess a face, cells (min to max) | placements steady | order of h_eff - h "
             "from 1/128 |", "|---" * 9 + "|"]
-    order_key = lambda kv: (-kv[0][0] if kv[0][0] else 1, kv[0][1] != "peskin4", kv[0][2], kv[0][3])
+    order_key = lambda kv: (-kv[0][0] if kv[0][0] else 1, kv[0][1] != "peskin4", kv[0][1],
+                            kv[0][2], kv[0][3])
     for (h, kernel, stride, n), rs in sorted(groups.items(), key=order_key):
         heff, ex = mean(rs), [r["excess_cells"] for r in steady(rs)]
         series = sorted((m, mean(g) - h) for (hh, kk, ss, m), g in groups.items()

@@ -13,6 +13,7 @@
     python benchmarks/fsi.py slab-jump   # the slab, the jump-corrected constraint against none
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
     python benchmarks/fsi.py fsi3-jump [P ...]  # FSI3, the bar jump-corrected, against none
+    python benchmarks/fsi.py cfd-jump    # CFD2 and CFD3 with the cylinder's face jump-corrected
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py fsi3-fringe # FSI3, Peskin-4, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
@@ -274,12 +275,14 @@ JUMP_CELLS = (32, 40, 56, 64)
 #: The slab's cases by name, with their (rho_r, G, Re) as the tables print them.
 SLAB_LABELS = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
 JUMP_SMALL_DT = 1e-3
-#: FSI3's runs of :func:`fsi3_jump`: (cells per D, jump correction, placement in cells),
-#: the correction over three grids and the kernel's constraint at the two finer on the same
-#: stride, in the order they ran; at placement 0 the bar's faces rest on grid lines (where
-#: the correction vanishes), so 30 cells ran again with the scene moved up half a cell.
-FSI3_JUMP_RUNS = ((20, True, 0.0), (30, True, 0.0), (30, False, 0.0), (40, True, 0.0),
-                  (40, False, 0.0), (30, True, 0.5), (30, False, 0.5))
+#: FSI3's runs of :func:`fsi3_jump`: (cells per D, jump correction, placement in cells,
+#: the cylinder's face corrected too), the correction over three grids and the kernel's
+#: constraint at the two finer on the same stride, in the order they ran; at placement 0
+#: the bar's faces rest on grid lines (where the correction vanishes), so 30 cells ran
+#: again with the scene moved up half a cell; last, the cylinder's face corrected as well.
+FSI3_JUMP_RUNS = ((20, True, 0.0, False), (30, True, 0.0, False), (30, False, 0.0, False),
+                  (40, True, 0.0, False), (40, False, 0.0, False), (30, True, 0.5, False),
+                  (30, False, 0.5, False), (20, True, 0.0, True))
 
 
 def slab_jump():
@@ -324,17 +327,17 @@ def fsi3_jump():
     from fishjax.validation.channel_cases import turek_hron_fsi
 
     only = [float(a) for a in sys.argv[2:]]          # placements to run, default all
-    for cells, jump, placement in FSI3_JUMP_RUNS:
+    for cells, jump, placement, rigid in FSI3_JUMP_RUNS:
         records = _load().get("fsi3_jump", [])
         if (only and placement not in only) or any(
-                (r["cells"], r["jump_correction"], r.get("placement", 0.0))
-                == (cells, jump, placement) for r in records):
+                (r["cells"], r["jump_correction"], r.get("placement", 0.0),
+                 r.get("rigid_jump", False)) == (cells, jump, placement, rigid) for r in records):
             continue
         r = turek_hron_fsi("fsi3", cells, "bilinear", coupling_stride=(2, 2),
-                           jump_correction=jump, placement=placement)
+                           jump_correction=jump, placement=placement, rigid_jump=rigid)
         m, p = r["metrics"], r["parameters"]
         rec = {"cells": cells, "h_E": p["h"], "jump_correction": jump, "placement": placement,
-               "dt": p["dt"],
+               "rigid_jump": rigid, "dt": p["dt"],
                "nodes": p["nodes"], "fringe_strength": p["fringe_strength"],
                "status": m["status"], "wall_s": m["wall_s"],
                **{k: m[k] for k in ("uy_amplitude", "uy_amplitude_error", "uy_frequency_error",
@@ -345,13 +348,61 @@ def fsi3_jump():
     _fsi3_jump_table()
 
 
+#: The rigid channel's runs of :func:`cfd_jump`: (case, cells per D).
+CFD_JUMP_RUNS = (("turek-hron-cfd2", 20), ("turek-hron-cfd2", 30), ("turek-hron-cfd2", 40),
+                 ("turek-hron-cfd3", 20), ("turek-hron-cfd3", 30))
+
+
+def cfd_jump():
+    """CFD2 and CFD3 with the cylinder's face jump-corrected (on rings from its face,
+    :func:`fishjax.rigid.disk_face_points`; the bar's and walls' cell-centred points keep
+    the kernel's constraint), bilinear, the default fringe, at :data:`CFD_JUMP_RUNS`. One
+    record per run: the case's metrics; part ``cfd_jump`` of the JSON (resumable)."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    from fishjax.validation import run_case
+
+    for case, cells in CFD_JUMP_RUNS:
+        if any((r["case"], r["cells"]) == (case, cells) for r in _load().get("cfd_jump", [])):
+            continue
+        r = run_case(case, cells_per_diameter=cells, kernel="bilinear", jump_correction=True)
+        rec = {"case": case, "cells": cells, "h": r["parameters"]["h"],
+               "dt": r["parameters"]["dt"], **r["metrics"]}
+        _save("cfd_jump", _load().get("cfd_jump", []) + [rec])
+        print(json.dumps(rec), flush=True)
+    _cfd_jump_table()
+
+
+def _cfd_jump_table():
+    """benchmarks/README.md's table of :func:`cfd_jump`."""
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+
+    recs = sorted(_load().get("cfd_jump", []), key=lambda r: (r["case"], r["cells"]))
+    if not recs:
+        return
+    pct = lambda v: f"{100 * v:+.1f}%"
+    rows = ["| case | cells per D | drag (mean) | lift (mean; CFD3: amplitude) | status "
+            "| wall s |", "|---|" + "---|" * 5]
+    for r in recs:
+        if r["case"] == "turek-hron-cfd2":
+            drag, lift = f"{r['drag']:.1f} ({pct(r['drag_error'])})", \
+                f"{r['lift']:.2f} ({pct(r['lift_error'])})"
+        else:
+            drag = f"{r['drag_mean']:.1f} ({pct(r['drag_mean_error'])})"
+            lift = f"{r['lift_amplitude']:.3g} ({pct(r['lift_amplitude_error'])})"
+        rows.append(f"| {r['case'][-4:].upper()} | {r['cells']} | {drag} | {lift} "
+                    f"| {r['status']} | {r['wall_s']:.0f} |")
+    write_readme_section("fsi-cfd-jump", "\n".join(rows))
+
+
 def _fsi3_jump_table():
     """benchmarks/README.md's table of :func:`fsi3_jump`."""
     sys.path.insert(0, HERE)
     from fluid_step import write_readme_section
 
     recs = sorted(_load().get("fsi3_jump", []),
-                  key=lambda r: (r.get("placement", 0.0), r["jump_correction"], r["cells"]))
+                  key=lambda r: (r.get("rigid_jump", False), r.get("placement", 0.0),
+                                 r["jump_correction"], r["cells"]))
     if not recs:
         return
     pct = lambda v: f"{100 * v:+.1f}%"
@@ -359,7 +410,8 @@ def _fsi3_jump_table():
             "| u_x amplitude | u_x frequency | drag mean | lift amplitude | wall s |",
             "|---|" + "---|" * 9]
     for r in recs:
-        rows.append(f"| {'jump-corrected' if r['jump_correction'] else 'kernel'} "
+        what = "jump-corrected" if r["jump_correction"] else "kernel"
+        rows.append(f"| {what + (', cylinder too' if r.get('rigid_jump') else '')} "
                     f"| {r.get('placement', 0.0):g} | {r['cells']} "
                     f"| {1e3 * r['uy_amplitude']:.1f} mm ({pct(r['uy_amplitude_error'])}) "
                     f"| {pct(r['uy_frequency_error'])} | {pct(r['ux_amplitude_error'])} "
@@ -642,6 +694,7 @@ def table():
     write_readme_section("fsi-slab", "\n".join(r for r in rows if r))
     _jump_table()
     _fsi3_jump_table()
+    _cfd_jump_table()
     mark_defaults()
     write_readme_section("fsi-channel", _channel_table())
     write_readme_section("fsi-placement", _placement_table())
@@ -787,7 +840,7 @@ if __name__ == "__main__":
      "cfd2-retracted": cfd2_retracted, "cfd3": cfd3,
      "cfd3-threshold": cfd3_threshold, "fringe": fringe,
      "fsi3": lambda: _fsi("fsi3"), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
-     "fsi3-jump": fsi3_jump,
+     "fsi3-jump": fsi3_jump, "cfd-jump": cfd_jump,
      "fsi3-fringe": lambda: _fsi_runs("fsi3", FSI_CELLS["fsi3"], ("peskin4",),
                                       fringe=FRINGE_CONVERGED),
      "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),

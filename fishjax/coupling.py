@@ -37,8 +37,8 @@ from .actuation import LAWS, Constant, Sinusoidal, check_amplitudes
 from .mesh import FEMesh, coupling_subset
 from .diagnostics import kinetic_energy, max_cfl
 from .grid import _require
-from .interface import check_rows, compliance
-from .kernels import Bilinear, Kernel, Peskin4, check_kernel, interpolate, spread, stencil
+from .interface import check_rows, compliance, correct_multiplier
+from .kernels import Bilinear, Kernel, check_kernel, interpolate, spread, stencil
 from .material import Material, jacobians, strain_energy
 from .params import cast_floats, check_positive, check_range
 from .rigid import PointCloud, cloud_loads
@@ -57,8 +57,8 @@ class SwimmerConfig(eqx.Module):
     - `actuation`: the beam's active-strain law (:mod:`fishjax.actuation`: ``Sinusoidal(period,
       first)``, ``Constant()``), or ``None`` for a passive body (no
       active-strain term in the compiled step; the mesh need not be a beam).
-    - `kernel`: a :class:`~fishjax.kernels.Kernel`: ``Peskin4()`` (default), ``Roma3()`` or
-      ``Bilinear()`` ([YS07]).
+    - `kernel`: a :class:`~fishjax.kernels.Kernel`: ``Bilinear()`` (default, [YS07]),
+      ``Roma3()`` or ``Peskin4()``.
     - `neutral`: ``rho_r = 1`` (default): inertia and gravity terms are compiled out.
     - `frame`: a :mod:`fishjax.frame` module, ``Follow()`` (default; its time constant
       ``tau`` defaults to the actuation period) or ``Fixed()``.
@@ -72,7 +72,9 @@ class SwimmerConfig(eqx.Module):
       :class:`~fishjax.rigid.PointCloud` (walls, a cylinder; several bodies by its labels),
       or ``None`` (default: absent from the compiled step). Their points exchange force
       with the fluid through the same kernel and direct forcing as the body's nodes
-      (:func:`obstacle_loads` gives their force and torque).
+      (:func:`obstacle_loads` gives their force and torque). With `jump_correction` the
+      face points of a cloud with ``rows`` (e.g. :func:`fishjax.rigid.disk_face_points`)
+      are jump-corrected too.
     - `clamped`: indices of body nodes held where they start (a bar fixed to a wall), or
       ``None``. A held node's velocity is zero and its multiplier the one that holds the
       fluid there; its rows and columns of the implicit system are dropped.
@@ -80,29 +82,33 @@ class SwimmerConfig(eqx.Module):
       station and every ``within``-th node of a station
       (:func:`fishjax.mesh.coupling_subset`); the nodes between carry none and are held in
       elastic equilibrium with the coupled ones (no inertia of their own at ``rho_r = 1``).
-      ``(1, 1)`` (default): every node. A coarser multiplier than the FE mesh (``(2, 2)``:
-      about 1.6 h_E apart) removes the body modes finer than the kernel that the fluid
-      cannot move but the multiplier holds (docs/method.md 3.4). Implicit update only, at
-      ``rho_r >= 1``.
+      ``(2, 2)`` (default: about 1.6 h_E apart) removes the body modes finer than the
+      kernel that the fluid cannot move but a multiplier at every node (``(1, 1)``) holds
+      (docs/method.md 3.4). A stride other than ``(1, 1)`` needs ``Implicit()``, at
+      ``rho_r >= 1``; ``Explicit()`` and ``ImplicitCG()`` take ``(1, 1)``.
     - `jump_correction`: hold each coupling point to the fluid's velocity corrected for the
       kink that its row's force puts into the flow (:mod:`fishjax.interface`), instead of
-      the kernel's interpolation of it. ``False`` (default: absent from the compiled
-      step). Needs ``Bilinear()``, ``Implicit()`` and a `coupling_stride` whose rows are
-      at least a cell apart.
+      the kernel's interpolation of it. ``True`` (default); ``False``: the kernel's
+      interpolation, absent from the compiled step. Needs ``Bilinear()``, ``Implicit()``
+      and a `coupling_stride` whose rows are at least a cell apart.
+
+    The defaults of `kernel`, `solid_update`, `coupling_stride` and `jump_correction` are
+    the swimmer's (:class:`fishjax.scene.SwimSetup`'s); a scene they do not fit (the
+    explicit or CG update, Peskin-4, a mesh finer than the grid) names its own.
     """
 
     flow: fluid.FlowConfig
     mesh: FEMesh = eqx.field(static=True)
     actuation: Sinusoidal | Constant | None
-    kernel: Kernel = eqx.field(static=True, default=Peskin4())
+    kernel: Kernel = eqx.field(static=True, default=Bilinear())
     neutral: bool = eqx.field(static=True, default=True)
     frame: Follow | Fixed = eqx.field(static=True, default=Follow())
     cfl_max: float = eqx.field(static=True, default=0.5)
     solid_update: Explicit | Implicit | ImplicitCG = eqx.field(static=True, default=Implicit())
     obstacles: PointCloud | None = eqx.field(static=True, default=None)
     clamped: tuple[int, ...] | None = eqx.field(static=True, default=None)
-    coupling_stride: tuple[int, int] = eqx.field(static=True, default=(1, 1))
-    jump_correction: bool = eqx.field(static=True, default=False)
+    coupling_stride: tuple[int, int] = eqx.field(static=True, default=(2, 2))
+    jump_correction: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
         st = self.coupling_stride
@@ -386,6 +392,9 @@ class SwimStep(eqx.Module):
         lam_new, lam_obstacles = lam, None
         if obstacles is not None:
             lam_obstacles = state.lam_obstacles - us[n_body:] / dt
+            if config.jump_correction and obstacles.rows is not None:
+                lam_obstacles = correct_multiplier(obstacles.rows, grid, points[n_body:], fs.x0,
+                                                   p.re, areas[n_body:], dt, lam_obstacles)
             lam_new = jnp.concatenate([lam, lam_obstacles])
         # 3. fluid correction with the same weights
         force_change = spread(weights, grid, lam_new - lam_old, areas)

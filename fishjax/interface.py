@@ -97,9 +97,17 @@ def compliance(mesh: FEMesh, stride: tuple[int, int], grid: Grid, points, x0, re
     positions `points` (Nc, 2) on the grid whose node (0, 0) sits at `x0`; `area` (Nc,)
     the points' areas, `re` the Reynolds number; `free` (Nc, 1), 0 at held points (no
     correction there)."""
-    prev, nxt, wrap, face = rows(mesh, stride)
+    return row_compliance(rows(mesh, stride), grid, points, x0, re, area, free)
+
+
+def row_compliance(row, grid: Grid, points, x0, re, area, free=None):
+    """:func:`compliance` of points whose rows are `row`, ``(prev, next, wrap, face)`` as
+    :func:`rows` gives them (an elastic body's coupling subset, or a rigid
+    :class:`~fishjax.rigid.PointCloud`'s ``rows``)."""
+    prev, nxt, wrap, face = row
     chord = points[nxt] - points[prev] + jnp.asarray(wrap, points.dtype)
-    length = jnp.linalg.norm(chord, axis=-1)
+    square = jnp.sum(chord**2, axis=-1)
+    length = jnp.sqrt(jnp.where(square > 0, square, 1.0))    # a point its own neighbour: 1
     tau = chord / length[:, None]
     normal = jnp.stack([-tau[:, 1], tau[:, 0]], 1)
     h = jnp.asarray([grid.hx, grid.hy], points.dtype)
@@ -119,7 +127,17 @@ def compliance(mesh: FEMesh, stride: tuple[int, int], grid: Grid, points, x0, re
 def jump_mass(c, tau, dt):
     """(Nc, 2, 2) ``1 - a tau tau^T`` with ``a = C / (dt + C)``: the factor that the
     jump-corrected constraint puts on each coupling point's mass and multiplier
-    (:class:`~fishjax.solid_update.Implicit`)."""
+    (:class:`~fishjax.solid_update.Implicit`; a rigid point's direct forcing,
+    :func:`fishjax.rigid.make_rigid_step`, becomes ``lam^{n+1} = J (lam^n + (V - u*_l) /
+    dt)``: its fluid moves with ``u*_l + dt (lam^{n+1} - lam^n) + C lam_t^{n+1} tau = V``)."""
     a = c / (dt + c)
     eye = jnp.eye(2, dtype=tau.dtype)
     return eye - a[:, None, None] * tau[:, :, None] * tau[:, None, :]
+
+
+def correct_multiplier(row, grid: Grid, points, x0, re, area, dt, lam):
+    """``J lam`` (Np, 2), ``J = jump_mass(C, tau, dt)`` from the compliance of points whose
+    rows are `row` (:func:`row_compliance`): the direct-forcing multiplier ``lam = lam^n +
+    (V - u*_l) / dt`` of a rigid point made the jump-corrected one."""
+    c, tau = row_compliance(row, grid, points, x0, re, area)
+    return jnp.einsum("lij,lj->li", jump_mass(c, tau, dt), lam)

@@ -5,6 +5,11 @@ The body is a cloud of Lagrangian points filling its area, each with an area wei
 One step: fluid predictor with ``S[lam^n]``; ``u*_l = I[u*]``; the rigid projection of the
 solid velocity, here the prescribed ``V_b``; ``lam^{n+1} = (V_b - u*_l)/dt + lam^n``;
 correction ``u^{n+1} = u* + dt S[lam^{n+1} - lam^n]``; the points move with ``V_b``.
+With the jump-corrected constraint (``RigidConfig(jump_correction=True)``, a cloud whose
+``rows`` are known) the face points hold the fluid's velocity corrected for the kink of
+their own force instead, ``lam^{n+1} = J ((V_b - u*_l)/dt + lam^n)``
+(:func:`fishjax.interface.jump_mass`): the fluid then sees the body's faces where its
+face points are, not the kernel's reach beyond them.
 
 The hydrodynamic force on a body whose interior is at rest (or moves uniformly) is
 ``F = -sum_l lam_l dV_l``: the multiplier's force on the fluid, reversed.
@@ -25,7 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import fluid
-from .grid import Grid
+from .grid import Grid, _require
+from .interface import correct_multiplier
 from .kernels import Bilinear, Kernel, check_kernel, interpolate, spread, stencil
 from .params import cast_floats, check_positive
 
@@ -46,6 +52,48 @@ def disk_points(radius: float, spacing: float, centre=(0.0, 0.0)):
     return np.concatenate(pts) + np.asarray(centre), np.concatenate(wts)
 
 
+def disk_face_points(radius: float, spacing: float, centre=(0.0, 0.0)):
+    """Points filling a disk on rings from its face inward, ``r_k = radius - k dr``
+    (``k = 0 .. n - 1``, ``dr = radius / n`` about `spacing`) and one at the centre, each
+    ring's points about `spacing` apart and weighted with an equal share of the ring's
+    annulus ``r_k +- dr/2`` (clipped at the face). Returns ``(points (N, 2), dV (N,),
+    rows)``: the weights sum to ``pi radius^2`` exactly, and `rows` (the rings, the outer
+    one the face: :func:`fishjax.interface.rows`' layout) lets the jump-corrected
+    constraint hold the fluid on the disk's face itself."""
+    n = max(1, int(round(radius / spacing)))
+    dr = radius / n
+    pts, wts, prev, nxt, face = [], [], [], [], []
+    start = 0
+    for k in range(n):
+        r = radius - k * dr
+        m = max(1, int(round(2 * np.pi * r / spacing)))
+        th = 2 * np.pi * (np.arange(m) + 0.5 * (k % 2)) / m
+        pts.append(np.stack([r * np.cos(th), r * np.sin(th)], 1))
+        outer = min(r + dr / 2, radius)
+        wts.append(np.full(m, np.pi * (outer**2 - (r - dr / 2) ** 2) / m))
+        ring = start + np.arange(m)
+        prev.append(np.roll(ring, 1))
+        nxt.append(np.roll(ring, -1))
+        face.append(np.full(m, k == 0 and m >= 3))
+        start += m
+    pts.append(np.zeros((1, 2)))
+    wts.append(np.array([np.pi * (dr / 2) ** 2]))
+    prev.append(np.array([start]))
+    nxt.append(np.array([start]))
+    face.append(np.array([False]))
+    points = np.concatenate(pts) + np.asarray(centre)
+    rows = (np.concatenate(prev), np.concatenate(nxt), np.zeros_like(points),
+            np.concatenate(face))
+    return points, np.concatenate(wts), rows
+
+
+def no_rows(n: int):
+    """The rows of `n` points none of which is on a face (``(prev, next, wrap, face)`` of
+    :func:`fishjax.interface.rows`: each its own neighbour, no correction)."""
+    index = np.arange(n)
+    return index, index, np.zeros((n, 2)), np.zeros(n, bool)
+
+
 def rectangle_points(lo, hi, spacing: float):
     """Points filling the rectangle ``lo <= x <= hi`` (corners (2,)) at the centres of a
     grid of cells about ``spacing`` wide, each weighted with its cell's area. Returns
@@ -62,11 +110,14 @@ def rectangle_points(lo, hi, spacing: float):
 class PointCloud:
     """Lagrangian points (N, 2) and area weights (N,) of one or several rigid bodies
     (numpy, static); `labels` (N,) numbers the body each point belongs to (default: all
-    one body, 0). :meth:`join` makes a multi-body cloud."""
+    one body, 0); `rows`, the points' rows along the body's faces as
+    :func:`fishjax.interface.rows` gives them, ``(prev, next, wrap, face)``, for the
+    jump-corrected constraint (``None``: not known). :meth:`join` makes a multi-body cloud."""
 
     points: np.ndarray
     weights: np.ndarray
     labels: np.ndarray | None = None
+    rows: tuple | None = None
 
     @property
     def body_labels(self) -> np.ndarray:
@@ -78,10 +129,20 @@ class PointCloud:
 
     @staticmethod
     def join(*bodies) -> "PointCloud":
-        """One cloud from ``(points, weights)`` pairs, body ``k`` the ``k``-th pair."""
+        """One cloud from ``(points, weights)`` pairs or ``(points, weights, rows)``
+        triples, body ``k`` the ``k``-th; the cloud has rows if any body has (a pair's
+        points then carry no correction, :func:`no_rows`)."""
+        labels = np.concatenate([np.full(len(b[1]), k) for k, b in enumerate(bodies)])
+        rows = None
+        if any(len(b) > 2 for b in bodies):
+            parts, start = [], 0
+            for b in bodies:
+                prev, nxt, wrap, face = b[2] if len(b) > 2 else no_rows(len(b[1]))
+                parts.append((prev + start, nxt + start, wrap, face))
+                start += len(b[1])
+            rows = tuple(np.concatenate(q) for q in zip(*parts))
         return PointCloud(np.concatenate([b[0] for b in bodies]),
-                          np.concatenate([b[1] for b in bodies]),
-                          np.concatenate([np.full(len(b[1]), k) for k, b in enumerate(bodies)]))
+                          np.concatenate([b[1] for b in bodies]), labels, rows)
 
 
 class RigidConfig(eqx.Module):
@@ -89,16 +150,29 @@ class RigidConfig(eqx.Module):
 
     Default kernel for rigid bodies: ``Bilinear()`` (the seed's), the one inside the
     cylinder's published bands from D/h = 10 (docs/validation.md; Peskin-4 widens the body
-    and sits high in drag). Elastic swimmers default to ``"peskin4"`` instead
-    (:class:`~fishjax.coupling.SwimmerConfig`), which avoids the grid locking of the
-    bilinear kernel on their fine Lagrangian mesh."""
+    and sits high in drag). An elastic body coupled at every FE node takes ``Peskin4()``
+    instead, which avoids the bilinear kernel's grid locking on its fine Lagrangian mesh
+    (:class:`~fishjax.coupling.SwimmerConfig`'s default is the bilinear kernel on a coarser
+    subset of the nodes).
+
+    `jump_correction`: the face points hold the fluid's velocity corrected for their
+    force's kink (module docstring); ``False`` (default: absent from the compiled step).
+    Needs ``Bilinear()`` and a body with ``rows``, which should lie a cell apart or more
+    (:func:`fishjax.interface.check_rows` checks a mesh subset's; a cloud's are its
+    maker's)."""
 
     flow: fluid.FlowConfig
     body: PointCloud = eqx.field(static=True)
     kernel: Kernel = eqx.field(static=True, default=Bilinear())
+    jump_correction: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         check_kernel(self.kernel)
+        if self.jump_correction:
+            _require(isinstance(self.kernel, Bilinear), "kernel", "Bilinear() with "
+                     "jump_correction (the correction is the bilinear stencil's)", self.kernel)
+            _require(self.body.rows is not None, "body", "a PointCloud with rows for "
+                     "jump_correction (its face rows: fishjax.interface.rows)", "rows None")
 
 
 class RigidParams(eqx.Module):
@@ -148,6 +222,8 @@ def make_rigid_step(config: RigidConfig):
         weights = stencil(config.kernel, grid, state.x, fs.x0)
         u_star, g = fluid.predict(flow, fs, p.flow_params(), spread(weights, grid, state.lam, dv))
         lam = (p.velocity - interpolate(weights, u_star)) / dt + state.lam
+        if config.jump_correction:
+            lam = correct_multiplier(config.body.rows, grid, state.x, fs.x0, p.re, dv, dt, lam)
         u_new = u_star + dt * spread(weights, grid, lam - state.lam, dv)
         return RigidState(flow=fluid.advance(fs, u_new, g, dt), x=state.x + dt * p.velocity,
                           lam=lam)

@@ -9,8 +9,8 @@ import pytest
 
 from fishjax import coupling
 from fishjax.beam import BeamGeometry, make_beam_mesh
-from fishjax.coupling import (SwimmerConfig, SwimParams, init_swim_state, make_swim_step,
-                              observe, power_on_fluid, swim_check)
+from fishjax.coupling import (SwimParams, init_swim_state, make_swim_step, observe,
+                              power_on_fluid, swim_check)
 from fishjax.grid import Grid
 from fishjax.frame import Fixed, Follow
 from fishjax.kernels import KERNELS, interpolate, spread, stencil
@@ -153,8 +153,7 @@ def test_relaxation_energy_decreases(update, dt):
 
 def test_neutral_step_has_no_inertia_or_gravity_terms():
     cfg = small_scene(n_per=16)
-    heavy = SwimmerConfig(flow=cfg.flow, mesh=cfg.mesh, actuation=cfg.actuation,
-                          kernel=cfg.kernel, neutral=False, solid_update=cfg.solid_update)
+    heavy = dataclasses.replace(cfg, neutral=False)
     p = _params()
     ph = SwimParams(re=p.re, dt=p.dt, material=p.material, alpha_l=p.alpha_l, alpha_r=p.alpha_r,
                     rho_r=jnp.asarray(1.0), froude=jnp.asarray(0.0), gravity=jnp.asarray([0.0, -1.0]))

@@ -7,16 +7,43 @@ import numpy as np
 
 from fishjax import fluid
 from fishjax.grid import Grid
-from fishjax.kernels import interpolate, stencil
+from fishjax.kernels import Peskin4, interpolate, stencil
 from fishjax.rigid import (PointCloud, RigidConfig, RigidParams, RigidState, body_force,
-                           body_loads, disk_points, init_rigid_state, make_rigid_step,
-                           rectangle_points)
+                           body_loads, disk_face_points, disk_points, init_rigid_state,
+                           make_rigid_step, rectangle_points)
 
 
 def test_disk_points_cover_the_disk():
     pts, w = disk_points(0.5, 0.05)
     assert abs(w.sum() - np.pi * 0.25) < 1e-12
     assert np.max(np.linalg.norm(pts, axis=1)) < 0.5 and len(pts) > 250
+
+
+def test_disk_face_points_put_a_row_on_the_face_and_join_keeps_the_rows():
+    """The face layout covers the disk exactly, its outer ring lies on the circle with
+    neighbours along it, its rings are a spacing apart; joined after a body without rows,
+    the rows are shifted to the cloud's numbering and the other body carries none."""
+    pts, w, (prev, nxt, wrap, face) = disk_face_points(0.5, 0.05, centre=(1.0, 2.0))
+    assert abs(w.sum() - np.pi * 0.25) < 1e-12 and not wrap.any()
+    r = np.linalg.norm(pts - (1.0, 2.0), axis=1)
+    assert np.allclose(r[face], 0.5) and face.sum() == round(2 * np.pi * 0.5 / 0.05)
+    assert np.allclose(r[prev], r) and np.allclose(r[nxt], r)          # rows are rings
+    chord = np.linalg.norm(pts[nxt[face]] - pts[face], axis=1)
+    assert np.allclose(chord, chord[0]) and 0.045 < chord[0] < 0.055
+    assert np.allclose(np.diff(np.unique(np.round(r, 12)))[-1], 0.05)
+    rect = rectangle_points((3.0, 0.5), (3.6, 0.7), 0.05)
+    cloud = PointCloud.join(rect, (pts, w, (prev, nxt, wrap, face)))
+    cp, cn, _, cf = cloud.rows
+    n = len(rect[1])
+    assert not cf[:n].any() and np.array_equal(cp[:n], np.arange(n))
+    assert np.array_equal(cp[n:], prev + n) and np.array_equal(cf[n:], face)
+    assert PointCloud.join(rect, rect).rows is None
+    from fishjax.interface import row_compliance
+
+    c, tau = row_compliance(cloud.rows, Grid(128, 64, 4.0, 2.0), jnp.asarray(cloud.points),
+                            jnp.zeros(2), 100.0, jnp.asarray(cloud.weights))
+    assert np.isfinite(c).all() and np.isfinite(tau).all()         # the centre, the rectangle
+    assert (np.asarray(c)[~cf] == 0).all() and (np.asarray(c)[cf] >= 0).all() and c.max() > 0
 
 
 def test_rectangle_points_and_per_body_loads():
@@ -112,16 +139,39 @@ def test_swimmer_layout_is_seen_thicker_by_peskin4_and_converges_at_first_order(
 def test_bilinear_kernel_at_stride_two_holds_the_fluid_near_the_faces():
     """The same layout with the bilinear kernel (the setting within 5% on the swimmer,
     docs/free_swimming.md): at 1/128 the fluid sees the layer within 0.3 cells a face of
-    its faces wherever it sits in its cells, exactly its own thickness on a node, and
-    thinner than Peskin-4's at every placement."""
+    its faces wherever it sits in its cells, thinner than Peskin-4's at every placement,
+    each run to its steady state (on a node, too: the direct forcing's gain is capped)."""
     for offset in (0.0, 0.25, 0.5):
         m = _effective(thickness=0.025, cells_per_length=128, kernel="bilinear",
                        offset=offset)["metrics"]
+        assert m["status"] == "ok" and m["drift"] < 1e-5, (offset, m)
         assert -1e-3 < m["excess_cells"] < 0.3 and m["curvature_error"] < 1e-6, (offset, m)
-        if offset == 0.0:
-            assert abs(m["excess_cells"]) < 1e-3
         assert m["excess_cells"] < _effective(thickness=0.025, cells_per_length=128,
                                               offset=offset)["metrics"]["excess_cells"] - 0.3
+
+
+def test_jump_corrected_faces_hold_the_fluid_at_the_layers_own_faces():
+    """The same layout with the rigid points' jump-corrected constraint: the fluid sees the
+    layer within 0.01 cells a face of its own faces at every placement (without it up to
+    0.21 cells); a run that diverges reports no thickness; the correction is refused
+    without the bilinear kernel or the face rows."""
+    for offset in (0.0, 0.25, 0.5):
+        m = _effective(thickness=0.025, cells_per_length=128, kernel="bilinear", offset=offset,
+                       jump_correction=True)["metrics"]
+        assert m["status"] == "ok" and m["curvature_error"] < 1e-6, (offset, m)
+        assert abs(m["excess_cells"]) < 0.01 and m["slip"] < 1e-3, (offset, m)
+    plain = _effective(thickness=0.025, cells_per_length=128, kernel="bilinear",
+                       offset=0.25)["metrics"]
+    assert plain["excess_cells"] > 0.15, plain
+    flow = fluid.FlowConfig(Grid(16, 16, 1.0, 1.0))
+    body = PointCloud(np.zeros((1, 2)), np.ones(1))
+    with pytest.raises(ValueError, match="^body must be a PointCloud with rows"):
+        RigidConfig(flow=flow, body=body, jump_correction=True)
+    with pytest.raises(ValueError, match="^kernel must be Bilinear"):
+        RigidConfig(flow=flow, body=body, kernel=Peskin4(), jump_correction=True)
+    with pytest.raises(ValueError, match="^coupling_stride must be a subset whose rows"):
+        _effective(thickness=0.025, cells_per_length=128, kernel="bilinear",
+                   coupling_stride=(1, 1), jump_correction=True)
 
 
 def test_effective_thickness_input_is_checked():

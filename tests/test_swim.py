@@ -162,6 +162,18 @@ def test_the_jump_correction_is_the_default_and_refused_by_name_where_it_cannot_
     build(SwimSetup(**{**TINY, "cells_per_length": 128, "jump_correction": True}))
 
 
+def test_the_low_level_config_has_the_swimmers_defaults():
+    """A SwimmerConfig that names only its flow, mesh and actuation is coupled the way
+    SwimSetup's default swimmer is: kernel, solid update, stride, correction, frame."""
+    from fishjax.coupling import SwimmerConfig
+
+    config, _ = build(SwimSetup(**{**TINY, "cells_per_length": 128, "jump_correction": True}))
+    plain = SwimmerConfig(flow=config.flow, mesh=config.mesh, actuation=config.actuation)
+    for key in ("kernel", "coupling_stride", "jump_correction", "neutral", "frame", "cfl_max"):
+        assert getattr(plain, key) == getattr(config, key), key
+    assert type(plain.solid_update) is type(config.solid_update)
+
+
 @pytest.mark.parametrize("kwargs,match", [(dict(t_end=0.01), r"^t_end must be >= snapshot_every \(0.05\)"),
                                           (dict(chunk=0.0), r"^chunk must be > 0")])
 def test_bad_run_length_is_refused_before_compiling(tmp_path, kwargs, match):

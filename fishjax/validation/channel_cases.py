@@ -34,8 +34,8 @@ from .. import fluid
 from ..diagnostics import flow_check
 from ..grid import Grid, _require
 from ..kernels import kernel_from_name
-from ..rigid import (PointCloud, RigidConfig, RigidParams, body_loads, disk_points,
-                     init_rigid_state, make_rigid_step, rectangle_points)
+from ..rigid import (PointCloud, RigidConfig, RigidParams, body_loads, disk_face_points,
+                     disk_points, init_rigid_state, make_rigid_step, no_rows, rectangle_points)
 from ..runner import describe, jit_rollout, rollout
 from .registry import case, result
 
@@ -63,24 +63,36 @@ def _check_retraction(retraction: float, h: float) -> None:
 
 
 def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
-                    retraction: float = 0.0):
+                    retraction: float = 0.0, faces: bool = False):
     """The cylinder and the bar behind it as one cloud ``(points, dV)``: the disk on rings
     (:func:`~fishjax.rigid.disk_points`), the bar as a cell-centred grid from where it
     leaves the circle to ``x = 0.6``; the weights sum to the union's area up to the thin
     lens between the circle and the bar's flat end (below 2e-7 m^2). ``bar=False``: the
     cylinder alone (Schafer & Turek's 1996 channel, there 2.2 long). `retraction` (m):
     every face moved inward by it (radius and bar half-thickness less it, the bar's end at
-    ``0.6 - retraction``), the correction for a kernel that widens the body by as much."""
+    ``0.6 - retraction``), the correction for a kernel that widens the body by as much.
+    `faces`: the disk on rings from its face inward with the rings as rows
+    (:func:`~fishjax.rigid.disk_face_points`; the face points where the bar joins it are
+    not on a face), and ``(points, dV, rows)`` returned, for the jump-corrected
+    constraint."""
     _check_retraction(retraction, spacing)
     (cx, cy) = CYLINDER_CENTRE
     r, half = CYLINDER_RADIUS - retraction, 0.5 * BAR_THICKNESS - retraction
-    disk = disk_points(r, spacing, centre=(cx, cy))
+    disk = (disk_face_points if faces else disk_points)(r, spacing, centre=(cx, cy))
+    shift = lambda cloud: (cloud[0] + np.asarray(offset),) + tuple(cloud[1:])
     if not bar:
-        return disk[0] + np.asarray(offset), disk[1]
+        return shift(disk)
     bar = rectangle_points((cx + np.sqrt(r**2 - half**2), cy - half),
                            (BAR_END - retraction, cy + half), spacing)
-    pts = np.concatenate([disk[0], bar[0]]) + np.asarray(offset)
-    return pts, np.concatenate([disk[1], bar[1]])
+    union = (np.concatenate([disk[0], bar[0]]), np.concatenate([disk[1], bar[1]]))
+    if faces:
+        prev, nxt, wrap, face = disk[2]
+        x, y = disk[0].T
+        face = face & ~((x > cx) & (np.abs(y - cy) <= half))          # inside the bar
+        n, extra = len(disk[1]), no_rows(len(bar[1]))
+        union += ((np.concatenate([prev, extra[0] + n]), np.concatenate([nxt, extra[1] + n]),
+                   np.concatenate([wrap, extra[2]]), np.concatenate([face, extra[3]])),)
+    return shift(union)
 
 
 #: The inflow fringe's relaxation rate (1/s) in the channel scenes. The benchmark's inlet
@@ -102,7 +114,8 @@ _RIGID_OPTIONS = {
     "fringe_strength": _FRINGE_OPTION,
     "retraction": (float, "every rigid face moved into its body by this many cells (default 0)"),
     "placement": (float, "the whole scene moved up by this many cells against the grid, in "
-                         "[0, 1] (default 0)")}
+                         "[0, 1] (default 0)"),
+    "jump_correction": (bool, "the cylinder's face jump-corrected (bilinear kernel)")}
 
 
 def _check_placement(placement: float) -> None:
@@ -152,17 +165,22 @@ def channel_box(cells_per_diameter: int, mean_velocity: float, ramp_time: float 
 
 def channel_scene(cells_per_diameter: int = 20, kernel: str = "bilinear",
                   mean_velocity: float = 1.0, bar: bool = True, retraction: float = 0.0,
-                  placement: float = 0.0, **box) -> RigidConfig:
+                  placement: float = 0.0, jump_correction: bool = False,
+                  **box) -> RigidConfig:
     """The rigid Turek-Hron scene (module docstring): cylinder and bar (or, ``bar=False``,
     the cylinder alone) as body 0, the walls as body 1, Lagrangian points about ``h``
     apart, every face moved into its body by `retraction` in units of ``h``, the whole
-    scene up by `placement` cells; `box`: :func:`channel_box`'s options."""
+    scene up by `placement` cells; `jump_correction`: the cylinder on rings from its face,
+    jump-corrected (:func:`obstacle_points` ``faces``; the bar's and walls' points keep the
+    kernel's constraint); `box`: :func:`channel_box`'s options."""
     grid, fringe, walls, h = channel_box(cells_per_diameter, mean_velocity,
                                          retraction=retraction, placement=placement, **box)
     body = PointCloud.join(obstacle_points(h, offset=channel_corner(fringe), bar=bar,
-                                           retraction=retraction * h), walls)
+                                           retraction=retraction * h, faces=jump_correction),
+                           walls)
     return RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
-                       body=body, kernel=kernel_from_name(kernel))
+                       body=body, kernel=kernel_from_name(kernel),
+                       jump_correction=jump_correction)
 
 
 def run_channel(config: RigidConfig, t_end: float, cfl: float = 0.25, sample_every: float = 0.01,
@@ -191,16 +209,17 @@ def run_channel(config: RigidConfig, t_end: float, cfl: float = 0.25, sample_eve
       _RIGID_OPTIONS)
 def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 8.0,
                     fringe_strength: float = FRINGE_STRENGTH, retraction: float = 0.0,
-                    placement: float = 0.0):
+                    placement: float = 0.0, jump_correction: bool = False):
     """Drag and lift averaged over the last second against Turek & Hron's 136.7 and
     10.53 N/m; ``drift``: the largest relative change of the two between the means over
     the second-last and the last second (the run is long enough when it is small). Bands:
     drag and lift within 5%. `retraction`: every rigid face moved inward by that many
-    cells; `placement`: the scene moved up by that many cells (:func:`channel_scene`)."""
+    cells; `placement`: the scene moved up by that many cells; `jump_correction`: the
+    cylinder's face jump-corrected (:func:`channel_scene`)."""
     ref = CFD2_REFERENCE
     config = channel_scene(cells_per_diameter, kernel, mean_velocity=ref["mean_velocity"],
                            strength=fringe_strength, retraction=retraction,
-                           placement=placement)
+                           placement=placement, jump_correction=jump_correction)
     times, forces, status, dt, wall = run_channel(config, t_end)
     last, before = times > t_end - 1.0, (times > t_end - 2.0) & (times <= t_end - 1.0)
     drag, lift = forces[last].mean(0)
@@ -216,7 +235,8 @@ def turek_hron_cfd2(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
                   {"re_d": ref["mean_velocity"] * 2 * CYLINDER_RADIUS / VISCOSITY,
                    "cells_per_diameter": cells_per_diameter, "h": config.flow.grid.hx,
                    "kernel": kernel, "fringe_strength": fringe_strength,
-                   "retraction": retraction, "placement": placement, "t_end": t_end, "dt": dt,
+                   "retraction": retraction, "placement": placement,
+                   "jump_correction": jump_correction, "t_end": t_end, "dt": dt,
                    "grid": [grid.nx, grid.ny], "box": [grid.lx, grid.ly],
                    "points": len(config.body.weights),
                    "reference": {"drag": ref["drag"], "lift": ref["lift"]}})
@@ -250,7 +270,8 @@ def oscillation(t, y):
        "re_d": _RE_OPTION})
 def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_end: float = 20.0,
                     window: float = 2.0, fringe_strength: float = FRINGE_STRENGTH,
-                    re_d: float = 200.0, retraction: float = 0.0, placement: float = 0.0):
+                    re_d: float = 200.0, retraction: float = 0.0, placement: float = 0.0,
+                    jump_correction: bool = False):
     """Drag and lift over the last `window` seconds (mean, amplitude as half the
     peak-to-peak, frequency from whole cycles) against :data:`CFD3_REFERENCE`; ``drift``:
     the relative change of the lift amplitude from the window before (the shedding is
@@ -259,13 +280,14 @@ def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
     from one in the flow that drives the bar). `re_d` and `retraction` (cells) are the
     knobs of the shedding-threshold sweep (docs/validation.md, CFD3): the viscosity
     ``U D / re_d``, and the faces of cylinder, bar and walls moved inward; `placement`: the
-    scene moved up by that many cells (:func:`channel_scene`)."""
+    scene moved up by that many cells; `jump_correction`: the cylinder's face
+    jump-corrected (:func:`channel_scene`)."""
     _require(t_end > 2 * window > 0, "t_end, window", "t_end > 2 window > 0 (s)", (t_end, window))
     _require(re_d > 0, "re_d", "> 0", re_d)
     ref = CFD3_REFERENCE
     config = channel_scene(cells_per_diameter, kernel, mean_velocity=ref["mean_velocity"],
                            strength=fringe_strength, retraction=retraction,
-                           placement=placement)
+                           placement=placement, jump_correction=jump_correction)
     nu = ref["mean_velocity"] * 2 * CYLINDER_RADIUS / re_d
     times, forces, status, dt, wall = run_channel(config, t_end, sample_every=1e-3, viscosity=nu)
     last = times > t_end - window
@@ -286,7 +308,8 @@ def turek_hron_cfd3(cells_per_diameter: int = 20, kernel: str = "bilinear", t_en
     grid = config.flow.grid
     return result("turek-hron-cfd3", metrics, bands,
                   {"re_d": re_d, "retraction": retraction, "placement": placement,
-                   "cells_per_diameter": cells_per_diameter, "h": grid.hx, "kernel": kernel,
+                   "jump_correction": jump_correction, "cells_per_diameter": cells_per_diameter,
+                   "h": grid.hx, "kernel": kernel,
                    "fringe_strength": fringe_strength, "t_end": t_end, "window": window,
                    "dt": dt, "grid": [grid.nx, grid.ny],
                    "reference": {"drag": ref["drag"], "lift": ref["lift"]}})
@@ -386,7 +409,8 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
               solid_update: str = "implicit", spacing: float = 0.8, dt: float | None = None,
               refresh: int | None = None, coupling_stride: tuple = (1, 1),
               viscosity: float = VISCOSITY, retraction: float = 0.0, placement: float = 0.0,
-              jump_correction: bool = False, dtype: str = "float32", **box):
+              jump_correction: bool = False, rigid_jump: bool = False, dtype: str = "float32",
+              **box):
     """An FSI test of Turek & Hron in the box: ``(config, params, state, dt)``. The bar is
     a passive neo-Hookean :class:`~fishjax.beam.BeamMesh` (nodes about ``spacing h``
     apart, its free end the beam's head face at x = 0.6, its other end face clamped) of
@@ -406,7 +430,9 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     (:func:`channel_box`); `jump_correction`: the bar's face rows held by the jump-corrected
     constraint (:mod:`fishjax.interface`; bilinear, implicit, a `coupling_stride`; the
     cylinder and walls keep the kernel's), the elements across the bar then rounded up to
-    whole strides; `dtype`: the state's."""
+    whole strides; `rigid_jump`: the cylinder on rings from its face, its face
+    jump-corrected too (:func:`obstacle_points` ``faces``; needs `jump_correction`; the
+    walls keep the kernel's); `dtype`: the state's."""
     from ..coupling import SwimmerConfig, SwimParams, init_swim_state, place_body
     from ..frame import Fixed
     from ..solid import max_frequency
@@ -424,8 +450,10 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     if jump_correction:             # whole strides across: no face row a node from the next
         across = -(-across // coupling_stride[1]) * coupling_stride[1]
     mesh = bar_mesh(max(4, int(round(BAR_LENGTH / (spacing * h)))), across, thickness)
-    cylinder = disk_points(CYLINDER_RADIUS - delta, h,
-                           centre=corner + CYLINDER_CENTRE)
+    _require(jump_correction or not rigid_jump, "rigid_jump",
+             "false unless jump_correction is true", rigid_jump)
+    cylinder = (disk_face_points if rigid_jump else disk_points)(
+        CYLINDER_RADIUS - delta, h, centre=corner + CYLINDER_CENTRE)
     rho_r = 1.0 + (spec["rho_r"] - 1.0) * thinning
     neutral = spec["rho_r"] == 1.0
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
@@ -455,7 +483,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    refresh: int | None = None, spacing: float = 0.8,
                    coupling_stride: tuple = (1, 1), fringe_strength: float = FRINGE_STRENGTH,
                    re_d: float | None = None, retraction: float = 0.0, placement: float = 0.0,
-                   jump_correction: bool = False):
+                   jump_correction: bool = False, rigid_jump: bool = False):
     """Tip point A (the middle of the bar's free end; reference (0.6, 0.2)) and the loads
     on cylinder and bar over the last `window` seconds: mean, amplitude and frequency of
     its displacement ``(u_x, u_y)``, and of drag and lift ``F = rho_f (-sum lam dV +
@@ -468,7 +496,8 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
     and 100 for FSI2; another changes the viscosity, the results still compared with the
     test's). `retraction` (cells): every face moved inward, the bar thinned with its bending
     stiffness and mass per length kept; `placement` (cells): the scene moved up against the
-    grid; `coupling_stride` and `jump_correction`: the bar's constraint (:func:`fsi_scene`)."""
+    grid; `coupling_stride` and `jump_correction`: the bar's constraint, `rigid_jump` the
+    cylinder's (:func:`fsi_scene`)."""
     import jax
 
     from ..coupling import body_multiplier_force, make_swim_step, obstacle_loads, swim_check
@@ -486,7 +515,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                                           viscosity=velocity_scale / re_d,
                                           retraction=retraction, placement=placement,
                                           jump_correction=jump_correction,
-                                          strength=fringe_strength)
+                                          rigid_jump=rigid_jump, strength=fringe_strength)
     mesh = config.mesh
     dv = jnp.asarray(mesh.area, state.x.dtype)
     obs = lambda s, p: {"tip": mesh.midline(s.x)[0],
@@ -528,6 +557,7 @@ def turek_hron_fsi(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str
                    "fringe_strength": fringe_strength, "re_d": re_d,
                    "retraction": retraction, "placement": placement, "grid": [grid.nx, grid.ny],
                    "nodes": mesh.n_nodes, "jump_correction": jump_correction,
+                   "rigid_jump": rigid_jump,
                    "rho_r": spec["rho_r"], "G": spec["mu_s"] / FLUID_DENSITY,
                    "reference": {k: spec[k] for k in ("ux", "uy", "drag", "lift")}})
 
@@ -549,7 +579,8 @@ _FSI_OPTIONS = {
     "coupling_stride": (tuple, "the bar's multiplier on every ALONG-th station and WITHIN-th "
                                "node (default 1 1: every node)"),
     "jump_correction": (bool, "the bar's faces held by the jump-corrected constraint "
-                              "(bilinear, implicit, a coupling stride: 2 2)")}
+                              "(bilinear, implicit, a coupling stride: 2 2)"),
+    "rigid_jump": (bool, "the cylinder's face jump-corrected too (with jump_correction)")}
 for _test, _what in (("fsi3", "rho_r = 1, Re = 200"), ("fsi2", "rho_r = 10, Re = 100")):
     case(f"turek-hron-{_test}", f"Turek & Hron's {_test.upper()} ({_what}): the elastic bar's "
          "tip displacement, drag and lift against the published means, amplitudes and "

@@ -34,8 +34,9 @@ def small_scene(n_per: int = 32, box=(2.0, 1.0), kernel: str = "peskin4", n_acro
     mesh = make_beam_mesh(BeamGeometry(delta=delta), int(1.25 * n_per), n_across)
     flow = fluid.FlowConfig(grid, viscous="explicit", advection=advection, fringe=fringe)
     return SwimmerConfig(flow=flow, mesh=mesh, actuation=Constant() if constant else Sinusoidal(period),
-                         kernel=kernel_from_name(kernel),
-                         frame=frame, solid_update=from_name(solid_update, cg_iterations))
+                         kernel=kernel_from_name(kernel), frame=frame,
+                         solid_update=from_name(solid_update, cg_iterations),
+                         coupling_stride=(1, 1), jump_correction=False)
 
 
 def _params(re=500.0, dt=2e-5, alpha=(0.15, 0.15), G=1e3, K0=1e4):

@@ -22,6 +22,7 @@ points are and on the kernel; the run starts from the Poiseuille flow of the nom
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax.numpy as jnp
@@ -30,6 +31,7 @@ import numpy as np
 from .. import fluid
 from ..diagnostics import flow_check
 from ..grid import Grid, _require
+from ..interface import check_rows, rows
 from ..kernels import KERNELS, kernel_from_name
 from ..mesh import coupling_subset
 from ..rigid import PointCloud, RigidConfig, RigidParams, init_rigid_state, make_rigid_step
@@ -60,8 +62,9 @@ def layer_points(thickness: float, cells_per_length: int, period_cells: int = 16
     cells apart along it, ``max(3, round(h / (spacing h_E)))`` elements across), x-periodic
     over `period_cells` grid cells, its mid-plane at ``y = centre``; `coupling_stride`
     ``(along, across)`` as the swimmer's, the points' weights the swimmer's areas (they
-    set the direct forcing's gain, not its steady state). `thickness` 0: one row of points
-    (a plate of zero thickness)."""
+    set the direct forcing's gain, not its steady state), its `rows` those of the
+    subset (:func:`fishjax.interface.rows`). `thickness` 0: one row of points (a plate of
+    zero thickness, no rows)."""
     h_e = 1.0 / cells_per_length
     period = period_cells * h_e
     n_x = int(round(period_cells / spacing))
@@ -70,10 +73,17 @@ def layer_points(thickness: float, cells_per_length: int, period_cells: int = 16
         x = np.arange(0, n_x, along) * period / n_x
         return PointCloud(np.stack([x, np.full_like(x, centre)], 1),
                           np.full(len(x), along * period / n_x * h_e))
-    n_y = max(3, int(round(thickness / (spacing * h_e))))
-    mesh = make_strip_mesh(period, centre - thickness / 2, centre + thickness / 2, n_x, n_y)
+    mesh = _layer_mesh(thickness, cells_per_length, period_cells, centre, spacing)
     index, area = coupling_subset(mesh, (across, along))    # a strip's stations run across
-    return PointCloud(mesh.X[index], area)
+    return PointCloud(mesh.X[index], area, rows=rows(mesh, (across, along)))
+
+
+def _layer_mesh(thickness, cells_per_length, period_cells, centre, spacing):
+    """The strip mesh of :func:`layer_points`' layer (thickness > 0)."""
+    h_e = 1.0 / cells_per_length
+    n_y = max(3, int(round(thickness / (spacing * h_e))))
+    return make_strip_mesh(period_cells * h_e, centre - thickness / 2, centre + thickness / 2,
+                           int(round(period_cells / spacing)), n_y)
 
 
 @case("effective-thickness", "The hydrodynamic thickness of the swimmer's coupling points: "
@@ -86,10 +96,13 @@ def layer_points(thickness: float, cells_per_length: int, period_cells: int = 16
                                   "and ACROSS-th node of a station, as the swimmer's"),
        "offset": (float, "the layer's mid-plane above a grid node, in cells"),
        "spacing": (float, "node spacing in cells (0.8: the swimmer's)"),
-       "t_max": (float, "longest run if the steady state is not reached")})
+       "t_max": (float, "longest run if the steady state is not reached"),
+       "jump_correction": (bool, "the faces' jump-corrected constraint (bilinear, rows a "
+                                 "cell apart)")})
 def effective_thickness(thickness: float = 0.025, cells_per_length: int = 128,
                         kernel: str = "peskin4", coupling_stride=(2, 2), offset: float = 0.0,
-                        spacing: float = 0.8, t_max: float = 2000.0, period_cells: int = 16):
+                        spacing: float = 0.8, t_max: float = 2000.0, period_cells: int = 16,
+                        jump_correction: bool = False):
     """Metrics: ``h_eff``, ``excess_cells`` (``(h_eff - h) / 2 / h_E``, per face),
     ``ratio`` ``h_eff / h``, ``curvature_error`` (a free quadratic's curvature against
     ``-f Re``: the fit region is Poiseuille flow), ``drift`` (change of h_eff in cells over
@@ -116,8 +129,18 @@ def effective_thickness(thickness: float = 0.025, cells_per_length: int = 128,
     grid = Grid(period_cells, int(n * GAP_HEIGHT), period_cells * h_e, GAP_HEIGHT)
     centre = GAP_HEIGHT / 2 + offset * h_e
     body = layer_points(thickness, n, period_cells, tuple(coupling_stride), centre, spacing)
-    config = RigidConfig(flow=fluid.FlowConfig(grid, body_force=True),
-                         body=body, kernel=kernel_from_name(kernel))
+    # direct forcing multiplies a point's velocity error by 1 - dV/h_E^2 sum_j w_j^2 (and
+    # its neighbours' overlap) a step: a stride-2 point (2.56 cells of area) on a node
+    # diverges. Capped at a cell's area, which moves the transient only (the steady state
+    # holds a force per length, lam dV, whatever dV is)
+    body = dataclasses.replace(body, weights=np.minimum(body.weights, h_e**2))
+    if jump_correction:
+        _require(thickness > 0, "thickness", "> 0 with jump_correction (a layer with faces)",
+                 thickness)
+        check_rows(_layer_mesh(thickness, n, period_cells, centre, spacing),
+                   tuple(coupling_stride)[::-1], grid)
+    config = RigidConfig(flow=fluid.FlowConfig(grid, body_force=True), body=body,
+                         kernel=kernel_from_name(kernel), jump_correction=jump_correction)
     dt, re = 0.25 * h_e, 1.25 * n
     width = GAP_HEIGHT - thickness                       # the nominal gap
     f = 8.0 / (re * width**2)                            # peak speed 1 between nominal walls
@@ -154,6 +177,8 @@ def effective_thickness(thickness: float = 0.025, cells_per_length: int = 128,
         drift, h_eff = abs(h_new - h_eff) / h_e, h_new
     wall = time.perf_counter() - t0
     curvature = 2 * np.polyfit(gap_y[fit], profile[fit], 2)[0]
+    if status.failed:          # the profile is the last healthy chunk's, not a steady state
+        profile, h_eff, drift, curvature = np.full_like(profile, np.nan), np.nan, np.nan, 0.0
     inside = gap_y >= GAP_HEIGHT - thickness - 1e-12
     metrics = {"h_eff": h_eff, "ratio": h_eff / thickness if thickness else None,
                "excess_cells": (h_eff - thickness) / 2 / h_e,
@@ -166,6 +191,6 @@ def effective_thickness(thickness: float = 0.025, cells_per_length: int = 128,
     return result("effective-thickness", metrics, bands,
                   {"thickness": thickness, "cells_per_length": n, "kernel": kernel,
                    "coupling_stride": list(coupling_stride), "offset": offset, "spacing": spacing,
-                   "t_max": t_max,
+                   "t_max": t_max, "jump_correction": jump_correction,
                    "dt": dt, "re": re, "force": f, "grid": [grid.nx, grid.ny],
                    "points": len(body.weights)})
