@@ -14,6 +14,7 @@
     python benchmarks/fsi.py fsi3-subset # FSI3, the bar's multiplier at stride 2 x 2 (resumable)
     python benchmarks/fsi.py fsi3-jump [P ...]  # FSI3, the bar jump-corrected, against none
     python benchmarks/fsi.py cfd-jump    # CFD2 and CFD3 with the cylinder's face jump-corrected
+    python benchmarks/fsi.py cylinder-jump  # the cylinder alone (2D-2), corrected and not
     python benchmarks/fsi.py fsi2-subset # FSI2 likewise (the heavy bar: the excess-mass path)
     python benchmarks/fsi.py fsi3-fringe # FSI3, Peskin-4, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi3-re     # FSI3 at 20 cells at Re = FSI3_RE (resumable)
@@ -107,6 +108,7 @@ docs/img/slab_error.png).
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import sys
@@ -372,6 +374,35 @@ def cfd_jump():
     _cfd_jump_table()
 
 
+def cylinder_jump():
+    """The cylinder alone in the channel at Re = 100 (Schafer & Turek's 2D-2, :data:`ST_2D2`;
+    t = 10 s, the peaks and the Strouhal number over the last 2 s), bilinear, the default
+    fringe, at 20 and 30 cells per D with the kernel's constraint and with the cylinder's
+    face jump-corrected (on rings from its face); part ``cylinder_jump`` of the JSON."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    from fishjax.validation.channel_cases import (CYLINDER_RADIUS, FLUID_DENSITY, channel_scene,
+                                                  oscillation, run_channel)
+    from fishjax.runner import describe
+
+    for cells, jump in itertools.product((20, 30), (False, True)):
+        if any((r["cells"], r["jump_correction"]) == (cells, jump)
+               for r in _load().get("cylinder_jump", [])):
+            continue
+        config = channel_scene(cells, "bilinear", bar=False, jump_correction=jump)
+        t, forces, status, dt, wall = run_channel(config, 10.0, sample_every=1e-3)
+        last = t > 8.0
+        lift = oscillation(t[last], forces[last, 1])
+        coefficient = 2.0 / (FLUID_DENSITY * 2 * CYLINDER_RADIUS)            # U = 1 m/s
+        rec = {"cells": cells, "jump_correction": jump, "dt": dt, "wall_s": wall,
+               "status": describe(status, dt),
+               "cd_max": coefficient * float(forces[last, 0].max()),
+               "cl_max": coefficient * float(forces[last, 1].max()),
+               "strouhal": lift[2] * 2 * CYLINDER_RADIUS}
+        _save("cylinder_jump", _load().get("cylinder_jump", []) + [rec])
+        print(json.dumps(rec), flush=True)
+    _cfd_jump_table()
+
+
 def _cfd_jump_table():
     """benchmarks/README.md's table of :func:`cfd_jump`."""
     sys.path.insert(0, HERE)
@@ -392,6 +423,16 @@ def _cfd_jump_table():
             lift = f"{r['lift_amplitude']:.3g} ({pct(r['lift_amplitude_error'])})"
         rows.append(f"| {r['case'][-4:].upper()} | {r['cells']} | {drag} | {lift} "
                     f"| {r['status']} | {r['wall_s']:.0f} |")
+    cyl = sorted(_load().get("cylinder_jump", []),
+                 key=lambda r: (r["jump_correction"], r["cells"]))
+    if cyl:
+        ranges = ", ".join(f"{k} {lo}-{hi}" for k, (lo, hi) in ST_2D2.items())
+        rows += ["", f"The cylinder alone, Re = 100 (Schafer & Turek 2D-2: {ranges}):", "",
+                 "| constraint | cells per D | cd_max | cl_max | Strouhal | status | wall s |",
+                 "|---|" + "---|" * 6]
+        rows += [f"| {'jump-corrected' if r['jump_correction'] else 'kernel'} | {r['cells']} "
+                 f"| {r['cd_max']:.3f} | {r['cl_max']:.3f} | {r['strouhal']:.3f} "
+                 f"| {r['status']} | {r['wall_s']:.0f} |" for r in cyl]
     write_readme_section("fsi-cfd-jump", "\n".join(rows))
 
 
@@ -840,7 +881,7 @@ if __name__ == "__main__":
      "cfd2-retracted": cfd2_retracted, "cfd3": cfd3,
      "cfd3-threshold": cfd3_threshold, "fringe": fringe,
      "fsi3": lambda: _fsi("fsi3"), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
-     "fsi3-jump": fsi3_jump, "cfd-jump": cfd_jump,
+     "fsi3-jump": fsi3_jump, "cfd-jump": cfd_jump, "cylinder-jump": cylinder_jump,
      "fsi3-fringe": lambda: _fsi_runs("fsi3", FSI_CELLS["fsi3"], ("peskin4",),
                                       fringe=FRINGE_CONVERGED),
      "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),
