@@ -94,6 +94,19 @@ def no_rows(n: int):
     return index, index, np.zeros((n, 2)), np.zeros(n, bool)
 
 
+def join_rows(*bodies):
+    """The rows of ``(points, weights)`` pairs or ``(points, weights, rows)`` triples laid
+    end to end (a pair's points on no face, :func:`no_rows`), or ``None`` if none has rows."""
+    if not any(len(b) > 2 for b in bodies):
+        return None
+    parts, start = [], 0
+    for b in bodies:
+        prev, nxt, wrap, face = b[2] if len(b) > 2 else no_rows(len(b[1]))
+        parts.append((prev + start, nxt + start, wrap, face))
+        start += len(b[1])
+    return tuple(np.concatenate(q) for q in zip(*parts))
+
+
 def rectangle_points(lo, hi, spacing: float):
     """Points filling the rectangle ``lo <= x <= hi`` (corners (2,)) at the centres of a
     grid of cells about ``spacing`` wide, each weighted with its cell's area. Returns
@@ -133,16 +146,8 @@ class PointCloud:
         triples, body ``k`` the ``k``-th; the cloud has rows if any body has (a pair's
         points then carry no correction, :func:`no_rows`)."""
         labels = np.concatenate([np.full(len(b[1]), k) for k, b in enumerate(bodies)])
-        rows = None
-        if any(len(b) > 2 for b in bodies):
-            parts, start = [], 0
-            for b in bodies:
-                prev, nxt, wrap, face = b[2] if len(b) > 2 else no_rows(len(b[1]))
-                parts.append((prev + start, nxt + start, wrap, face))
-                start += len(b[1])
-            rows = tuple(np.concatenate(q) for q in zip(*parts))
         return PointCloud(np.concatenate([b[0] for b in bodies]),
-                          np.concatenate([b[1] for b in bodies]), labels, rows)
+                          np.concatenate([b[1] for b in bodies]), labels, join_rows(*bodies))
 
 
 class RigidConfig(eqx.Module):

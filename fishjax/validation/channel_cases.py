@@ -35,7 +35,8 @@ from ..diagnostics import flow_check
 from ..grid import Grid, _require
 from ..kernels import kernel_from_name
 from ..rigid import (PointCloud, RigidConfig, RigidParams, body_loads, disk_face_points,
-                     disk_points, init_rigid_state, make_rigid_step, no_rows, rectangle_points)
+                     disk_points, init_rigid_state, join_rows, make_rigid_step,
+                     rectangle_points)
 from ..runner import describe, jit_rollout, rollout
 from .registry import case, result
 
@@ -89,9 +90,7 @@ def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
         prev, nxt, wrap, face = disk[2]
         x, y = disk[0].T
         face = face & ~((x > cx) & (np.abs(y - cy) <= half))          # inside the bar
-        n, extra = len(disk[1]), no_rows(len(bar[1]))
-        union += ((np.concatenate([prev, extra[0] + n]), np.concatenate([nxt, extra[1] + n]),
-                   np.concatenate([wrap, extra[2]]), np.concatenate([face, extra[3]])),)
+        union += (join_rows((*disk[:2], (prev, nxt, wrap, face)), bar),)
     return shift(union)
 
 
