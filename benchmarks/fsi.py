@@ -291,6 +291,10 @@ FSI3_JUMP_RUNS = ((20, True, 0.0, False), (30, True, 0.0, False), (30, False, 0.
 #: since 2026-12-24; the records without ``cylinder_layout`` (read as "rings") ran on
 #: rings from the face to the centre.
 CYLINDER_LAYOUT = "shell"
+#: How :func:`fsi_jump`'s corrected ring treats its points under the elastic bar's end:
+#: not face points since 2026-12-25 (as the rigid channel's :func:`obstacle_points`); the
+#: records without ``bar_end`` held them as faces too.
+BAR_END = "off face"
 #: FSI2's runs of :func:`fsi_jump` (the same tuples, a fifth element the bar's node
 #: spacing in cells where it is not 0.8): the correction and the kernel's constraint on
 #: the same stride over three grids, then at 30 cells with the nodes 0.6 cells apart
@@ -367,13 +371,15 @@ def fsi_jump(test: str = "fsi3"):
                 (r["cells"], r["jump_correction"], r.get("placement", 0.0),
                  r.get("rigid_jump", False), r.get("spacing", 0.8))
                 == (cells, jump, placement, rigid, spacing)
-                and (not rigid or _layout(r) == CYLINDER_LAYOUT) for r in records):
+                and (not rigid or (_layout(r), r.get("bar_end")) == (CYLINDER_LAYOUT, BAR_END))
+                for r in records):
             continue
         r = turek_hron_fsi(test, cells, "bilinear", coupling_stride=(2, 2), spacing=spacing,
                            jump_correction=jump, placement=placement, rigid_jump=rigid)
         m, p = r["metrics"], r["parameters"]
         rec = {"cells": cells, "h_E": p["h"], "jump_correction": jump, "placement": placement,
-               "rigid_jump": rigid, **({"cylinder_layout": CYLINDER_LAYOUT} if rigid else {}),
+               "rigid_jump": rigid,
+               **({"cylinder_layout": CYLINDER_LAYOUT, "bar_end": BAR_END} if rigid else {}),
                **({"spacing": spacing} if spacing != 0.8 else {}), "dt": p["dt"],
                "nodes": p["nodes"], "fringe_strength": p["fringe_strength"],
                "status": m["status"], "wall_s": m["wall_s"],
@@ -492,7 +498,9 @@ def _fsi_jump_table(test: str):
             "|---|" + "---|" * 9]
     for r in recs:
         what = "jump-corrected" if r["jump_correction"] else "kernel"
-        cylinder = f", cylinder too ({LAYOUT_NAMES[_layout(r)]})" if r.get("rigid_jump") else ""
+        end = "" if r.get("bar_end") else ", the bar's end as face"
+        cylinder = (f", cylinder too ({LAYOUT_NAMES[_layout(r)]}{end})" if r.get("rigid_jump")
+                    else "")
         nodes = f", nodes {r['spacing']:g} cells apart" if "spacing" in r else ""
         head = f"| {what + cylinder + nodes} | {r.get('placement', 0.0):g} | {r['cells']} "
         if r["status"] != "ok":                      # a diverged run has no statistics

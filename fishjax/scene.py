@@ -178,7 +178,8 @@ FIELD_HELP = {
     "coupling_stride": "the multiplier on every ALONG-th station and WITHIN-th node of a station (1 1: every node)",
     "jump_correction": "hold the body to the flow's velocity corrected for the kink of its "
                        "rows' force (bilinear kernel, a coupling stride)",
-    "dt": "time step, by default from the solid's highest frequency within the flow's limits",
+    "dt": "time step, by default T / 5000 at a coupling stride, 8 / omega_max with every "
+          "node coupled, within the flow's limits (fishjax.scene.default_dt)",
     "dtype": "floating-point precision", "fringe_width": "fringe width (fraction of the box)",
     "fringe_strength": "fringe relaxation rate (1/time)", "t_end": "run length",
     "snapshot_every": "time between vorticity snapshots",

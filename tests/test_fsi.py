@@ -448,6 +448,26 @@ def test_the_fsi_bar_takes_the_correction_on_whole_strides_across():
         fsi_scene("fsi3", 30, "bilinear", jump_correction=True)
 
 
+def test_the_corrected_cylinder_is_no_face_where_the_elastic_bar_joins_it():
+    """FSI3 with the cylinder's face corrected too (`rigid_jump`): the ring's points inside
+    the bar's clamped end are not face points, as in the rigid channel's
+    :func:`obstacle_points`, and every other ring point is."""
+    from fishjax.validation.channel_cases import (BAR_THICKNESS, CYLINDER_CENTRE,
+                                                  channel_corner, fsi_scene, obstacle_points)
+
+    config = fsi_scene("fsi3", 20, "bilinear", coupling_stride=(2, 2), jump_correction=True,
+                       rigid_jump=True)[0]
+    cloud = config.obstacles
+    ring = cloud.body_labels == 0
+    face = np.asarray(cloud.rows[3])[ring]
+    d = cloud.points[ring] - (channel_corner(config.flow.fringe) + CYLINDER_CENTRE)
+    under_bar = (d[:, 0] > 0) & (np.abs(d[:, 1]) <= 0.5 * BAR_THICKNESS)
+    assert 4 <= under_bar.sum() <= 5 and len(face) > 30       # 0.02 m of arc, h = 0.005
+    np.testing.assert_array_equal(face, ~under_bar)
+    rigid = obstacle_points(0.005, faces=True)
+    assert rigid[2][3][:len(face)].sum() == face.sum()
+
+
 def test_validate_takes_the_stride_and_the_correction_as_flags(capsys):
     """``fishjax validate slab-shear --coupling-stride A B --jump-correction`` reaches the
     scene: a stride whose rows are 0.8 cells apart is refused naming it, exit status 2."""

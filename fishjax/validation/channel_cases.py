@@ -87,11 +87,17 @@ def obstacle_points(spacing: float, offset=(0.0, 0.0), bar: bool = True,
                            (BAR_END - retraction, cy + half), spacing)
     union = (np.concatenate([disk[0], bar[0]]), np.concatenate([disk[1], bar[1]]))
     if faces:
-        prev, nxt, wrap, face = disk[2]
-        x, y = disk[0].T
-        face = face & ~((x > cx) & (np.abs(y - cy) <= half))          # inside the bar
-        union += (join_rows((*disk[:2], (prev, nxt, wrap, face)), bar),)
+        union += (join_rows(_bar_end_off_face(disk, (cx, cy), half), bar),)
     return shift(union)
+
+
+def _bar_end_off_face(ring, centre, half: float):
+    """The cylinder's face ring ``(points, dV, rows)`` with the points where the bar of
+    half-thickness `half` joins it (``x > cx``, ``|y - cy| <= half``) no longer face
+    points: the bar covers them, so no fluid borders them there."""
+    prev, nxt, wrap, face = ring[2]
+    x, y = (ring[0] - np.asarray(centre)).T
+    return (*ring[:2], (prev, nxt, wrap, face & ~((x > 0) & (np.abs(y) <= half))))
 
 
 #: The inflow fringe's relaxation rate (1/s) in the channel scenes. The benchmark's inlet
@@ -430,8 +436,8 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     constraint (:mod:`fishjax.interface`; bilinear, implicit, a `coupling_stride`; the
     cylinder and walls keep the kernel's), the elements across the bar then rounded up to
     whole strides; `rigid_jump`: the cylinder as its face ring, the face
-    jump-corrected too (:func:`obstacle_points` ``faces``; needs `jump_correction`; the
-    walls keep the kernel's); `dtype`: the state's."""
+    jump-corrected too but where the bar joins it (as :func:`obstacle_points` ``faces``;
+    needs `jump_correction`; the walls keep the kernel's); `dtype`: the state's."""
     from ..coupling import SwimmerConfig, SwimParams, init_swim_state, place_body
     from ..frame import Fixed
     from ..solid import max_frequency
@@ -451,8 +457,11 @@ def fsi_scene(test: str = "fsi3", cells_per_diameter: int = 20, kernel: str = "p
     mesh = bar_mesh(max(4, int(round(BAR_LENGTH / (spacing * h)))), across, thickness)
     _require(jump_correction or not rigid_jump, "rigid_jump",
              "false unless jump_correction is true", rigid_jump)
-    cylinder = (disk_face_points if rigid_jump else disk_points)(
-        CYLINDER_RADIUS - delta, h, centre=corner + CYLINDER_CENTRE)
+    centre = corner + CYLINDER_CENTRE
+    cylinder = (disk_face_points if rigid_jump else disk_points)(CYLINDER_RADIUS - delta, h,
+                                                                 centre=centre)
+    if rigid_jump:
+        cylinder = _bar_end_off_face(cylinder, centre, 0.5 * thickness)
     rho_r = 1.0 + (spec["rho_r"] - 1.0) * thinning
     neutral = spec["rho_r"] == 1.0
     config = SwimmerConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
