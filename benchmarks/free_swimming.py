@@ -6,6 +6,8 @@
     python benchmarks/free_swimming.py G --set alpha0=0.15   # tail flexibility: G in {125, ..., 1000}
     python benchmarks/free_swimming.py thickness              # h in {0.03, 0.04, 0.05, 0.06}, alpha = 3 h
     python benchmarks/free_swimming.py bias                   # alpha0 = 0, beta = 0.1, 0.2 (S7)
+    python benchmarks/free_swimming.py alpha --body default --t-end 10  # on SwimSetup()
+    python benchmarks/free_swimming.py alpha --claims         # S1, S3-S7 on those runs
     python benchmarks/free_swimming.py alpha --refit          # redo gait / turning from the files
     python benchmarks/free_swimming.py alpha --figures        # docs/img/ figures of all sweeps
     python benchmarks/free_swimming.py thickness --t-end 10 --only 0.025 0.03 \
@@ -14,9 +16,11 @@
     python benchmarks/free_swimming.py thickness --calibration  # its table and figure
     python benchmarks/free_swimming.py thickness --top-speed    # U against alpha and h
 
-Each run is a `fishjax swim` scene (Re = 500, G = 1e3, K0 = 1e4, T = 2, delta = 0.4,
-h = 0.05, h_E = 1/64, implicit solid update at its default dt; the records marked
-``"solid_update": "explicit"`` are the runs of the previous default) whose HDF5 file goes to
+Each run is a `fishjax swim` scene (Re = 500, G = 1e3, K0 = 1e4, T = 2, delta = 0.4; by
+default the h = 0.05 body at h_E = 1/64, implicit solid update at its default dt, the
+records marked ``"solid_update": "explicit"`` the runs of the previous default; with
+``--body default`` and records with ``"body": "default"`` the calibrated body at
+``SwimSetup()``'s production setting) whose HDF5 file goes to
 ``benchmarks/results/swim/``; the summary (U, E_mean, P_mean, C_ot, path length) is
 appended to ``benchmarks/results/free_swimming.json`` as soon as a run ends, so an
 interrupted sweep loses at most the run in progress.
@@ -57,18 +61,24 @@ def _setting(text):
     return name, tuple(value) if isinstance(value, list) else value
 
 
-def _fields(sweep, value, fixed):
+#: The bodies a sweep's fields not set start from: ``"h005"`` the h = 0.05 body
+#: (fishjax.scene.H005, every record without ``body``), ``"default"`` ``SwimSetup()``'s
+#: own (the calibrated body at its production setting), its fields named in the records.
+BODIES = {"h005": H005, "default": {f: getattr(SwimSetup(), f) for f in (*H005, "box")}}
+
+
+def _fields(sweep, value, fixed, body="h005"):
     """SwimSetup fields of one run; the thickness sweep keeps alpha / h (the active
     curvature, 0.83 alpha / h) of the seed's point unless alpha0 is set, and at least
     MIN_CELLS_ACROSS cells across h (the h = 0.03 run of the report predates this rule and
-    used 106 cells per length, 3.18 across). Fields neither sets are the h = 0.05 body's
-    (fishjax.scene.H005: every record here predates the calibrated default)."""
+    used 106 cells per length, 3.18 across). Fields neither sets are those of `body`
+    (:data:`BODIES`)."""
     name, _, base = SWEEPS[sweep]
     kw = {**base, name: value, **fixed}
     if sweep == "thickness":
         kw.setdefault("alpha0", 3.0 * value)
         kw.setdefault("cells_per_length", int(np.ceil(MIN_CELLS_ACROSS / value / 2)) * 2)
-    return {**H005, **kw}
+    return {**BODIES[body], **kw}
 
 
 def _shape_and_path(h5: str, t_end: float) -> dict:
@@ -226,20 +236,34 @@ def _alpha_figure(recs):
         for ax, (k, title) in zip(axs, keys):
             v = np.array([at[a][k] for a in alphas])
             if n == 128 and kernel == "peskin4":
-                limit = v / (1 + rel[k])
-                ax.errorbar(alphas, v, yerr=[np.maximum(v - limit, 0), np.maximum(limit - v, 0)],
-                            fmt=style, ms=4, capsize=2, label=f"{label}, bar to the limit")
+                _bar_to_limit(ax, alphas, v, rel[k], style, f"{label}, bar to the limit")
             else:
                 ax.plot(alphas, v, style, ms=4, label=label)
             ax.set(xlabel="alpha", title=title)
+    _save_alpha_figure(fig, axs, "the calibrated body (h = 0.025, multiplier at stride 2 x 2)",
+                       "calibrated_alpha.png")
+
+
+def _bar_to_limit(ax, x, v, rel: float, style: str, label: str):
+    """Points `v` at `x` with a bar to ``v / (1 + rel)``, the value a grid error `rel`
+    puts them off (no bar where `rel` is NaN)."""
+    limit = v / (1 + rel) if np.isfinite(rel) else v
+    ax.errorbar(x, v, yerr=[np.maximum(v - limit, 0), np.maximum(limit - v, 0)], fmt=style,
+                ms=4, capsize=2, label=label)
+
+
+def _save_alpha_figure(fig, axs, body: str, name: str):
+    """An alpha sweep's U, E, C_ot figure finished: the seed's target speeds on the U
+    panel, the title naming `body`, saved as docs/img/`name`."""
+    import matplotlib.pyplot as plt
+
     for v in (0.1, 0.2, 0.3):
         axs[0].axhline(v, color="0.6", lw=0.8, ls=":")
     axs[0].text(0.03, 0.205, "the seed's target speeds", fontsize=7, color="0.4")
     axs[0].legend(fontsize=6)
-    fig.suptitle("the calibrated body (h = 0.025, multiplier at stride 2 x 2), Re = 500, "
-                 "G = 1e3, T = 2, t = 10", fontsize=9)
+    fig.suptitle(f"{body}, Re = 500, G = 1e3, T = 2, t = 10", fontsize=9)
     fig.tight_layout()
-    fig.savefig(os.path.join(HERE, "..", "docs", "img", "calibrated_alpha.png"), dpi=120)
+    fig.savefig(os.path.join(HERE, "..", "docs", "img", name), dpi=120)
     plt.close(fig)
 
 
@@ -457,6 +481,78 @@ def top_speed(recs):
     plt.close(fig)
 
 
+def claims(recs):
+    """The seed's claims S1, S3-S7 on the default swimmer at its production setting (the
+    records with ``"body": "default"``, t = 10): Markdown tables of the alpha sweep (U, E,
+    C_ot at the body's and at the fluid's work, the amplitudes, k, the eq. 15 residual, the
+    wake), the beta sweep at alpha0 = 0.2 and the bias alone (U, 1/R, turn rate) with S6's
+    linear fit, and docs/img/default_alpha.png, U, E and C_ot (body's work) against alpha, each point with a bar to the grid-converged value that the alpha = 0.15
+    grid study of benchmarks/jump_swim.py gives (the same relative error at every alpha:
+    an estimate, measured at 0.15 only)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jump_swim import _load as grid_study, richardson      # benchmarks/jump_swim.py
+
+    mine = [r for r in recs if r.get("body") == "default" and r["t_end"] == 10]
+    if not mine:
+        print("no runs with --body default --t-end 10 yet")
+        return
+    body_cot = lambda s: {**s, "C_ot_body": s["E_f_body"] / s["path_length"]}
+    mine = [body_cot(r) for r in mine]
+    grid = {r["cells_per_length"]: body_cot(r["summary"]) for r in grid_study()
+            if r["jump_correction"]}
+    keys = (("U", "U"), ("E_mean", "mean E"), ("C_ot_body", "C_ot at the body's work"))
+    n = SwimSetup.cells_per_length
+    rel = {k: grid[n][k] / richardson({c: s[k] for c, s in grid.items()})[1] - 1
+           for k, _ in keys}
+    spread = {k: np.ptp([s[k] for s in grid.values()]) / grid[n][k] for k, _ in keys}
+    print(f"grid error at alpha = 0.15, 1/{n}: " + ", ".join(
+        f"{k} {100 * v:+.1f}%" if np.isfinite(v) else
+        f"{k} not monotone in the grid (spread {100 * spread[k]:.1f}%, no bar)"
+        for k, v in rel.items()))
+    alpha = sorted((r for r in mine if r["sweep"] == "alpha"), key=lambda r: r["alpha0"])
+    print("\n| alpha | U | E | C_ot (body's work / fluid's) | amplitude head / mid / tail "
+          "| k, x from the tail "
+          "| eq. 15 rel. rms | wake: axial jet, vorticity left / right | reverse street |")
+    print("|" + "---|" * 9)
+    for r in alpha:
+        g, w = r["gait"], r["wake"]
+        amp = " / ".join(f"{g['amplitude'][q]:.3f}" for q in ("0", "0.5", "1"))
+        print(f"| {r['alpha0']:g} | {r['U']:.4f} | {r['E_mean']:.4f} "
+              f"| {r['C_ot_body']:.3f} / {r['C_ot']:.3f} "
+              f"| {amp} | {g['from_tail']['k']:+.2f} | {g['rel_rms']:.2f} "
+              f"| {w['axial_velocity']:+.3f}, {w['vorticity_left']:+.3f} / "
+              f"{w['vorticity_right']:+.3f} | {'yes' if w['reverse_karman'] else 'no'} |")
+    print("\n| sweep | alpha0 | beta | U | 1/R = d(heading)/ds | turn rate | radius of the "
+          "fitted circle |")
+    print("|" + "---|" * 7)
+    for r in sorted((r for r in mine if r["sweep"] in ("beta", "bias")),
+                    key=lambda r: (r["sweep"], r["beta"])):
+        t = r["turning"]
+        print(f"| {r['sweep']} | {r['alpha0']:g} | {r['beta']:+g} | {r['U']:.4f} "
+              f"| {t['curvature']:+.2f} | {t['turn_rate']:+.3f} "
+              f"| {1 / abs(t['curvature_circle']):.2f} |")
+    turns = sorted((r for r in mine if r["sweep"] == "beta"), key=lambda r: r["beta"])
+    if len(turns) >= 3:                                # S6: 1/R against beta, a line?
+        b = np.array([r["beta"] for r in turns])
+        for what in ("curvature", "turn_rate"):
+            y = np.array([r["turning"][what] for r in turns])
+            fit = np.polyfit(b, y, 1)
+            r2 = 1 - np.sum((y - np.polyval(fit, b)) ** 2) / np.sum((y - y.mean()) ** 2)
+            print(f"S6, {what} against beta: slope {fit[0]:.2f}, R^2 = {r2:.3f}")
+    fig, axs = plt.subplots(1, 3, figsize=(11, 3.3))
+    a = np.array([r["alpha0"] for r in alpha])
+    for ax, (k, title) in zip(axs, keys):
+        _bar_to_limit(ax, a, np.array([r[k] for r in alpha]), rel[k], "o-",
+                      f"1/{n}, jump-corrected (the default), bar to the grid-converged value")
+        ax.set(xlabel="alpha", title=title)
+    _save_alpha_figure(fig, axs, "the default swimmer (h = 0.025, SwimSetup())",
+                       "default_alpha.png")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("sweep", choices=sorted(SWEEPS))
@@ -464,6 +560,9 @@ def main():
     ap.add_argument("--only", type=float, nargs="*")
     ap.add_argument("--set", type=_setting, nargs="*", default=[], metavar="NAME=VALUE",
                     help="fixed SwimSetup fields for every run, e.g. alpha0=0.15 box=...")
+    ap.add_argument("--body", choices=sorted(BODIES), default="h005",
+                    help="the fields no sweep or --set gives: h005 (the earlier default, "
+                         "every record without 'body') or default (SwimSetup()'s)")
     ap.add_argument("--snapshot-every", type=float, default=0.1,
                     help="time between stored midline/vorticity snapshots (midline fit)")
     ap.add_argument("--figures", action="store_true", help="draw the report's figures and stop")
@@ -472,6 +571,9 @@ def main():
     ap.add_argument("--top-speed", action="store_true",
                     help="print U against alpha for each thickness (the seed's targets), "
                          "draw its figure and stop")
+    ap.add_argument("--claims", action="store_true",
+                    help="print the seed's claims on the default swimmer (the --body default "
+                         "runs), draw docs/img/default_alpha.png and stop")
     ap.add_argument("--refit", action="store_true",
                     help="recompute the gait fit and turning figures of the finished runs")
     args = ap.parse_args()
@@ -486,6 +588,9 @@ def main():
     if args.top_speed:
         top_speed(recs)
         return
+    if args.claims:
+        claims(recs)
+        return
     if args.refit:
         for r in recs:
             if os.path.exists(os.path.join(HERE, r["h5"])):
@@ -495,15 +600,17 @@ def main():
     os.makedirs(os.path.join(HERE, "results", "swim"), exist_ok=True)
     fixed = dict(args.set)
     for value in args.only or SWEEPS[args.sweep][1]:
-        kw = _fields(args.sweep, value, fixed)
+        kw = _fields(args.sweep, value, fixed, args.body)
         update = fixed.get("solid_update", SwimSetup.solid_update)
+        body = {} if args.body == "h005" else {"body": args.body}
         key = json.loads(json.dumps({"sweep": args.sweep, "value": value, "t_end": args.t_end,
-                                     "solid_update": update, **fixed}))
-        if any(all(r.get(k) == v for k, v in key.items()) for r in recs):
+                                     "solid_update": update, **fixed, **body}))
+        if any(all(r.get(k) == v for k, v in key.items()) and r.get("body") == body.get("body")
+               for r in recs):
             continue
         tag = "".join(f"_{k}" + (v if isinstance(v, str) else
                                  "x".join(f"{x:g}" for x in np.atleast_1d(v)))
-                      for k, v in sorted(fixed.items()))
+                      for k, v in sorted({**fixed, **body}.items()))
         h5 = os.path.join(HERE, "results", "swim", f"{args.sweep}_{value:+.3f}{tag}_{update}.h5")
         t0 = time.time()
         summary = run_swim(SwimSetup(t_end=args.t_end, out=h5, snapshot_every=args.snapshot_every,

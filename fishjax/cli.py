@@ -1,5 +1,5 @@
-"""The ``fishjax`` command line: ``demo``, ``swim``, ``optimize``, ``refine``, ``report``,
-``validate``."""
+"""The ``fishjax`` command line: ``demo``, ``swim``, ``optimize``, ``refine``, ``verify``,
+``report``, ``validate``."""
 
 from __future__ import annotations
 
