@@ -486,9 +486,10 @@ def claims(recs):
     records with ``"body": "default"``, t = 10): Markdown tables of the alpha sweep (U, E,
     C_ot at the body's and at the fluid's work, the amplitudes, k, the eq. 15 residual, the
     wake), the beta sweep at alpha0 = 0.2 and the bias alone (U, 1/R, turn rate) with S6's
-    linear fit, and docs/img/default_alpha.png, U, E and C_ot (body's work) against alpha, each point with a bar to the grid-converged value that the alpha = 0.15
-    grid study of benchmarks/jump_swim.py gives (the same relative error at every alpha:
-    an estimate, measured at 0.15 only)."""
+    linear fit, and docs/img/default_alpha.png, U, E and C_ot (body's work) against alpha,
+    each point with a bar to the grid-converged value that the alpha = 0.15 grid study of
+    benchmarks/jump_swim.py gives (the same relative error at every alpha: an estimate,
+    measured at 0.15 only)."""
     import matplotlib
 
     matplotlib.use("Agg")
