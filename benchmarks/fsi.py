@@ -272,12 +272,16 @@ def slab(stride=(1, 1)):
     _save("device", f"a {os.cpu_count()}-core CPU, one core")
 
 
-#: The jump-corrected constraint's slab sweep: grids, and the smaller time step run beside
-#: each case's default at 64 cells (the soft layers' default dt carries a splitting error).
+#: The jump-corrected constraint's slab sweep: its grids.
 JUMP_CELLS = (32, 40, 56, 64)
 #: The slab's cases by name, with their (rho_r, G, Re) as the tables print them.
 SLAB_LABELS = {"a": "(1, 1, 10)", "b": "(1, 100, 100)", "c": "(2, 10, 10)", "d": "(2, 1, 100)"}
-JUMP_SMALL_DT = 1e-3
+#: The slab's default dt at a coupling stride the sweep runs at: ``"period"``, the
+#: swimmer's policy (fishjax.scene.default_dt: the forcing period over STEPS_PER_PERIOD,
+#: 2e-4), since 2026-12-25. The records without ``dt_rule`` ran at the earlier default,
+#: ``4 / omega_max`` (6.7e-3 for the soft cases a and d at 64 cells), and those with
+#: ``small_dt`` at 1e-3 beside it.
+DT_RULE = "period"
 #: FSI3's runs of :func:`fsi_jump`: (cells per D, jump correction, placement in cells,
 #: the cylinder's face corrected too), the correction over three grids and the kernel's
 #: constraint at the two finer on the same stride, in the order they ran; at placement 0
@@ -324,8 +328,8 @@ def _constraint(r: dict) -> str:
 def slab_jump():
     """The slab with the bilinear kernel, the implicit update and the multiplier on every
     other row (the setting the correction needs), with and without the jump-corrected
-    constraint (:mod:`fishjax.interface`), at :data:`JUMP_CELLS` and the default dt, and at
-    64 cells also at :data:`JUMP_SMALL_DT`. One record per run: the errors of the fluid
+    constraint (:mod:`fishjax.interface`), at :data:`JUMP_CELLS` and the default dt
+    (:data:`DT_RULE`). One record per run: the errors of the fluid
     outside the layer, of the fictitious fluid inside it (``error`` is the larger) and of
     the layer's nodes; part ``slab_jump`` of the JSON (resumable)."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
@@ -335,19 +339,21 @@ def slab_jump():
     from fishjax.validation.fsi_cases import SLAB_PARAMETERS, slab_shear
 
     records = _load().get("slab_jump", [])
-    done = {(r["case"], r["cells"], r["jump_correction"], r["small_dt"]) for r in records}
-    runs = [(name, cells, jump, small) for name in SLAB_PARAMETERS for small in (False, True)
-            for cells in (JUMP_CELLS if not small else (64,)) for jump in (False, True)]
-    for name, cells, jump, small in runs:
-        if (name, cells, jump, small) in done:
-            continue
-        r = slab_shear(parameters=name, cells=cells, kernel="bilinear", solid_update="implicit",
-                       coupling_stride=(2, 1), jump_correction=jump,
-                       dt=JUMP_SMALL_DT if small else None)
-        m = r["metrics"]
-        records.append({"case": name, "cells": cells, "h_E": 1 / cells, "jump_correction": jump,
-                        "small_dt": small, "dt": r["parameters"]["dt"], "status": m["status"],
-                        **{k: m[k] for k in ("error", "fluid_error", "body_error", "wall_s")}})
+    done = {(r["case"], r["cells"], r["jump_correction"]) for r in records
+            if r.get("dt_rule") == DT_RULE}
+    for name in SLAB_PARAMETERS:
+        for cells in JUMP_CELLS:
+            for jump in (False, True):
+                if (name, cells, jump) in done:
+                    continue
+                r = slab_shear(parameters=name, cells=cells, kernel="bilinear",
+                               solid_update="implicit", coupling_stride=(2, 1), jump_correction=jump)
+                m = r["metrics"]
+                records.append({"case": name, "cells": cells, "h_E": 1 / cells,
+                                "jump_correction": jump, "small_dt": False, "dt_rule": DT_RULE,
+                                "dt": r["parameters"]["dt"], "status": m["status"],
+                                **{k: m[k] for k in ("error", "fluid_error", "body_error",
+                                                     "wall_s")}})
         _save("slab_jump", records)
         print(json.dumps(records[-1]), flush=True)
     _jump_table()
@@ -526,23 +532,24 @@ def _jump_table():
         return
     rows = ["| case (rho_r, G, Re) | constraint | fluid outside at 1/32 / 1/40 / 1/56 / 1/64 "
             "| order | every grid node (the fictitious fluid inside too) | the layer's nodes "
-            "| at 1/64, dt = 1e-3: outside / every node / layer | wall s at 1/64 |",
+            "| at 1/64, the earlier default dt 4 / omega_max: outside / every node / layer "
+            "| wall s at 1/64 |",
             "|---|---|---|---|---|---|---|---|"]
     pct = lambda v: f"{100 * v:.2f}%"
     for name in SLAB_LABELS:
         for jump in (False, True):
-            sel = {r["cells"]: r for r in recs if r["case"] == name
-                   and r["jump_correction"] == jump and not r["small_dt"]}
-            small = [r for r in recs if r["case"] == name and r["jump_correction"] == jump
-                     and r["small_dt"]]
+            mine = [r for r in recs if r["case"] == name and r["jump_correction"] == jump]
+            sel = {r["cells"]: r for r in mine if r.get("dt_rule") == DT_RULE}
+            before = [r for r in mine if "dt_rule" not in r and not r["small_dt"]
+                     and r["cells"] == 64]
             if not sel:
                 continue
             ok = [c for c in JUMP_CELLS if c in sel and sel[c]["status"] == "ok"]
             order = (-np.polyfit(np.log(ok), np.log([sel[c]["fluid_error"] for c in ok]), 1)[0]
                      if len(ok) >= 2 else float("nan"))
             each = lambda key: " / ".join(pct(sel[c][key]) if c in sel else "-" for c in JUMP_CELLS)
-            tail = (" / ".join(pct(small[0][k]) for k in ("fluid_error", "error", "body_error"))
-                    if small else "-")
+            tail = (" / ".join(pct(before[0][k]) for k in ("fluid_error", "error", "body_error"))
+                    if before else "-")
             wall = f"{sel[64]['wall_s']:.0f}" if 64 in sel else "-"
             rows.append(f"| {name} {SLAB_LABELS[name]} | {'jump-corrected' if jump else 'kernel'} "
                         f"| {each('fluid_error')} | {order:.2f} | {each('error')} "

@@ -287,8 +287,12 @@ def elastic_dt_omega(G: float, re: float) -> float:
 #: energy is within 2% of its plateau for dt omega_max in [7.4, 14.7] and rises 5% at 29;
 #: below it the body's sub-kernel modes are no longer damped (+7% at 3.7, +14% at 1.8).
 IMPLICIT_DT_OMEGA = 8.0
-#: Below this ``dt * omega_max`` the implicit update leaves sub-kernel modes alive; the
-#: preflight warns.
+#: Below this ``dt * omega_max`` the implicit update with the multiplier on every node
+#: leaves sub-kernel modes alive; the preflight warns. With the multiplier on a subset of
+#: the nodes those modes relax instead of being held (docs/method.md 3.4), and a smaller dt
+#: is only more accurate: the soft slab of fishjax.validation.fsi_cases (case a, G = 1,
+#: stride 2 x 1, 64 cells) is 2.8% off its exact solution at 4 / omega_max and 0.44% at
+#: T / 5000 (dt omega_max = 0.12).
 IMPLICIT_MIN_DT_OMEGA = 4.0
 #: Time (units L/U_c) one factorisation of the implicit system serves by default
 #: (:func:`refresh_for`); the preflight warns above twice it. Measured on the seed's
@@ -364,15 +368,14 @@ def default_dt(config: SwimmerConfig, re: float, G: float, K0: float, omega: flo
       -62% at 2e-3 against dt = 2.5e-4);
     - the implicit ones with the multiplier on a subset of the nodes (the default swimmer):
       the swimming period's ``T / STEPS_PER_PERIOD``, at most ``MAX_DT_OMEGA / omega_max``
-      (stiff bodies) and at least ``IMPLICIT_MIN_DT_OMEGA / omega_max`` (below it the
-      body's sub-kernel modes are no longer damped)."""
+      (stiff bodies); soft bodies get it too, however small ``dt omega_max`` is then (the
+      floor :data:`IMPLICIT_MIN_DT_OMEGA` is the every-node scheme's)."""
     limit = 0.8 * stable_dt(config, re, G, K0, omega=omega)
     if isinstance(config.solid_update, Explicit):
         return limit
     if tuple(config.coupling_stride) == (1, 1):
         return min(limit, IMPLICIT_DT_OMEGA / omega)
-    return min(limit, max(IMPLICIT_MIN_DT_OMEGA / omega,
-                          min(period / STEPS_PER_PERIOD, MAX_DT_OMEGA / omega)))
+    return min(limit, period / STEPS_PER_PERIOD, MAX_DT_OMEGA / omega)
 
 
 #: Fewest grid cells across the thickness at which the coupled body reaches its solid-only
@@ -383,7 +386,8 @@ MIN_CELLS_ACROSS = 3.2
 def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, strict=True):
     """Raise ``ValueError`` (``strict``) or warn when dt exceeds the stable estimate; warn
     when the grid has fewer than :data:`MIN_CELLS_ACROSS` cells across the thickness, and,
-    with the implicit solid update, when ``dt omega_max < IMPLICIT_MIN_DT_OMEGA``, when one
+    with the implicit solid update, when ``dt omega_max < IMPLICIT_MIN_DT_OMEGA`` with the
+    multiplier on every node, when one
     factorisation serves over twice :data:`IMPLICIT_REFRESH_TIME`, or when `cg_iterations` is
     below :func:`cg_iterations_for` it."""
     across = setup.thickness * setup.cells_per_length
@@ -396,7 +400,7 @@ def preflight(setup: SwimSetup, config: SwimmerConfig, params: SwimParams, stric
     limit = stable_dt(config, setup.re, setup.G, setup.K0, omega=omega)
     dt = float(params.dt)
     if not isinstance(config.solid_update, Explicit):
-        if dt * omega < IMPLICIT_MIN_DT_OMEGA:
+        if dt * omega < IMPLICIT_MIN_DT_OMEGA and tuple(config.coupling_stride) == (1, 1):
             warnings.warn(f"dt = {dt:.3g} gives dt omega_max = {dt * omega:.2g} < "
                           f"{IMPLICIT_MIN_DT_OMEGA:g}: the implicit solid update no longer damps "
                           f"the body's sub-kernel modes and the strain energy carries them "

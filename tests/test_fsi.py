@@ -370,9 +370,9 @@ def test_a_retracted_fsi_bar_keeps_its_bending_stiffness_and_mass_per_length():
 @pytest.mark.slow
 def test_coupling_subset_moves_the_slab_closer_to_its_exact_solution():
     """The stiff slab (case b: a nearly rigid plate in its Stokes layer) at 32 cells, implicit
-    update: with the multiplier on every other row of nodes across the layer (about 1.6 h_E
-    apart) the error against the exact solution falls from 44% to 25% (docs/validation.md),
-    and the layer's own nodes still move with it (within 3%)."""
+    update, each at its default dt: with the multiplier on every other row of nodes across
+    the layer (about 1.6 h_E apart) the error against the exact solution falls from 44% to
+    25% (docs/validation.md), and the layer's own nodes still move with it (within 3%)."""
     full = slab_shear("b", cells=32, solid_update="implicit")["metrics"]
     half = slab_shear("b", cells=32, solid_update="implicit", coupling_stride=(2, 1))["metrics"]
     assert full["status"] == half["status"] == "ok"
@@ -483,15 +483,15 @@ def test_validate_takes_the_stride_and_the_correction_as_flags(capsys):
 @pytest.mark.slow
 def test_jump_correction_brings_the_heavy_slab_to_its_exact_solution():
     """Case c (rho_r = 2, G = 10, Re = 10) at 32 cells, bilinear kernel, implicit update,
-    the multiplier on every other row: the jump-corrected constraint cuts the fluid's error
-    outside the layer from 9.5% to 1.05% and the layer's own from 1.7% to 0.4%
-    (docs/validation.md)."""
+    the multiplier on every other row, the default dt (T / 5000 of the forcing): the
+    jump-corrected constraint cuts the fluid's error outside the layer from 9.8% to 0.8% and
+    the layer's own from 1.8% to 0.2% (docs/validation.md)."""
     kw = dict(cells=32, kernel="bilinear", solid_update="implicit", coupling_stride=(2, 1))
     plain = slab_shear("c", **kw)["metrics"]
     jump = slab_shear("c", jump_correction=True, **kw)["metrics"]
     assert plain["status"] == jump["status"] == "ok"
-    assert plain["fluid_error"] > 0.08 and jump["fluid_error"] < 0.015, (plain, jump)
-    assert jump["body_error"] < 0.008 < plain["body_error"], (plain, jump)
+    assert plain["fluid_error"] > 0.08 and jump["fluid_error"] < 0.01, (plain, jump)
+    assert jump["body_error"] < 0.004 < plain["body_error"], (plain, jump)
 
 
 def test_a_beams_face_rows_run_along_its_faces():

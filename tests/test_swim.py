@@ -107,12 +107,16 @@ def test_implicit_default_dt_and_its_preflight_warnings():
 def test_the_subset_scheme_steps_at_a_fraction_of_the_period_capped_for_stiff_bodies():
     """With the multiplier on a subset of the nodes the default dt is T / STEPS_PER_PERIOD
     (the default swimmer at h_E = 1/128), at most MAX_DT_OMEGA / omega_max (a nearly
-    incompressible body), at least IMPLICIT_MIN_DT_OMEGA / omega_max (a coarse, soft one) and
-    never above 0.8x the flow's limits (Re = 1 at h_E = 1/128: the viscous one)."""
+    incompressible body), the same for a coarse, soft body below the every-node scheme's
+    floor IMPLICIT_MIN_DT_OMEGA / omega_max (no warning there: the floor is for sub-kernel
+    modes that a subset does not hold) and never above 0.8x the flow's limits (Re = 1 at
+    h_E = 1/128: the viscous one)."""
+    import warnings
+
     from fishjax.material import Material
     from fishjax.solid import max_frequency
     from fishjax.scene import (IMPLICIT_MIN_DT_OMEGA, MAX_DT_OMEGA, STEPS_PER_PERIOD,
-                               stable_dt)
+                               preflight, stable_dt)
 
     def step(**kw):
         setup = SwimSetup(**{"box": (3.0, 1.5), "cells_per_length": 128, **kw})
@@ -125,8 +129,12 @@ def test_the_subset_scheme_steps_at_a_fraction_of_the_period_capped_for_stiff_bo
     assert 10 < dt * omega < MAX_DT_OMEGA                       # 14.7: the period sets it
     dt, omega, _, _ = step(G=100.0, K0=1e5)
     assert dt * omega == pytest.approx(MAX_DT_OMEGA, rel=1e-6)  # 43.5 at T / 5000: capped
-    dt, omega, _, _ = step(cells_per_length=16, G=100.0, K0=1e3, jump_correction=False)
-    assert dt * omega == pytest.approx(IMPLICIT_MIN_DT_OMEGA, rel=1e-6)
+    dt, omega, config, setup = step(cells_per_length=16, G=100.0, K0=1e3, jump_correction=False)
+    assert dt == pytest.approx(setup.period / STEPS_PER_PERIOD, rel=1e-6)
+    assert dt * omega < IMPLICIT_MIN_DT_OMEGA                       # 3.3: below the floor
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*no longer damps")
+        preflight(setup, config, build(setup)[1], strict=False)
     dt, omega, config, setup = step(re=1.0)
     assert dt == pytest.approx(0.8 * stable_dt(config, 1.0, setup.G, setup.K0), rel=1e-6)
     assert dt < setup.period / STEPS_PER_PERIOD

@@ -38,6 +38,7 @@ from ..kernels import kernel_from_name
 from ..material import Material, internal_forces
 from ..mesh import share_to_subset
 from ..runner import describe, jit_rollout, rollout
+from ..scene import default_dt
 from ..solid import max_frequency
 from ..solid_update import from_name
 from ..strip import make_strip_mesh
@@ -102,8 +103,11 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     - `coupling_stride`: the multiplier's points (:class:`~fishjax.coupling.SwimmerConfig`;
       stations run across the layer, a station's nodes along x).
     - `jump_correction`: the jump-corrected constraint (:mod:`fishjax.interface`).
-    - `dt`: default ``0.4 / omega_max`` for the explicit update and ``4 / omega_max`` for
-      the implicit one, rounded down so that a sample interval is a whole number of steps.
+    - `dt`: default ``0.4 / omega_max`` for the explicit update, ``4 / omega_max`` for the
+      implicit one with the multiplier on every node and, at a coupling stride, the
+      swimmer's own (:func:`fishjax.scene.default_dt`: the forcing period over
+      ``STEPS_PER_PERIOD``, 2e-4, at most ``MAX_DT_OMEGA / omega_max``); rounded down so
+      that a sample interval is a whole number of steps.
     """
     _require(parameters in SLAB_PARAMETERS, "parameters", f"one of {tuple(SLAB_PARAMETERS)}",
              parameters)
@@ -127,7 +131,10 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
     sample = 1.0 / SAMPLES_PER_PERIOD
     if dt is None:
         omega = max_frequency(mesh, material)
-        dt = (0.4 if solid_update == "explicit" else 4.0) / omega
+        if solid_update != "explicit" and tuple(coupling_stride) != (1, 1):
+            dt = default_dt(config, re, G, 10 * G, omega, period=1.0)
+        else:
+            dt = (0.4 if solid_update == "explicit" else 4.0) / omega
     every = int(np.ceil(sample / dt - 1e-9))
     dt = sample / every
     _, Yn = grid.nodes()
@@ -163,7 +170,8 @@ def slab_scene(parameters: str = "a", cells: int = 64, kernel: str = "peskin4",
        "cells": (int, "grid cells per box height (even, >= 8)"),
        "kernel": (str, "peskin4 or bilinear"),
        "solid_update": (str, "explicit or implicit"),
-       "dt": (float, "time step (default from the solid's highest frequency)"),
+       "dt": (float, "time step (default: 0.4 / omega_max explicit, 4 / omega_max implicit on "
+                     "every node, the swimmer's T / 5000 at a coupling stride)"),
        "coupling_stride": (tuple, "the multiplier on every ACROSS-th row and ALONG-th node "
                            "of a row (default 1 1)"),
        "jump_correction": (bool, "the jump-corrected constraint (bilinear, implicit, a "
