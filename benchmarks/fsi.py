@@ -347,7 +347,8 @@ def slab_jump():
                 if (name, cells, jump) in done:
                     continue
                 r = slab_shear(parameters=name, cells=cells, kernel="bilinear",
-                               solid_update="implicit", coupling_stride=(2, 1), jump_correction=jump)
+                               solid_update="implicit", coupling_stride=(2, 1),
+                               jump_correction=jump)
                 m = r["metrics"]
                 records.append({"case": name, "cells": cells, "h_E": 1 / cells,
                                 "jump_correction": jump, "small_dt": False, "dt_rule": DT_RULE,
