@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import os
 import subprocess
+import threading
 import time
 
 
@@ -67,8 +68,10 @@ def idlest_core(cores: list[int], sample_s: float = 0.1, idle=_idle_jiffies) -> 
 
 @contextlib.contextmanager
 def one_core(core: int | None = None):
-    """Run the body on one core: every thread of this process is pinned to ``core``
-    (default: the idlest usable core) and given back its own mask on exit.
+    """Run the body on one core: the calling thread is pinned to ``core`` (default: the
+    idlest usable core), and so every thread started inside, XLA's among them; where JAX's
+    backend had already started, every thread of this process. Each gets its own mask back
+    on exit.
 
     Why: on a CPU-only host a single simulation is faster on one core. XLA splits each
     loop fusion over its thread pool, but the FFT runs on one thread, and the hand-offs
@@ -76,7 +79,11 @@ def one_core(core: int | None = None):
     host the flow step ran 1.4-1.8x faster pinned (benchmarks/README.md, flow
     step table) and the default ``fishjax swim`` scene 1.2x. Entered before JAX starts
     its CPU backend, the pool is sized for one core and the gain is largest; entered
-    later, it still holds (the pool's threads then share the core). The command-line
+    later, it still holds (the pool's threads then share the core). The threads that
+    ``import jax`` starts before the backend are left where they were: pinned with the
+    compute thread, one of them spun against XLA's worker there, and a small scene ran 33x
+    slower (the slab of ``fishjax validate slab-shear --cells 32``: 267 s against 8 s for
+    the process pinned from its start; 11 s with the calling thread alone). The command-line
     ``swim``, ``demo``, ``validate`` and ``report --trajectories`` run inside it unless
     given ``--all-cores``; populations use one pinned worker process per core instead
     (:class:`fishjax.evaluation.LocalWorkers`).
@@ -90,7 +97,10 @@ def one_core(core: int | None = None):
         core = idlest_core(cores)
     elif core not in cores:
         raise ValueError(f"core must be one of this process's usable cores {cores}; got {core}")
-    masks = _pin_threads(core)
+    from jax._src import xla_bridge        # no public test of a started backend
+
+    started = getattr(xla_bridge, "backends_are_initialized", lambda: True)()
+    masks = _pin_threads(core, _tasks() if started else [threading.get_native_id()])
     import jax
 
     if jax.default_backend() != "cpu":
@@ -103,10 +113,10 @@ def one_core(core: int | None = None):
         _restore(masks, set(cores))
 
 
-def _pin_threads(core: int) -> dict:
-    """Pin every thread of this process to ``core``; returns their previous masks."""
+def _pin_threads(core: int, tids: list[int]) -> dict:
+    """Pin the threads `tids` of this process to ``core``; returns their previous masks."""
     masks = {}
-    for tid in _tasks():
+    for tid in tids:
         try:
             masks[tid] = os.sched_getaffinity(tid)
             os.sched_setaffinity(tid, {core})
