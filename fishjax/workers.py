@@ -81,9 +81,10 @@ def one_core(core: int | None = None):
     its CPU backend, the pool is sized for one core and the gain is largest; entered
     later, it still holds (the pool's threads then share the core). The threads that
     ``import jax`` starts before the backend are left where they were: pinned with the
-    compute thread, one of them spun against XLA's worker there, and a small scene ran 33x
-    slower (the slab of ``fishjax validate slab-shear --cells 32``: 267 s against 8 s for
-    the process pinned from its start; 11 s with the calling thread alone). The command-line
+    compute thread, one of them spun against XLA's worker there, and a small scene ran up
+    to 33x slower (``fishjax validate slab-shear --cells 32``, case c: 276 s, and 14.8 s
+    with the calling thread alone, against 11 s for a process pinned from its start;
+    one period inside ``one_core``, compile included: 93 s against 8.9 s). The command-line
     ``swim``, ``demo``, ``validate`` and ``report --trajectories`` run inside it unless
     given ``--all-cores``; populations use one pinned worker process per core instead
     (:class:`fishjax.evaluation.LocalWorkers`).
