@@ -23,6 +23,9 @@
     python benchmarks/fsi.py fsi3-placement [P ...]  # FSI3 retracted, the scene moved up
     python benchmarks/fsi.py fsi2-placement [P ...]  # FSI2 at 30 cells, the scene moved up
     python benchmarks/fsi.py fsi2-dt     # FSI2 at 30 cells at half its default dt
+    python benchmarks/fsi.py fsi3-dt     # FSI3 at 10 and 20 cells at 1/2 and 1/4 of its dt
+    python benchmarks/fsi.py fsi3-explicit  # FSI3 with the explicit update (resumable)
+    python benchmarks/fsi.py cylinder-windows  # the cylinder alone to t = 20 s, 2 s windows
     python benchmarks/fsi.py fsi2-fringe # FSI2 with the inflow fringe at 5000/s (resumable)
     python benchmarks/fsi.py cfd2-fringe # CFD2, bilinear, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi2-retracted  # FSI2 with every face retracted (resumable)
@@ -70,9 +73,10 @@ third of a cell inside a grid line), and its average over placements (the table'
 :data:`PLACEMENT_WEIGHTS`). ``fsi3-placement P ...``: only the runs at those placements.
 **fsi2-placement**: the same for FSI2 (:data:`FSI2_PLACEMENTS`). **fsi2-dt**: FSI2 with
 Peskin-4 at 30 cells at :data:`FSI2_DT_SCALES` times its default dt (records with
-``dt_scale``). **fsi2-retracted**: FSI2 with every face retracted
-(:data:`FSI2_RETRACTIONS`). **fsi2-fringe**: FSI2 with the inflow fringe at
-:data:`FRINGE_CONVERGED` (:data:`FSI2_FRINGE_RUNS`).
+``dt_scale``); **fsi3-dt** the same for FSI3 (:data:`FSI3_DT_RUNS`), **fsi3-explicit**
+with the explicit update (:data:`FSI3_EXPLICIT_CELLS`). **fsi2-retracted**:
+FSI2 with every face retracted (:data:`FSI2_RETRACTIONS`). **fsi2-fringe**: FSI2 with
+the inflow fringe at :data:`FRINGE_CONVERGED` (:data:`FSI2_FRINGE_RUNS`).
 
 **fsi3-retracted**: FSI3 with the same corrections (:data:`FSI3_RETRACTIONS`), the bar
 thinned by them on each face with its bending stiffness and mass per length kept
@@ -162,6 +166,14 @@ FSI2_FRINGE_RUNS = (("peskin4", (15, 20, 30, 40, 50), 0.0, 1.0), ("bilinear", (3
                     ("peskin4", (30,), 0.25, 1.0), ("peskin4", (30,), 0.5, 1.0),
                     ("peskin4", (30, 40, 50), 0.0, 0.5))
 FRINGE_CONVERGED = 5000.0
+#: ``fsi3-dt``: FSI3 with Peskin-4 at the converged fringe: (cells per D, multiple of the
+#: default dt 8 / omega_max) of each run. Whether the damped tip amplitude is the time
+#: step's (the solid's linearised backward Euler, the split step): it converges in dt first.
+FSI3_DT_RUNS = ((10, 0.5), (10, 0.25), (20, 0.5), (20, 0.25))
+#: ``fsi3-explicit``: FSI3 with Peskin-4 at the converged fringe and the explicit update
+#: (dt 0.4 / omega_max, 20x the implicit update's steps) at these cells per D: whether the
+#: implicit update's damping of the bar's fast modes is what keeps the flutter low.
+FSI3_EXPLICIT_CELLS = (20, 10)
 #: The Reynolds number of the ``fsi3-re`` run: Peskin-4's rigid CFD3 wake at 20 cells sheds
 #: there at 448 N/m and 4.29 Hz, the benchmark's at Re = 200 at 438 N/m and 4.40 Hz.
 FSI3_RE = 250.0
@@ -204,9 +216,11 @@ FRINGE_BEFORE = 200.0
 
 def _setting(r) -> tuple:
     """A channel record's (multiplier stride, fringe rate, Reynolds number if not the
-    test's, face retraction in cells, placement in cells, time step over the default)."""
+    test's, face retraction in cells, placement in cells, time step over the default, the
+    explicit solid update or not)."""
     return (_stride(r), r.get("fringe_strength", FRINGE_BEFORE), r.get("re_d"),
-            r.get("retraction", 0.0), r.get("placement", 0.0), r.get("dt_scale", 1.0))
+            r.get("retraction", 0.0), r.get("placement", 0.0), r.get("dt_scale", 1.0),
+            r.get("solid_update") == "explicit")
 
 
 #: The kernel each channel case defaults to (``fishjax validate``).
@@ -217,10 +231,10 @@ CHANNEL_KERNEL = {"turek-hron-cfd2": "bilinear", "turek-hron-cfd3": "bilinear",
 def _setting_is_default(setting) -> bool:
     """Whether a channel record's :func:`_setting` is the one ``fishjax validate`` runs by
     default: every node, the default fringe rate, the test's Reynolds number, no
-    retraction or placement, the default dt."""
+    retraction or placement, the default dt and solid update."""
     from fishjax.validation.channel_cases import FRINGE_STRENGTH
 
-    return setting == ((1, 1), FRINGE_STRENGTH, None, 0.0, 0.0, 1.0)
+    return setting == ((1, 1), FRINGE_STRENGTH, None, 0.0, 0.0, 1.0, False)
 
 
 def mark_defaults():
@@ -455,6 +469,40 @@ def cylinder_jump():
     _cfd_jump_table()
 
 
+#: ``cylinder-windows``: the grids (cells per D) of the lone cylinder run to t = 20 s.
+WINDOW_CELLS = (20, 40)
+
+
+def cylinder_windows():
+    """The cylinder alone at Re = 100 (as :func:`cylinder_jump`, the kernel's constraint)
+    at :data:`WINDOW_CELLS` run to t = 20 s: the peaks and the Strouhal number over each
+    2 s from t = 4, whether the shedding has saturated by the 8-10 s the tables read; part
+    ``cylinder_windows`` of the JSON (resumable)."""
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    from fishjax.validation.channel_cases import (CYLINDER_RADIUS, FLUID_DENSITY, channel_scene,
+                                                  oscillation, run_channel)
+    from fishjax.runner import describe
+
+    coefficient = 2.0 / (FLUID_DENSITY * 2 * CYLINDER_RADIUS)                # U = 1 m/s
+    for cells in WINDOW_CELLS:
+        if any(r["cells"] == cells for r in _load().get("cylinder_windows", [])):
+            continue
+        config = channel_scene(cells, "bilinear", bar=False)
+        t, forces, status, dt, wall = run_channel(config, 20.0, sample_every=1e-3)
+        windows = []
+        for start in range(4, 20, 2):
+            sel = (t > start) & (t <= start + 2)
+            windows.append({"from": start,
+                            "cd_max": coefficient * float(forces[sel, 0].max()),
+                            "cl_max": coefficient * float(forces[sel, 1].max()),
+                            "strouhal": 2 * CYLINDER_RADIUS * oscillation(t[sel],
+                                                                         forces[sel, 1])[2]})
+        rec = {"cells": cells, "dt": dt, "wall_s": wall, "status": describe(status, dt),
+               "windows": windows}
+        _save("cylinder_windows", _load().get("cylinder_windows", []) + [rec])
+        print(json.dumps(rec), flush=True)
+
+
 def _cfd_jump_table():
     """benchmarks/README.md's table of :func:`cfd_jump`."""
     sys.path.insert(0, HERE)
@@ -559,10 +607,12 @@ def _jump_table():
 
 
 def _channel(case: str, cells_list, kernels, run, reference, stride=(1, 1),
-             fringe=FRINGE_BEFORE, re_d=None, retraction=0.0, placement=0.0, dt_scale=1.0):
+             fringe=FRINGE_BEFORE, re_d=None, retraction=0.0, placement=0.0, dt_scale=1.0,
+             explicit=False):
     """Run `run(cells, kernel, fringe_strength=fringe) -> result` (at multiplier `stride`,
     the fringe rate `fringe` it is handed, Reynolds number `re_d`, None for the test's,
-    face `retraction`, `placement` and `dt_scale` times the default dt) over grids and
+    face `retraction`, `placement`, `dt_scale` times the default dt and the `explicit`
+    solid update or not) over grids and
     kernels, one record per metric of `reference` (metric -> published value); resumes
     where a killed run stopped."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
@@ -570,15 +620,15 @@ def _channel(case: str, cells_list, kernels, run, reference, stride=(1, 1),
     for kernel in kernels:
         for cells in cells_list:
             h = 0.1 / cells
-            if (case, kernel, h, (stride, fringe, re_d, retraction, placement, dt_scale)) in done:
+            setting = (stride, fringe, re_d, retraction, placement, dt_scale, explicit)
+            if (case, kernel, h, setting) in done:
                 continue
             r = run(cells, kernel, fringe_strength=fringe)
             m, update = r["metrics"], r["parameters"].get("solid_update")
             new = [{"case": case, "kernel": kernel, "h_E": h, "metric": metric,
                     "value": m[metric], "reference": ref, "rel_error": m[metric] / ref - 1,
                     "wall_s": m["wall_s"],
-                    "default": kernel == CHANNEL_KERNEL[case] and _setting_is_default(
-                        (stride, fringe, re_d, retraction, placement, dt_scale)),
+                    "default": kernel == CHANNEL_KERNEL[case] and _setting_is_default(setting),
                     "dt": r["parameters"]["dt"], "coupling_stride": list(stride),
                     "status": m["status"], "cells_per_diameter": cells,
                     "fringe_strength": r["parameters"]["fringe_strength"],
@@ -680,19 +730,20 @@ def _fsi(test: str, stride=(1, 1), re_d=None):
 
 
 def _fsi_runs(test: str, cells, kernels, stride=(1, 1), fringe=FRINGE_BEFORE, re_d=None,
-              retraction=0.0, placement=0.0, dt_scale=1.0):
+              retraction=0.0, placement=0.0, dt_scale=1.0, explicit=False):
     """One FSI test over `cells` and `kernels` at one setting, recorded by :func:`_channel`."""
     from fishjax.validation.channel_cases import FSI_TESTS, fsi_scene, turek_hron_fsi
 
     spec = FSI_TESTS[test]
-    shape = dict(coupling_stride=stride, retraction=retraction, placement=placement)
+    shape = dict(coupling_stride=stride, retraction=retraction, placement=placement,
+                 solid_update="explicit" if explicit else "implicit")
     dt = lambda c, k: (None if dt_scale == 1.0 else        # the scene's default dt, scaled
                        dt_scale * fsi_scene(test, c, k, **shape)[3])
     _channel(f"turek-hron-{test}", cells, kernels,
              lambda c, k, **kw: turek_hron_fsi(test, c, k, re_d=re_d, dt=dt(c, k), **shape,
                                                **kw),
              {m: spec[name][i] for m, (name, i) in FSI_METRICS.items()}, stride, fringe,
-             re_d, retraction, placement, dt_scale)
+             re_d, retraction, placement, dt_scale, explicit)
 
 
 def retracted_runs(test: str, runs):
@@ -706,6 +757,18 @@ def fsi2_dt():
     """FSI2 with Peskin-4 at 30 cells at :data:`FSI2_DT_SCALES` times its default dt."""
     for scale in FSI2_DT_SCALES:
         _fsi_runs("fsi2", (30,), ("peskin4",), dt_scale=scale)
+
+
+def fsi3_dt():
+    """FSI3 at :data:`FSI3_DT_RUNS` (records with ``dt_scale``)."""
+    for cells, scale in FSI3_DT_RUNS:
+        _fsi_runs("fsi3", (cells,), ("peskin4",), fringe=FRINGE_CONVERGED, dt_scale=scale)
+
+
+def fsi3_explicit():
+    """FSI3 with the explicit update at :data:`FSI3_EXPLICIT_CELLS`."""
+    _fsi_runs("fsi3", FSI3_EXPLICIT_CELLS, ("peskin4",), fringe=FRINGE_CONVERGED,
+              explicit=True)
 
 
 def fsi2_fringe():
@@ -801,7 +864,21 @@ def table():
     write_readme_section("fsi-channel", _channel_table())
     write_readme_section("fsi-placement", _placement_table())
     write_readme_section("fsi-fringe", _fringe_table())
+    write_readme_section("fsi-cylinder-windows", _windows_table())
     write_readme_section("fsi-cfd3-threshold", _threshold_table())
+
+
+def _windows_table():
+    """The lone cylinder's peaks and Strouhal number over each 2 s (:func:`cylinder_windows`)."""
+    recs = _load().get("cylinder_windows", [])
+    out = [f"Schafer & Turek 2D-2: cd_max {ST_2D2['cd_max'][0]}-{ST_2D2['cd_max'][1]}, cl_max "
+           f"{ST_2D2['cl_max'][0]}-{ST_2D2['cl_max'][1]}, strouhal "
+           f"{ST_2D2['strouhal'][0]}-{ST_2D2['strouhal'][1]}.", "",
+           "| cells per D | window (s) | cd_max | cl_max | Strouhal |", "|---|---|---|---|---|"]
+    for r in recs:
+        out += [f"| {r['cells']} | {w['from']}-{w['from'] + 2} | {w['cd_max']:.3f} "
+                f"| {w['cl_max']:.3f} | {w['strouhal']:.4f} |" for w in r["windows"]]
+    return "\n".join(out)
 
 
 def _threshold_table():
@@ -920,14 +997,15 @@ def _channel_table():
                               if m in row else "-")
             cells_text = (" | ".join(cell(m) for m in metrics) if first["status"] == "ok" else
                           " | ".join([first["status"]] + [""] * (len(metrics) - 1)))
-            stride, fringe, re_d, retraction, placement, dt_scale = setting
+            stride, fringe, re_d, retraction, placement, dt_scale, explicit = setting
             label = "".join((
                 f", multiplier stride {stride[0]} x {stride[1]}" if stride != (1, 1) else "",
                 f", fringe {fringe:g}/s" if fringe != FRINGE_BEFORE else "",
                 f", Re {re_d:g}" if re_d is not None else "",
                 f", faces retracted {retraction:.3g} h" if retraction else "",
                 f", moved up {placement:g} cells" if placement else "",
-                f", dt x {dt_scale:g}" if dt_scale != 1.0 else ""))
+                f", dt x {dt_scale:g}" if dt_scale != 1.0 else "",
+                ", explicit update" if explicit else ""))
             out.append(f"| {kernel}{label}{' (default)' if first['default'] else ''} "
                        f"| {cells} | {cells_text} | {first['wall_s']:.0f} |")
         out.append("")
@@ -943,9 +1021,10 @@ if __name__ == "__main__":
      "cfd3-threshold": cfd3_threshold, "fringe": fringe,
      "fsi3": lambda: _fsi("fsi3"), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
      "fsi3-jump": fsi_jump, "fsi2-jump": lambda: fsi_jump("fsi2"), "cfd-jump": cfd_jump,
-     "cylinder-jump": cylinder_jump,
+     "cylinder-jump": cylinder_jump, "cylinder-windows": cylinder_windows,
      "fsi3-fringe": lambda: _fsi_runs("fsi3", FSI_CELLS["fsi3"], ("peskin4",),
                                       fringe=FRINGE_CONVERGED),
+     "fsi3-dt": fsi3_dt, "fsi3-explicit": fsi3_explicit,
      "fsi3-re": lambda: _fsi("fsi3", re_d=FSI3_RE),
      "fsi3-retracted": lambda: retracted_runs("fsi3", FSI3_RETRACTIONS),
      "fsi3-placement": lambda: placement_runs("fsi3", FSI3_PLACEMENTS, placements()),
