@@ -469,26 +469,32 @@ def cylinder_jump():
     _cfd_jump_table()
 
 
-#: ``cylinder-windows``: the grids (cells per D) of the lone cylinder run to t = 20 s.
-WINDOW_CELLS = (20, 40)
+#: ``cylinder-windows``: the lone cylinder's runs to t = 20 s, (cells per D, kernel, CFL
+#: number of its dt at 1.5 U): the default CFL 0.25 first, then smaller time steps and
+#: Peskin-4.
+WINDOW_RUNS = ((20, "bilinear", 0.25), (40, "bilinear", 0.25), (20, "bilinear", 0.125),
+               (20, "bilinear", 0.0625), (40, "bilinear", 0.125), (20, "peskin4", 0.25),
+               (40, "peskin4", 0.25))
 
 
 def cylinder_windows():
     """The cylinder alone at Re = 100 (as :func:`cylinder_jump`, the kernel's constraint)
-    at :data:`WINDOW_CELLS` run to t = 20 s: the peaks and the Strouhal number over each
-    2 s from t = 4, whether the shedding has saturated by the 8-10 s the tables read; part
-    ``cylinder_windows`` of the JSON (resumable)."""
+    at :data:`WINDOW_RUNS` run to t = 20 s: the peaks and the Strouhal number over each
+    2 s from t = 4, whether the shedding has saturated by the 8-10 s the tables read, and
+    how they move with dt and the kernel; part ``cylinder_windows`` of the JSON
+    (resumable)."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     from fishjax.validation.channel_cases import (CYLINDER_RADIUS, FLUID_DENSITY, channel_scene,
                                                   oscillation, run_channel)
     from fishjax.runner import describe
 
     coefficient = 2.0 / (FLUID_DENSITY * 2 * CYLINDER_RADIUS)                # U = 1 m/s
-    for cells in WINDOW_CELLS:
-        if any(r["cells"] == cells for r in _load().get("cylinder_windows", [])):
+    run_of = lambda r: (r["cells"], r["kernel"], r["cfl"])
+    for cells, kernel, cfl in WINDOW_RUNS:
+        if any(run_of(r) == (cells, kernel, cfl) for r in _load().get("cylinder_windows", [])):
             continue
-        config = channel_scene(cells, "bilinear", bar=False)
-        t, forces, status, dt, wall = run_channel(config, 20.0, sample_every=1e-3)
+        config = channel_scene(cells, kernel, bar=False)
+        t, forces, status, dt, wall = run_channel(config, 20.0, cfl=cfl, sample_every=1e-3)
         windows = []
         for start in range(4, 20, 2):
             sel = (t > start) & (t <= start + 2)
@@ -497,8 +503,8 @@ def cylinder_windows():
                             "cl_max": coefficient * float(forces[sel, 1].max()),
                             "strouhal": 2 * CYLINDER_RADIUS * oscillation(t[sel],
                                                                          forces[sel, 1])[2]})
-        rec = {"cells": cells, "dt": dt, "wall_s": wall, "status": describe(status, dt),
-               "windows": windows}
+        rec = {"cells": cells, "kernel": kernel, "cfl": cfl, "dt": dt, "wall_s": wall,
+               "status": describe(status, dt), "windows": windows}
         _save("cylinder_windows", _load().get("cylinder_windows", []) + [rec])
         print(json.dumps(rec), flush=True)
 
@@ -874,10 +880,13 @@ def _windows_table():
     out = [f"Schafer & Turek 2D-2: cd_max {ST_2D2['cd_max'][0]}-{ST_2D2['cd_max'][1]}, cl_max "
            f"{ST_2D2['cl_max'][0]}-{ST_2D2['cl_max'][1]}, strouhal "
            f"{ST_2D2['strouhal'][0]}-{ST_2D2['strouhal'][1]}.", "",
-           "| cells per D | window (s) | cd_max | cl_max | Strouhal |", "|---|---|---|---|---|"]
+           "| cells per D | kernel | CFL | window (s) | cd_max | cl_max | Strouhal |",
+           "|---|---|---|---|---|---|---|"]
     for r in recs:
-        out += [f"| {r['cells']} | {w['from']}-{w['from'] + 2} | {w['cd_max']:.3f} "
-                f"| {w['cl_max']:.3f} | {w['strouhal']:.4f} |" for w in r["windows"]]
+        run = f"| {r['cells']} | {r['kernel']} | {r['cfl']:g} "
+        out += [f"{run}| {w['from']}-{w['from'] + 2} | {w['cd_max']:.3f} | {w['cl_max']:.3f} "
+                f"| {w['strouhal']:.4f} |" for w in r["windows"]
+                if w["from"] in (8, 18) or r is recs[0]]
     return "\n".join(out)
 
 
