@@ -167,8 +167,9 @@ FSI2_FRINGE_RUNS = (("peskin4", (15, 20, 30, 40, 50), 0.0, 1.0), ("bilinear", (3
                     ("peskin4", (30, 40, 50), 0.0, 0.5))
 FRINGE_CONVERGED = 5000.0
 #: ``fsi3-dt``: FSI3 with Peskin-4 at the converged fringe: (cells per D, multiple of the
-#: default dt 8 / omega_max) of each run. Whether the damped tip amplitude is the time
-#: step's (the solid's linearised backward Euler, the split step): it converges in dt first.
+#: default dt 8 / omega_max) of each run: whether the damped tip amplitude is the time
+#: step's (the solid's linearised backward Euler, the split step), which would then move
+#: toward the benchmark's as dt falls.
 FSI3_DT_RUNS = ((10, 0.5), (10, 0.25), (20, 0.5), (20, 0.25))
 #: ``fsi3-explicit``: FSI3 with Peskin-4 at the converged fringe and the explicit update
 #: (dt 0.4 / omega_max, 20x the implicit update's steps) at these cells per D: whether the
@@ -438,14 +439,25 @@ def cfd_jump():
     _cfd_jump_table()
 
 
+def _peaks(t, forces, sel, velocity: float = 1.0) -> dict:
+    """The peak drag and lift coefficients ``2 F / (rho U^2 D)`` and the lift's Strouhal
+    number ``f D / U`` of the channel's obstacle over the samples `sel` of `forces` (T, 2)
+    at times `t`, at the mean inflow `velocity` U (m/s)."""
+    from fishjax.validation.channel_cases import CYLINDER_RADIUS, FLUID_DENSITY, oscillation
+
+    coefficient = 2.0 / (FLUID_DENSITY * velocity**2 * 2 * CYLINDER_RADIUS)
+    return {"cd_max": coefficient * float(forces[sel, 0].max()),
+            "cl_max": coefficient * float(forces[sel, 1].max()),
+            "strouhal": oscillation(t[sel], forces[sel, 1])[2] * 2 * CYLINDER_RADIUS / velocity}
+
+
 def cylinder_jump():
     """The cylinder alone in the channel at Re = 100 (Schafer & Turek's 2D-2, :data:`ST_2D2`;
     t = 10 s, the peaks and the Strouhal number over the last 2 s), bilinear, the default
     fringe, at 20, 30 and 40 cells per D with the kernel's constraint and with the
     cylinder's face jump-corrected (its face ring); part ``cylinder_jump`` of the JSON."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    from fishjax.validation.channel_cases import (CYLINDER_RADIUS, FLUID_DENSITY, channel_scene,
-                                                  oscillation, run_channel)
+    from fishjax.validation.channel_cases import channel_scene, run_channel
     from fishjax.runner import describe
 
     for cells, jump in itertools.product((20, 30, 40), (False, True)):
@@ -455,15 +467,9 @@ def cylinder_jump():
             continue
         config = channel_scene(cells, "bilinear", bar=False, jump_correction=jump)
         t, forces, status, dt, wall = run_channel(config, 10.0, sample_every=1e-3)
-        last = t > 8.0
-        lift = oscillation(t[last], forces[last, 1])
-        coefficient = 2.0 / (FLUID_DENSITY * 2 * CYLINDER_RADIUS)            # U = 1 m/s
         rec = {"cells": cells, "jump_correction": jump,
                **({"cylinder_layout": CYLINDER_LAYOUT} if jump else {}), "dt": dt, "wall_s": wall,
-               "status": describe(status, dt),
-               "cd_max": coefficient * float(forces[last, 0].max()),
-               "cl_max": coefficient * float(forces[last, 1].max()),
-               "strouhal": lift[2] * 2 * CYLINDER_RADIUS}
+               "status": describe(status, dt), **_peaks(t, forces, t > 8.0)}
         _save("cylinder_jump", _load().get("cylinder_jump", []) + [rec])
         print(json.dumps(rec), flush=True)
     _cfd_jump_table()
@@ -484,25 +490,17 @@ def cylinder_windows():
     how they move with dt and the kernel; part ``cylinder_windows`` of the JSON
     (resumable)."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    from fishjax.validation.channel_cases import (CYLINDER_RADIUS, FLUID_DENSITY, channel_scene,
-                                                  oscillation, run_channel)
+    from fishjax.validation.channel_cases import channel_scene, run_channel
     from fishjax.runner import describe
 
-    coefficient = 2.0 / (FLUID_DENSITY * 2 * CYLINDER_RADIUS)                # U = 1 m/s
     run_of = lambda r: (r["cells"], r["kernel"], r["cfl"])
     for cells, kernel, cfl in WINDOW_RUNS:
         if any(run_of(r) == (cells, kernel, cfl) for r in _load().get("cylinder_windows", [])):
             continue
         config = channel_scene(cells, kernel, bar=False)
         t, forces, status, dt, wall = run_channel(config, 20.0, cfl=cfl, sample_every=1e-3)
-        windows = []
-        for start in range(4, 20, 2):
-            sel = (t > start) & (t <= start + 2)
-            windows.append({"from": start,
-                            "cd_max": coefficient * float(forces[sel, 0].max()),
-                            "cl_max": coefficient * float(forces[sel, 1].max()),
-                            "strouhal": 2 * CYLINDER_RADIUS * oscillation(t[sel],
-                                                                         forces[sel, 1])[2]})
+        windows = [{"from": start, **_peaks(t, forces, (t > start) & (t <= start + 2))}
+                   for start in range(4, 20, 2)]
         rec = {"cells": cells, "kernel": kernel, "cfl": cfl, "dt": dt, "wall_s": wall,
                "status": describe(status, dt), "windows": windows}
         _save("cylinder_windows", _load().get("cylinder_windows", []) + [rec])
@@ -618,9 +616,8 @@ def _channel(case: str, cells_list, kernels, run, reference, stride=(1, 1),
     """Run `run(cells, kernel, fringe_strength=fringe) -> result` (at multiplier `stride`,
     the fringe rate `fringe` it is handed, Reynolds number `re_d`, None for the test's,
     face `retraction`, `placement`, `dt_scale` times the default dt and the `explicit`
-    solid update or not) over grids and
-    kernels, one record per metric of `reference` (metric -> published value); resumes
-    where a killed run stopped."""
+    solid update or not) over grids and kernels, one record per metric of `reference`
+    (metric -> published value); resumes where a killed run stopped."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     done = {(r["case"], r["kernel"], r["h_E"], _setting(r)) for r in _load()["records"]}
     for kernel in kernels:
@@ -700,8 +697,7 @@ def cfd3_threshold():
 def fringe():
     """The ``fringe`` sweep (module docstring); resumes where a killed run stopped."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    from fishjax.validation.channel_cases import (CYLINDER_RADIUS, FLUID_DENSITY, channel_scene,
-                                                  oscillation, run_channel)
+    from fishjax.validation.channel_cases import channel_scene, oscillation, run_channel
 
     runs = [(False, 1.0, rate, 10.0) for rate in FRINGE_RATES]
     runs += [(False, 2.0, FRINGE_RATES[0], 10.0), (True, 2.0, FRINGE_RATES[-2], 40.0)]
@@ -714,14 +710,11 @@ def fringe():
         t, forces, status, dt, wall = run_channel(config, t_end, sample_every=1e-3)
         last = t > t_end - 2.0
         drag, lift = (oscillation(t[last], forces[last, j]) for j in range(2))
-        coefficient = 2.0 / (FLUID_DENSITY * velocity**2 * 2 * CYLINDER_RADIUS)
         records.append({"bar": bar, "mean_velocity": velocity, "re": velocity * 100.0,
                         "fringe_strength": rate, "t_end": t_end, "dt": dt, "wall_s": wall,
                         "status": int(status.code), "drag_mean": drag[0],
                         "lift_amplitude": lift[1], "lift_frequency": lift[2],
-                        "cd_max": coefficient * float(forces[last, 0].max()),
-                        "cl_max": coefficient * float(forces[last, 1].max()),
-                        "strouhal": lift[2] * 2 * CYLINDER_RADIUS / velocity})
+                        **_peaks(t, forces, last, velocity)})
         _save("fringe", records)
         print(json.dumps(records[-1]), flush=True)
 
