@@ -183,12 +183,32 @@ class RunLog:
             n = int(node.attrs["complete"])
             return [tuple(node[name][k] for name in self.names) for k in range(n)]
 
-    def partial(self, X):
-        """The finished batches of the generation being evaluated, ``X`` (pop, 6) its
-        genomes: a dict of ``finished`` (pop,) bool and, where finished, ``F``, ``flags``,
-        ``failed_at``, ``worker`` (None for a batch of this process), with ``seconds`` spent
-        on them; nothing finished when no interrupted evaluation of this generation is
-        kept. Refuses (``ValueError``) a kept one whose genomes are not `X`."""
+    def replay(self, X):
+        """The genomes to evaluate the next generation with: `X` (pop, 6), or the logged
+        genomes of its interrupted evaluation where one is kept (:meth:`save_batch`) and
+        they lie within :data:`REPLAY_ATOL` of `X`, so that the run continues from them to
+        the last bit. Refuses (``ValueError``) kept genomes farther off."""
+        with h5py.File(self.path, "r") as f:
+            node = f[self.group]
+            part, gen = node.get("partial"), int(node.attrs["complete"])
+            if part is None or int(part.attrs["generation"]) != gen:
+                return X
+            kept = part["X"][...]
+        span = np.subtract(self.config.get("upper", DEFAULT_UPPER),
+                           self.config.get("lower", DEFAULT_LOWER))
+        if kept.shape != np.shape(X) or not np.allclose(kept, X, rtol=0,
+                                                        atol=REPLAY_ATOL * span):
+            raise ValueError(f"{self.path}: the interrupted generation {gen} "
+                             f"does not replay (pymoo version or settings changed); the file "
+                             f"was left untouched")
+        return kept
+
+    def partial(self):
+        """The finished batches of the generation being evaluated (whose genomes
+        :meth:`replay` gives): a dict of ``finished`` (pop,) bool and, where finished,
+        ``F``, ``flags``, ``failed_at``, ``worker`` (None for a batch of this process), with
+        ``seconds`` spent on them; nothing finished when no interrupted evaluation of this
+        generation is kept."""
         out = {"finished": np.zeros(self.pop, bool), "F": np.full((self.pop, 3), np.nan),
                "flags": np.zeros(self.pop, np.int32), "failed_at": np.full(self.pop, np.nan),
                "worker": [None] * self.pop, "seconds": 0.0}
@@ -197,10 +217,6 @@ class RunLog:
             part = node.get("partial")
             if part is None or int(part.attrs["generation"]) != int(node.attrs["complete"]):
                 return out
-            if not np.array_equal(part["X"][...], X):
-                raise ValueError(f"{self.path}: the interrupted generation "
-                                 f"{int(node.attrs['complete'])} does not replay (pymoo version "
-                                 f"or settings changed); the file was left untouched")
             out.update(finished=part["finished"][...], F=part["F"][...],
                        flags=part["flags"][...], failed_at=part["failed_at"][...],
                        worker=[w.decode() or None for w in part["worker"][...]],
@@ -271,8 +287,9 @@ class RunLog:
         again, each batch that finishes is kept at once (:meth:`save_batch`), and the whole
         generation is then logged (:meth:`append`) with its failure times and workers where
         the evaluator gives them. `bar`: a tqdm bar counting genomes (``disable=True`` to
-        show none). Returns ``(F, flags)``."""
-        kept = self.partial(X)
+        show none). `X` is first :meth:`replay`-ed. Returns ``(F, flags)``."""
+        X = self.replay(X)
+        kept = self.partial()
         todo = np.flatnonzero(~kept["finished"])
         bar.update(self.pop - len(todo))
         t0 = time.time() - kept["seconds"]
@@ -366,6 +383,8 @@ def optimize(evaluate, out: str, pop_size: int = 64, n_gen: int = 50, seed: int 
         X = pop.get("X")
         n = X.shape[0]
         Xp = np.concatenate([X, np.repeat(X[-1:], pop_size - n, 0)]) if n < pop_size else X
+        Xp = log.replay(Xp)
+        pop.set("X", Xp[:n])                        # an interrupted generation's, as logged
         F, flags = log.evaluate(evaluate, Xp, bar)
         tell(pop, F[:n], flags)
         gen += 1

@@ -220,6 +220,53 @@ def test_a_run_logged_by_another_numpy_resumes_from_its_logged_genomes(tmp_path)
         assert int(f.attrs["complete"]) == 3
 
 
+def test_an_interrupted_generation_logged_by_another_numpy_resumes_from_its_kept_genomes(
+        tmp_path):
+    """As for logged generations (above), for an interrupted one: kept genomes one ulp from
+    pymoo's regenerated ones (2e-16 measured on a study's file after a reinstall) are those
+    the rest of the generation and its log use; kept genomes farther off are refused and
+    the file is left untouched."""
+    from fishjax.optimize import REPLAY_ATOL
+
+    calls = []
+
+    def streaming(X, done=None):
+        X = np.asarray(X)
+        calls.append(X)
+        F, flags = surrogate(X)
+        done(Batch(np.arange(3), F[:3], flags[:3], np.full(3, np.nan)))
+        if streaming.stop and len(calls) == 2:          # after generation 1's first batch
+            raise Interrupt
+        return F, flags
+
+    def interrupted(name, nudge):
+        out = str(tmp_path / name)
+        calls.clear()
+        streaming.stop = True
+        with pytest.raises(Interrupt):
+            optimize(streaming, out, pop_size=12, n_gen=3, seed=5, progress=False)
+        with h5py.File(out, "a") as f:
+            f["partial/X"][...] = nudge(f["partial/X"][...])
+            return out, f["partial/X"][...]
+
+    out, kept = interrupted("ulp.h5", lambda X: np.nextafter(X, np.inf))
+    streaming.stop = False
+    calls.clear()
+    optimize(streaming, out, pop_size=12, n_gen=3, seed=5, progress=False)
+    np.testing.assert_array_equal(calls[0], kept[3:])    # the rest of generation 1, kept X
+    with h5py.File(out) as f:
+        assert int(f.attrs["complete"]) == 3 and "partial" not in f
+        np.testing.assert_array_equal(f["X"][1], kept)
+    span = HI - LO
+    out, kept = interrupted("far.h5", lambda X: X + 1e3 * REPLAY_ATOL * span)
+    streaming.stop = False
+    with pytest.raises(ValueError, match="interrupted generation 1 does not replay"):
+        optimize(streaming, out, pop_size=12, n_gen=3, seed=5, progress=False)
+    with h5py.File(out) as f:
+        assert int(f.attrs["complete"]) == 1
+        np.testing.assert_array_equal(f["partial/X"][...], kept)
+
+
 def test_a_run_file_older_than_a_setting_resumes_only_at_the_value_it_had_then(tmp_path):
     out = str(tmp_path / "run.h5")
     optimize(surrogate, out, pop_size=12, n_gen=1, seed=1, config={"target": "straight"},
