@@ -26,6 +26,7 @@
     python benchmarks/fsi.py fsi3-dt     # FSI3 at 10 and 20 cells at 1/2 and 1/4 of its dt
     python benchmarks/fsi.py fsi3-explicit  # FSI3 with the explicit update (resumable)
     python benchmarks/fsi.py cylinder-windows  # the cylinder alone to t = 20 s, 2 s windows
+    python benchmarks/fsi.py cylinder-layouts  # the cylinder alone on other point layouts
     python benchmarks/fsi.py fsi2-fringe # FSI2 with the inflow fringe at 5000/s (resumable)
     python benchmarks/fsi.py cfd2-fringe # CFD2, bilinear, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi2-retracted  # FSI2 with every face retracted (resumable)
@@ -507,6 +508,132 @@ def cylinder_windows():
         print(json.dumps(rec), flush=True)
 
 
+#: ``cylinder-layouts``: the lone cylinder held by the kernel's constraint (bilinear) with
+#: its points laid out as (layout, cells per D, CFL number of dt at 1.5 U, dtype), t = 12 s:
+#: each layout of :func:`_layout_points` at the default dt, the disk and the ring at a quarter
+#: of it (where the disk's peak lift drifts), the disk there in float64 (whether the drift
+#: is round-off), and the disk at 40 cells.
+LAYOUT_RUNS = (("disk", 20, 0.25, "float32"), ("face ring", 20, 0.25, "float32"),
+               ("two rings", 20, 0.25, "float32"), ("grid nodes", 20, 0.25, "float32"),
+               ("disk", 20, 0.0625, "float32"), ("face ring", 20, 0.0625, "float32"),
+               ("disk", 40, 0.25, "float32"), ("disk", 20, 0.0625, "float64"))
+
+
+def _layout_points(layout: str, radius: float, h: float, centre, grid):
+    """The cylinder's points ``(points, dV)`` in one of ``cylinder-layouts``' layouts: the
+    channel's ``disk`` (rings filling it), its ``face ring`` alone, the face ring and the
+    next one in (``two rings``), or the ``grid nodes`` inside the circle, each a cell's area
+    (with the bilinear kernel each holds its own node alone: a staircase body)."""
+    import numpy as np
+    from fishjax.rigid import disk_face_points, disk_points
+
+    if layout == "disk":
+        return disk_points(radius, h, centre)
+    if layout in ("face ring", "two rings"):
+        return disk_face_points(radius, h, centre, rings=1 if layout == "face ring" else 2)[:2]
+    X, Y = grid.nodes()
+    inside = np.hypot(X - centre[0], Y - centre[1]) < radius
+    return np.stack([X[inside], Y[inside]], 1), np.full(int(inside.sum()), grid.cell_area)
+
+
+def cylinder_layouts():
+    """The cylinder alone at Re = 100 (as :func:`cylinder_windows`) with the points of
+    :data:`LAYOUT_RUNS`: per 2 s window from t = 4 the peaks and Strouhal number, the share
+    of the mean drag carried by the face layer (the points within one spacing of the
+    face) and by the rest, the largest multiplier of each, the largest fluid speed more
+    than two cells inside the face, and the mean volume flux through the cylinder's
+    vertical chord (a held body passes none) as a fraction of the channel's; part
+    ``cylinder_layouts`` of the JSON (resumable)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    from fishjax import fluid
+    from fishjax.kernels import kernel_from_name
+    from fishjax.rigid import PointCloud, RigidConfig
+    from fishjax.runner import describe
+    from fishjax.validation.channel_cases import (CHANNEL, CYLINDER_CENTRE, CYLINDER_RADIUS,
+                                                  FLUID_DENSITY, channel_box, channel_corner,
+                                                  run_channel)
+
+    R = CYLINDER_RADIUS
+    for layout, cells, cfl, dtype in LAYOUT_RUNS:
+        if any((r["layout"], r["cells"], r["cfl"], r.get("dtype", "float32"))
+               == (layout, cells, cfl, dtype) for r in _load().get("cylinder_layouts", [])):
+            continue
+        jax.config.update("jax_enable_x64", dtype == "float64")
+        grid, fringe, walls, h = channel_box(cells, 1.0)
+        c = channel_corner(fringe) + np.asarray(CYLINDER_CENTRE)
+        disk = _layout_points(layout, R, h, tuple(c), grid)
+        n = len(disk[1])
+        face = np.zeros(n + len(walls[1]), bool)
+        face[:n] = np.hypot(*(disk[0] - c).T) > R - h
+        rest = np.zeros_like(face)
+        rest[:n] = ~face[:n]
+        config = RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
+                             body=PointCloud.join(disk, walls), kernel=kernel_from_name("bilinear"))
+        X, Y = grid.nodes()
+        deep = jnp.asarray(np.hypot(X - c[0], Y - c[1]) < R - 2 * h)
+        ix = int(round(c[0] / grid.hx))
+        chord = jnp.asarray(np.abs(Y[ix] - c[1]) < R - 1.5 * h)
+        dv = jnp.asarray(config.body.weights, dtype)[:, None]
+
+        def observe(s):
+            f = -FLUID_DENSITY * s.lam * dv
+            size = jnp.linalg.norm(s.lam, axis=1)
+            part = lambda m: jnp.sum(jnp.where(jnp.asarray(m)[:, None], f, 0.0), 0)
+            peak = lambda m: jnp.max(jnp.where(jnp.asarray(m), size, 0.0), initial=0.0)
+            u = s.flow.u
+            return jnp.concatenate([part(face), part(rest), jnp.stack([
+                peak(face), peak(rest), jnp.max(jnp.where(deep, jnp.hypot(u[0], u[1]), 0.0)),
+                jnp.sum(jnp.where(chord, u[0, ix], 0.0)) * grid.hy])])
+
+        t, o, status, dt, wall = run_channel(config, 12.0, cfl=cfl, sample_every=1e-3,
+                                             dtype=dtype, observe=observe)
+        o = np.asarray(o, float)
+        coefficient = 2.0 / (FLUID_DENSITY * 2 * R)
+        windows = []
+        for start in range(4, 12, 2):
+            sel = (t > start) & (t <= start + 2)
+            windows.append({"from": start, **_peaks(t, o[:, :2] + o[:, 2:4], sel),
+                            "cd_face_mean": coefficient * float(o[sel, 0].mean()),
+                            "cd_rest_mean": coefficient * float(o[sel, 2].mean()),
+                            "lam_face_max": float(o[sel, 4].max()),
+                            "lam_rest_max": float(o[sel, 5].max()),
+                            "inside_speed_max": float(o[sel, 6].max()),
+                            "chord_flux": float(o[sel, 7].mean()) / CHANNEL[1]})
+        rec = {"layout": layout, "cells": cells, "cfl": cfl, "dtype": dtype, "points": n, "dt": dt,
+               "wall_s": wall, "status": describe(status, dt), "windows": windows}
+        _save("cylinder_layouts", _load().get("cylinder_layouts", []) + [rec])
+        print(json.dumps(rec), flush=True)
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+    write_readme_section("fsi-cylinder-layouts", _layouts_table())
+
+
+def _layouts_table():
+    """The lone cylinder's point layouts (:func:`cylinder_layouts`) at t = 4-6 and 10-12 s."""
+    out = [f"Schafer & Turek 2D-2: cd_max {ST_2D2['cd_max'][0]}-{ST_2D2['cd_max'][1]}, cl_max "
+           f"{ST_2D2['cl_max'][0]}-{ST_2D2['cl_max'][1]}, strouhal "
+           f"{ST_2D2['strouhal'][0]}-{ST_2D2['strouhal'][1]}.", "",
+           "| layout | points | cells per D | CFL | dtype | window (s) | cd_max | cl_max "
+           "| Strouhal "
+           "| mean cd: face layer / rest | largest multiplier: face layer / rest "
+           "| fluid speed inside | chord flux / channel's | wall s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in _load().get("cylinder_layouts", []):
+        for w in (r["windows"][0], r["windows"][-1]):
+            out.append(f"| {r['layout']} | {r['points']} | {r['cells']} | {r['cfl']:g} "
+                       f"| {r.get('dtype', 'float32')} | {w['from']}-{w['from'] + 2} "
+                       f"| {w['cd_max']:.3f} | {w['cl_max']:.3f} "
+                       f"| {w['strouhal']:.4f} | {w['cd_face_mean']:+.2f} / "
+                       f"{w['cd_rest_mean']:+.2f} | {w['lam_face_max']:.3g} / "
+                       f"{w['lam_rest_max']:.3g} | {w['inside_speed_max']:.2g} "
+                       f"| {w['chord_flux']:+.1e} | {r['wall_s']:.0f} |")
+    return "\n".join(out)
+
+
 def _cfd_jump_table():
     """benchmarks/README.md's table of :func:`cfd_jump`."""
     sys.path.insert(0, HERE)
@@ -864,6 +991,7 @@ def table():
     write_readme_section("fsi-placement", _placement_table())
     write_readme_section("fsi-fringe", _fringe_table())
     write_readme_section("fsi-cylinder-windows", _windows_table())
+    write_readme_section("fsi-cylinder-layouts", _layouts_table())
     write_readme_section("fsi-cfd3-threshold", _threshold_table())
 
 
@@ -1024,6 +1152,7 @@ if __name__ == "__main__":
      "fsi3": lambda: _fsi("fsi3"), "fsi3-subset": lambda: _fsi("fsi3", (2, 2)),
      "fsi3-jump": fsi_jump, "fsi2-jump": lambda: fsi_jump("fsi2"), "cfd-jump": cfd_jump,
      "cylinder-jump": cylinder_jump, "cylinder-windows": cylinder_windows,
+     "cylinder-layouts": cylinder_layouts,
      "fsi3-fringe": lambda: _fsi_runs("fsi3", FSI_CELLS["fsi3"], ("peskin4",),
                                       fringe=FRINGE_CONVERGED),
      "fsi3-dt": fsi3_dt, "fsi3-explicit": fsi3_explicit,

@@ -259,6 +259,29 @@ def test_a_channel_run_that_blows_up_reports_when_and_why_and_no_numbers():
                                    if k not in ("status", "wall_s"))
 
 
+def test_a_channel_run_observes_what_it_is_asked_to():
+    """`run_channel(observe=)` samples its own observation in place of the obstacle's
+    forces: the obstacle's multiplier sum gives the default samples to round-off, and the
+    fluid's largest speed, sampled at the same times, grows with the inflow's ramp and
+    stays below its peak 1.5 U (1 - cos(pi t / 2)) / 2, which the fringe drives the fluid
+    toward at a finite rate (measured 13-53% of it over the first 0.05 s at 4 cells)."""
+    from fishjax.validation.channel_cases import FLUID_DENSITY, channel_scene, run_channel
+
+    config = channel_scene(4, bar=False)
+    t, forces, _, _, _ = run_channel(config, 0.05, sample_every=0.01)
+    labels = jnp.asarray(config.body.body_labels == 0)[:, None]
+
+    def own(s):
+        f = -FLUID_DENSITY * s.lam * jnp.asarray(config.body.weights, s.lam.dtype)[:, None]
+        return jnp.append(jnp.sum(jnp.where(labels, f, 0.0), 0), jnp.max(jnp.hypot(*s.flow.u)))
+
+    t2, mine, _, _, _ = run_channel(config, 0.05, sample_every=0.01, observe=own)
+    np.testing.assert_array_equal(t2, t)
+    np.testing.assert_allclose(mine[:, :2], forces, rtol=1e-5, atol=1e-5 * np.abs(forces).max())
+    peak = 1.5 * (1 - np.cos(np.pi * t / 2)) / 2
+    assert (np.diff(mine[:, 2]) > 0).all() and (mine[:, 2] < peak).all(), (mine[:, 2], peak)
+
+
 def test_retracted_channel_bodies_cover_the_retracted_geometry():
     """`retraction` moves every rigid face inward: the obstacle's weights sum to the area
     of the cylinder of radius r - d with its bar of half-thickness 0.01 - d ending at

@@ -189,10 +189,10 @@ def channel_scene(cells_per_diameter: int = 20, kernel: str = "bilinear",
 
 
 def run_channel(config: RigidConfig, t_end: float, cfl: float = 0.25, sample_every: float = 0.01,
-                dtype: str = "float32", viscosity: float = VISCOSITY):
+                dtype: str = "float32", viscosity: float = VISCOSITY, observe=None):
     """Start from rest and run to `t_end` with ``dt = cfl h / (1.5 U)`` at kinematic
     `viscosity` (m^2/s); returns ``(times, forces (T, 2) on the obstacle in N/m, status,
-    dt, wall_s)``."""
+    dt, wall_s)``, or with `observe(state) -> array` its samples (T, ...) for the forces."""
     grid, fringe = config.flow.grid, config.flow.fringe
     dt = cfl * min(grid.hx, grid.hy) / (1.5 * fringe.mean_velocity)
     every = max(1, int(round(sample_every / dt)))
@@ -200,7 +200,8 @@ def run_channel(config: RigidConfig, t_end: float, cfl: float = 0.25, sample_eve
     params = RigidParams(re=jnp.asarray(1.0 / viscosity), dt=jnp.asarray(dt), velocity=jnp.zeros(2))
     state = init_rigid_state(config, params, dtype=dtype)
     check = flow_check(grid, cfl_max=1.0)
-    obs = lambda s, p: FLUID_DENSITY * body_loads(config, s)[0][0]
+    obs = ((lambda s, p: FLUID_DENSITY * body_loads(config, s)[0][0]) if observe is None
+           else lambda s, p: observe(s))
     t0 = time.perf_counter()
     _, status, forces = jit_rollout(lambda s: rollout(
         make_rigid_step(config), s, params, n_chunks, every, obs,
