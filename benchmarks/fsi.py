@@ -602,6 +602,7 @@ def cylinder_layouts():
                             "lam_face_max": float(o[sel, 4].max()),
                             "lam_rest_max": float(o[sel, 5].max()),
                             "inside_speed_max": float(o[sel, 6].max()),
+                            # the channel's flux: its height times the mean inflow, 1 m/s
                             "chord_flux": float(o[sel, 7].mean()) / CHANNEL[1]})
         rec = {"layout": layout, "cells": cells, "cfl": cfl, "dtype": dtype, "points": n, "dt": dt,
                "wall_s": wall, "status": describe(status, dt), "windows": windows}
