@@ -440,13 +440,21 @@ def cfd_jump():
     _cfd_jump_table()
 
 
+def _coefficient(velocity: float = 1.0) -> float:
+    """``2 / (rho U^2 D)``: a force on the channel's cylinder (N/m) as a coefficient, at the
+    mean inflow `velocity` U (m/s)."""
+    from fishjax.validation.channel_cases import CYLINDER_RADIUS, FLUID_DENSITY
+
+    return 2.0 / (FLUID_DENSITY * velocity**2 * 2 * CYLINDER_RADIUS)
+
+
 def _peaks(t, forces, sel, velocity: float = 1.0) -> dict:
-    """The peak drag and lift coefficients ``2 F / (rho U^2 D)`` and the lift's Strouhal
+    """The peak drag and lift coefficients (:func:`_coefficient`) and the lift's Strouhal
     number ``f D / U`` of the channel's obstacle over the samples `sel` of `forces` (T, 2)
     at times `t`, at the mean inflow `velocity` U (m/s)."""
-    from fishjax.validation.channel_cases import CYLINDER_RADIUS, FLUID_DENSITY, oscillation
+    from fishjax.validation.channel_cases import CYLINDER_RADIUS, oscillation
 
-    coefficient = 2.0 / (FLUID_DENSITY * velocity**2 * 2 * CYLINDER_RADIUS)
+    coefficient = _coefficient(velocity)
     return {"cd_max": coefficient * float(forces[sel, 0].max()),
             "cl_max": coefficient * float(forces[sel, 1].max()),
             "strouhal": oscillation(t[sel], forces[sel, 1])[2] * 2 * CYLINDER_RADIUS / velocity}
@@ -592,7 +600,7 @@ def cylinder_layouts():
         t, o, status, dt, wall = run_channel(config, 12.0, cfl=cfl, sample_every=1e-3,
                                              dtype=dtype, observe=observe)
         o = np.asarray(o, float)
-        coefficient = 2.0 / (FLUID_DENSITY * 2 * R)
+        coefficient = _coefficient()
         windows = []
         for start in range(4, 12, 2):
             sel = (t > start) & (t <= start + 2)

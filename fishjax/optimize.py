@@ -109,6 +109,15 @@ RUN_DATASETS = {
 REPLAY_ATOL = 1e-12
 
 
+def _interrupted(node):
+    """The kept batches of the generation in progress in a run's HDF5 group `node` (its
+    ``partial`` group, :meth:`RunLog.save_batch`), or None where none is kept or the one
+    kept was left by a generation logged since."""
+    part = node.get("partial")
+    return part if part is not None and int(part.attrs["generation"]) == int(
+        node.attrs["complete"]) else None
+
+
 class RunLog:
     """The HDF5 run file: attrs ``config_json`` and ``complete`` (generations logged);
     datasets ``X`` (gen, pop, 6), ``F`` (gen, pop, 3), ``flags`` (gen, pop), ``seconds``
@@ -189,11 +198,10 @@ class RunLog:
         they lie within :data:`REPLAY_ATOL` of `X`, so that the run continues from them to
         the last bit. Refuses (``ValueError``) kept genomes farther off."""
         with h5py.File(self.path, "r") as f:
-            node = f[self.group]
-            part, gen = node.get("partial"), int(node.attrs["complete"])
-            if part is None or int(part.attrs["generation"]) != gen:
+            part = _interrupted(f[self.group])
+            if part is None:
                 return X
-            kept = part["X"][...]
+            kept, gen = part["X"][...], int(part.attrs["generation"])
         span = np.subtract(self.config.get("upper", DEFAULT_UPPER),
                            self.config.get("lower", DEFAULT_LOWER))
         if kept.shape != np.shape(X) or not np.allclose(kept, X, rtol=0,
@@ -213,9 +221,8 @@ class RunLog:
                "flags": np.zeros(self.pop, np.int32), "failed_at": np.full(self.pop, np.nan),
                "worker": [None] * self.pop, "seconds": 0.0}
         with h5py.File(self.path, "r") as f:
-            node = f[self.group]
-            part = node.get("partial")
-            if part is None or int(part.attrs["generation"]) != int(node.attrs["complete"]):
+            part = _interrupted(f[self.group])
+            if part is None:
                 return out
             out.update(finished=part["finished"][...], F=part["F"][...],
                        flags=part["flags"][...], failed_at=part["failed_at"][...],
@@ -421,9 +428,8 @@ def progress(path) -> str:
     generation in progress that are kept (:meth:`RunLog.save_batch`)."""
     with h5py.File(path, "r") as f:
         n, pop = int(f.attrs["complete"]), f["X"].shape[1]
-        part = f.get("partial")
-        kept = (int(part["finished"][...].sum())
-                if part is not None and int(part.attrs["generation"]) == n else 0)
+        part = _interrupted(f)
+        kept = 0 if part is None else int(part["finished"][...].sum())
     return f"{n} complete generations of {pop} genomes; {kept} of generation {n} kept"
 
 
