@@ -171,7 +171,8 @@ def test_neutral_step_has_no_inertia_or_gravity_terms():
 
 def _short(cfg, p, n=200):
     step = make_swim_step(cfg)
-    return jax.lax.fori_loop(0, n, lambda i, s: step(s, p), init_swim_state(cfg, p))
+    return jax.jit(lambda s: jax.lax.fori_loop(0, n, lambda i, s: step(s, p), s))(
+        init_swim_state(cfg, p))
 
 
 def test_vmap_over_actuation_and_material():
@@ -202,6 +203,7 @@ def test_grad_of_swimming_speed_matches_finite_differences(update, dt, n, stride
     mesh = cfg.mesh
     dv = jnp.asarray(mesh.area)
 
+    @jax.jit
     def speed(alpha):
         p = _params(alpha=(0.15, 0.15), dt=dt)
         p = SwimParams(re=p.re, dt=p.dt, material=p.material, alpha_l=alpha, alpha_r=alpha)
@@ -214,7 +216,7 @@ def test_grad_of_swimming_speed_matches_finite_differences(update, dt, n, stride
         _, u = jax.lax.scan(body, init_swim_state(cfg, p), None, length=n)
         return jnp.mean(u)
 
-    g = jax.grad(speed)(0.15)
+    g = jax.jit(jax.grad(speed))(0.15)
     eps = 1e-4
     fd = (speed(0.15 + eps) - speed(0.15 - eps)) / (2 * eps)
     assert abs(float(fd)) > 1e-6
@@ -308,7 +310,7 @@ def test_clamped_and_obstacle_input_is_checked():
     with pytest.raises(ValueError, match="solid_update"):
         dataclasses.replace(base, solid_update=ImplicitCG(8), clamped=(0,))
     with pytest.raises(ValueError, match="obstacles"):
-        dataclasses.replace(base, obstacles=np.zeros((3, 2)))
+        dataclasses.replace(base, obstacles=[(0.0, 0.0)] * 3)
 
 
 @pytest.mark.slow

@@ -240,7 +240,7 @@ def test_the_jump_corrected_swimmer_runs_vmapped_as_alone():
         assert scene.swimmer.jump_correction is jump
         args = tuple(jnp.asarray(v) for v in (500.0, dt, 1e3, 1e4))
         out[jump] = [np.asarray(jax.jit(make_batch_rollout(scene, v))(genomes, *args)[0])
-                     for v in (0, 1)]
+                     for v in ((0, 1) if jump else (1,))]
     np.testing.assert_allclose(out[True][0], out[True][1], rtol=1e-10)
     assert np.all(np.isfinite(out[True][0])) and np.all(out[True][0][:, 2] > 0)
-    assert np.max(np.abs(out[True][1] - out[False][1]) / np.abs(out[False][1])) > 1e-4
+    assert np.max(np.abs(out[True][1] - out[False][0]) / np.abs(out[False][0])) > 1e-4
