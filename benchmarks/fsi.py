@@ -27,6 +27,7 @@
     python benchmarks/fsi.py fsi3-explicit  # FSI3 with the explicit update (resumable)
     python benchmarks/fsi.py cylinder-windows  # the cylinder alone to t = 20 s, 2 s windows
     python benchmarks/fsi.py cylinder-layouts  # the cylinder alone on other point layouts
+    python benchmarks/fsi.py cylinder-placement [KERNEL ...]  # the cylinder moved on the grid
     python benchmarks/fsi.py fsi2-fringe # FSI2 with the inflow fringe at 5000/s (resumable)
     python benchmarks/fsi.py cfd2-fringe # CFD2, bilinear, with the inflow fringe at 5000/s
     python benchmarks/fsi.py fsi2-retracted  # FSI2 with every face retracted (resumable)
@@ -621,6 +622,89 @@ def cylinder_layouts():
     write_readme_section("fsi-cylinder-layouts", _layouts_table())
 
 
+#: ``cylinder-placement``: the lone cylinder (2D-2, t = 10 s, the kernel's constraint) moved
+#: against the grid by (dx, dy) cells, the walls where they are: the corners and the centre
+#: of the half cell that, by the disk's symmetry, holds every placement; per (kernel, cells
+#: per D), bilinear to 40 cells, Peskin-4 and Roma's 3-point kernel to 30.
+PLACEMENT_SHIFTS = ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5), (0.25, 0.25))
+PLACEMENT_GRIDS = {"bilinear": (20, 30, 40), "peskin4": (20, 30), "roma3": (20, 30)}
+
+
+def cylinder_placement(kernels=tuple(PLACEMENT_GRIDS)):
+    """The cylinder alone at Re = 100 (:func:`cylinder_jump`'s run, t = 10 s, loads over
+    t = 8-10 s) with its points moved by each of :data:`PLACEMENT_SHIFTS` (cells) against
+    the grid, walls and inflow fixed, for `kernels` at their :data:`PLACEMENT_GRIDS`: the
+    drag and lift coefficients' least, mean and largest values and the Strouhal number;
+    part ``cylinder_placement`` of the JSON (resumable)."""
+    import numpy as np
+
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    from fishjax import fluid
+    from fishjax.kernels import kernel_from_name
+    from fishjax.rigid import PointCloud, RigidConfig
+    from fishjax.runner import describe
+    from fishjax.validation.channel_cases import (channel_box, channel_corner, obstacle_points,
+                                                  run_channel)
+
+    run_of = lambda r: (r["kernel"], r["cells"], tuple(r["shift"]))
+    for kernel in kernels:
+        for cells, shift in itertools.product(PLACEMENT_GRIDS[kernel], PLACEMENT_SHIFTS):
+            if any(run_of(r) == (kernel, cells, shift)
+                   for r in _load().get("cylinder_placement", [])):
+                continue
+            grid, fringe, walls, h = channel_box(cells, 1.0)
+            disk = obstacle_points(h, offset=channel_corner(fringe) + h * np.asarray(shift),
+                                   bar=False)
+            config = RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
+                                 body=PointCloud.join(disk, walls),
+                                 kernel=kernel_from_name(kernel))
+            t, forces, status, dt, wall = run_channel(config, 10.0, sample_every=1e-3)
+            sel, coefficient = t > 8.0, _coefficient()
+            spread = lambda f: [coefficient * float(g(f[sel])) for g in (np.min, np.mean, np.max)]
+            rec = {"kernel": kernel, "cells": cells, "shift": list(shift), "dt": dt,
+                   "wall_s": wall, "status": describe(status, dt),
+                   "cd": spread(forces[:, 0]), "cl": spread(forces[:, 1]),
+                   "strouhal": _peaks(t, forces, sel)["strouhal"]}
+            _save("cylinder_placement", _load().get("cylinder_placement", []) + [rec])
+            print(json.dumps(rec), flush=True)
+    sys.path.insert(0, HERE)
+    from fluid_step import write_readme_section
+    write_readme_section("fsi-cylinder-placement", _cylinder_placement_table())
+
+
+def _cylinder_placement_table():
+    """The lone cylinder's loads by placement (:func:`cylinder_placement`): a row per run,
+    then per kernel and grid run at every shift the mean over the shifts and the spread
+    (largest less smallest) of the peak coefficients, the lift's amplitude and mean and the
+    Strouhal number."""
+    import numpy as np
+
+    recs = [r for r in _load().get("cylinder_placement", []) if r["status"] == "ok"]
+    band = lambda m: f"{ST_2D2[m][0]}-{ST_2D2[m][1]}"
+    out = [f"Schafer & Turek 2D-2: cd_max {band('cd_max')}, cl_max {band('cl_max')}, strouhal "
+           f"{band('strouhal')}.", "",
+           "| kernel | cells per D | shift (cells) | c_D min / mean / max "
+           "| c_L min / mean / max | Strouhal | wall s |", "|---|---|---|---|---|---|---|"]
+    triple = lambda v: " / ".join(f"{x:.3f}" for x in v)
+    for r in recs:
+        out.append(f"| {r['kernel']} | {r['cells']} | {r['shift'][0]:g}, {r['shift'][1]:g} "
+                   f"| {triple(r['cd'])} | {triple(r['cl'])} | {r['strouhal']:.4f} "
+                   f"| {r['wall_s']:.0f} |")
+    out += ["", "| kernel | cells per D | peak c_D | peak c_L | c_L amplitude (half the "
+            "peak-to-peak) | mean c_L | Strouhal |", "|---|---|---|---|---|---|---|"]
+    # each: the mean over the shifts (the spread, largest less smallest)
+    cell = lambda v: f"{np.mean(v):.3f} ({np.max(v) - np.min(v):.3f})"
+    for kernel, cells in sorted({(r["kernel"], r["cells"]) for r in recs}):
+        runs = [r for r in recs if (r["kernel"], r["cells"]) == (kernel, cells)]
+        if len(runs) < len(PLACEMENT_SHIFTS):
+            continue
+        cl = np.array([r["cl"] for r in runs])
+        out.append(f"| {kernel} | {cells} | {cell([r['cd'][2] for r in runs])} | "
+                   f"{cell(cl[:, 2])} | {cell((cl[:, 2] - cl[:, 0]) / 2)} | {cell(cl[:, 1])} | "
+                   f"{cell([r['strouhal'] for r in runs])} |")
+    return "\n".join(out)
+
+
 def _layouts_table():
     """The lone cylinder's point layouts (:func:`cylinder_layouts`) at t = 4-6 and 10-12 s."""
     out = [f"Schafer & Turek 2D-2: cd_max {ST_2D2['cd_max'][0]}-{ST_2D2['cd_max'][1]}, cl_max "
@@ -1001,6 +1085,7 @@ def table():
     write_readme_section("fsi-fringe", _fringe_table())
     write_readme_section("fsi-cylinder-windows", _windows_table())
     write_readme_section("fsi-cylinder-layouts", _layouts_table())
+    write_readme_section("fsi-cylinder-placement", _cylinder_placement_table())
     write_readme_section("fsi-cfd3-threshold", _threshold_table())
 
 
@@ -1162,6 +1247,8 @@ if __name__ == "__main__":
      "fsi3-jump": fsi_jump, "fsi2-jump": lambda: fsi_jump("fsi2"), "cfd-jump": cfd_jump,
      "cylinder-jump": cylinder_jump, "cylinder-windows": cylinder_windows,
      "cylinder-layouts": cylinder_layouts,
+     "cylinder-placement": lambda: cylinder_placement(tuple(sys.argv[2:])
+                                                      or tuple(PLACEMENT_GRIDS)),
      "fsi3-fringe": lambda: _fsi_runs("fsi3", FSI_CELLS["fsi3"], ("peskin4",),
                                       fringe=FRINGE_CONVERGED),
      "fsi3-dt": fsi3_dt, "fsi3-explicit": fsi3_explicit,
