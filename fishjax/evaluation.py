@@ -299,8 +299,11 @@ class LocalWorkers:
         if not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
         pin = pin and jax.default_backend() == "cpu"
+        # no dashboard; the scheduler's other HTTP routes (health, metrics) on a free port,
+        # not on 8787, where another cluster on the host would make it warn
         self.cluster = LocalCluster(n_workers=0, processes=True, host="127.0.0.1",
-                                    dashboard_address=None)
+                                    dashboard_address=None,
+                                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         self.client = Client(self.cluster)
         cores, self._procs = usable_cores(), []
         for k in range(workers):

@@ -3,8 +3,10 @@ two pinned worker processes)."""
 
 import os
 import signal
+import socket
 import threading
 import time
+import warnings
 
 import h5py
 import numpy as np
@@ -101,3 +103,27 @@ def test_a_batch_past_its_timeout_is_flagged_and_a_run_logs_its_workers(client, 
             np.testing.assert_array_equal(f[name][:], g[name][:])
     np.testing.assert_array_equal(X2, X3)
     np.testing.assert_array_equal(F2, F3)
+
+
+@pytest.mark.slow
+def test_a_cluster_starts_without_a_port_warning_beside_another():
+    """Two optimisations on one host: with port 8787 (the scheduler's default HTTP port)
+    taken, a new LocalWorkers' scheduler serves its routes on a free port and warns of
+    nothing."""
+    held = socket.socket()
+    try:
+        held.bind(("127.0.0.1", 8787))
+        held.listen()
+    except OSError:                          # taken already, by another cluster: as good
+        pass
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", UserWarning)
+            cluster = LocalWorkers(1, pin=False)
+        try:
+            assert cluster.cluster.scheduler.http_server.port != 8787
+            assert list(cluster.client.run(lambda: 1).values()) == [1]
+        finally:
+            cluster.close()
+    finally:
+        held.close()
