@@ -558,13 +558,10 @@ def cylinder_layouts():
     import numpy as np
 
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    from fishjax import fluid
-    from fishjax.kernels import kernel_from_name
-    from fishjax.rigid import PointCloud, RigidConfig
     from fishjax.runner import describe
     from fishjax.validation.channel_cases import (CHANNEL, CYLINDER_CENTRE, CYLINDER_RADIUS,
-                                                  FLUID_DENSITY, channel_box, channel_corner,
-                                                  run_channel)
+                                                  FLUID_DENSITY, channel_box, channel_config,
+                                                  channel_corner, run_channel)
 
     R = CYLINDER_RADIUS
     for layout, cells, cfl, dtype in LAYOUT_RUNS:
@@ -580,8 +577,7 @@ def cylinder_layouts():
         face[:n] = np.hypot(*(disk[0] - c).T) > R - h
         rest = np.zeros_like(face)
         rest[:n] = ~face[:n]
-        config = RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
-                             body=PointCloud.join(disk, walls), kernel=kernel_from_name("bilinear"))
+        config = channel_config(grid, fringe, disk, walls)
         X, Y = grid.nodes()
         deep = jnp.asarray(np.hypot(X - c[0], Y - c[1]) < R - 2 * h)
         ix = int(round(c[0] / grid.hx))
@@ -639,12 +635,9 @@ def cylinder_placement(kernels=tuple(PLACEMENT_GRIDS)):
     import numpy as np
 
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    from fishjax import fluid
-    from fishjax.kernels import kernel_from_name
-    from fishjax.rigid import PointCloud, RigidConfig
     from fishjax.runner import describe
-    from fishjax.validation.channel_cases import (channel_box, channel_corner, obstacle_points,
-                                                  run_channel)
+    from fishjax.validation.channel_cases import (channel_box, channel_config, channel_corner,
+                                                  obstacle_points, run_channel)
 
     run_of = lambda r: (r["kernel"], r["cells"], tuple(r["shift"]))
     for kernel in kernels:
@@ -655,9 +648,7 @@ def cylinder_placement(kernels=tuple(PLACEMENT_GRIDS)):
             grid, fringe, walls, h = channel_box(cells, 1.0)
             disk = obstacle_points(h, offset=channel_corner(fringe) + h * np.asarray(shift),
                                    bar=False)
-            config = RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
-                                 body=PointCloud.join(disk, walls),
-                                 kernel=kernel_from_name(kernel))
+            config = channel_config(grid, fringe, disk, walls, kernel=kernel)
             t, forces, status, dt, wall = run_channel(config, 10.0, sample_every=1e-3)
             sel, coefficient = t > 8.0, _coefficient()
             spread = lambda f: [coefficient * float(g(f[sel])) for g in (np.min, np.mean, np.max)]

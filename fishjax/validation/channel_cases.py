@@ -180,11 +180,20 @@ def channel_scene(cells_per_diameter: int = 20, kernel: str = "bilinear",
     kernel's constraint); `box`: :func:`channel_box`'s options."""
     grid, fringe, walls, h = channel_box(cells_per_diameter, mean_velocity,
                                          retraction=retraction, placement=placement, **box)
-    body = PointCloud.join(obstacle_points(h, offset=channel_corner(fringe), bar=bar,
-                                           retraction=retraction * h, faces=jump_correction),
-                           walls)
+    obstacle = obstacle_points(h, offset=channel_corner(fringe), bar=bar,
+                               retraction=retraction * h, faces=jump_correction)
+    return channel_config(grid, fringe, obstacle, walls, kernel=kernel,
+                          jump_correction=jump_correction)
+
+
+def channel_config(grid: Grid, fringe: fluid.InflowFringe, *bodies, kernel: str = "bilinear",
+                   jump_correction: bool = False) -> RigidConfig:
+    """The rigid channel's :class:`~fishjax.rigid.RigidConfig` on :func:`channel_box`'s
+    `grid` and `fringe` (explicit viscosity): `bodies`, ``(points, dV)`` pairs or ``(points,
+    dV, rows)`` triples, body ``k`` the ``k``-th (:meth:`~fishjax.rigid.PointCloud.join`),
+    held by the kernel named `kernel`."""
     return RigidConfig(flow=fluid.FlowConfig(grid, viscous="explicit", fringe=fringe),
-                       body=body, kernel=kernel_from_name(kernel),
+                       body=PointCloud.join(*bodies), kernel=kernel_from_name(kernel),
                        jump_correction=jump_correction)
 
 
