@@ -227,8 +227,7 @@ def table(records: list[dict]) -> str:
             lift = (f"{r['lift_amplitude']:.3g} N/m"
                     + (f" at {r['lift_frequency']:.2f} Hz" if r["lift_amplitude"] > 1 else ""))
         rows.append(f"| {r['case']} | {r['forcing']} | {r['cells']} | {where} | {r['cfl']:g} "
-                    f"| {drag} "
-                    f"| {lift} | {r['wall_s']:.0f} |")
+                    f"| {drag} | {lift} | {r['wall_s']:.0f} |")
     return "\n".join(rows)
 
 
